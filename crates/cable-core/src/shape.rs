@@ -1,0 +1,250 @@
+//! The shape of a section as a constant-curvature arc, and the shape from tendon length
+//! changes (eqs. 5.1-5.6, 5.41-5.43).
+//!
+//! The thesis describes a shape by radius lambda, bending angle phi and plane angle
+//! theta, which makes the straight configuration (lambda infinite) a special case. Here a
+//! shape is stored as curvature kappa = 1/lambda, plane angle theta and arc length s, so
+//! straight is the ordinary value kappa = 0, theta = 0.
+
+use crate::error::{finite, Error, Quantity};
+use crate::real::normalize_plane_angle;
+use crate::section::Section;
+use crate::Real;
+
+/// A constant-curvature arc: the shape of one section.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Arc<T: Real> {
+    curvature: T,
+    plane_angle: T,
+    arc_length: T,
+}
+
+impl<T: Real> Arc<T> {
+    /// A straight section of arc length `s` (m).
+    pub fn straight(arc_length: T) -> Result<Self, Error> {
+        Self::new(T::zero(), T::zero(), arc_length)
+    }
+
+    /// An arc from curvature kappa (1/m, >= 0), plane angle theta (rad, any finite value,
+    /// wrapped to (-pi, pi]) and arc length s (m, > 0). A straight arc (kappa = 0) gets
+    /// theta = 0.
+    pub fn new(curvature: T, plane_angle: T, arc_length: T) -> Result<Self, Error> {
+        let curvature = finite(curvature, Quantity::Curvature)?;
+        let plane_angle = finite(plane_angle, Quantity::PlaneAngle)?;
+        let arc_length = finite(arc_length, Quantity::ArcLength)?;
+        if curvature < T::zero() {
+            return Err(Error::Negative(Quantity::Curvature));
+        }
+        if arc_length <= T::zero() {
+            return Err(Error::NonPositiveArcLength);
+        }
+        let plane_angle = if curvature == T::zero() {
+            T::zero()
+        } else {
+            normalize_plane_angle(plane_angle.sin().atan2(plane_angle.cos()))
+        };
+        Ok(Self { curvature, plane_angle, arc_length })
+    }
+
+    /// An arc from the thesis' shape variables: radius lambda (m, may be +inf for
+    /// straight), bending angle phi (rad, >= 0) and plane angle theta (rad). The arc length
+    /// is s = lambda * phi (below eq. 5.3). A straight arc cannot be given this way
+    /// (s = inf * 0); use [`Arc::straight`].
+    pub fn from_radius(radius: T, bending_angle: T, plane_angle: T) -> Result<Self, Error> {
+        if radius != radius {
+            return Err(Error::NonFinite(Quantity::Radius));
+        }
+        let phi = finite(bending_angle, Quantity::BendingAngle)?;
+        if phi < T::zero() {
+            return Err(Error::Negative(Quantity::BendingAngle));
+        }
+        if !(radius > T::zero()) {
+            return Err(Error::NotPositive(Quantity::Radius));
+        }
+        if !radius.is_finite() {
+            // s = inf * phi: undefined for phi = 0, infinite otherwise.
+            return Err(Error::NonFinite(Quantity::Radius));
+        }
+        Self::new(T::one() / radius, plane_angle, radius * phi)
+    }
+
+    /// An arc from its bending vector u = phi (cos theta, sin theta) (rad) and arc length
+    /// s (m). Smooth through the straight configuration u = 0.
+    pub fn from_bending_vector(ux: T, uy: T, arc_length: T) -> Result<Self, Error> {
+        let ux = finite(ux, Quantity::BendingAngle)?;
+        let uy = finite(uy, Quantity::BendingAngle)?;
+        let arc_length = finite(arc_length, Quantity::ArcLength)?;
+        if arc_length <= T::zero() {
+            return Err(Error::NonPositiveArcLength);
+        }
+        let phi = ux.hypot(uy);
+        // atan2(0, 0) = 0: the straight pose gets theta = 0.
+        let theta = normalize_plane_angle(uy.atan2(ux));
+        Ok(Self {
+            curvature: phi / arc_length,
+            plane_angle: if phi == T::zero() { T::zero() } else { theta },
+            arc_length,
+        })
+    }
+
+    /// Curvature kappa = 1/lambda (1/m); 0 when straight.
+    #[inline]
+    pub fn curvature(&self) -> T {
+        self.curvature
+    }
+    /// Bending-plane angle theta (rad) in (-pi, pi]; 0 when straight.
+    #[inline]
+    pub fn plane_angle(&self) -> T {
+        self.plane_angle
+    }
+    /// Arc length s (m).
+    #[inline]
+    pub fn arc_length(&self) -> T {
+        self.arc_length
+    }
+    /// Bending angle phi = kappa * s (rad), >= 0.
+    #[inline]
+    pub fn bending_angle(&self) -> T {
+        self.curvature * self.arc_length
+    }
+    /// Radius of curvature lambda = 1/kappa (m), as in eqs. 5.1 and 5.5; +inf when
+    /// straight.
+    #[inline]
+    pub fn radius(&self) -> T {
+        if self.curvature == T::zero() {
+            T::one() / T::zero()
+        } else {
+            T::one() / self.curvature
+        }
+    }
+    /// The bending vector u = phi (cos theta, sin theta) (rad).
+    #[inline]
+    pub fn bending_vector(&self) -> [T; 2] {
+        let phi = self.bending_angle();
+        [phi * self.plane_angle.cos(), phi * self.plane_angle.sin()]
+    }
+    /// The curvature vector kappa (cos theta, sin theta) (1/m).
+    #[inline]
+    pub fn curvature_vector(&self) -> [T; 2] {
+        [self.curvature * self.plane_angle.cos(), self.curvature * self.plane_angle.sin()]
+    }
+    /// The same arc cut at arc fraction `f` in \[0, 1\] (the first f*s metres), for
+    /// drawing the backbone. `f = 0` has no length and is refused: its pose is the
+    /// identity.
+    pub fn truncated(&self, fraction: T) -> Result<Self, Error> {
+        let f = finite(fraction, Quantity::ArcFraction)?;
+        if !(f > T::zero() && f <= T::one()) {
+            return Err(Error::OutOfDomain(Quantity::ArcFraction));
+        }
+        Ok(Self { arc_length: self.arc_length * f, ..*self })
+    }
+}
+
+impl<T: Real> Section<T> {
+    /// The shape from the three *observed* tendon length changes (m; negative when a tendon
+    /// shortens). Equivalent to eqs. 5.5, 5.2, 5.3 (and 5.6) applied to the modeled
+    /// length changes l - c with compression c: the shape depends only on l.
+    ///
+    /// For the default layout this is phi = 2 sqrt(l1² + l2² + l3² - l1 l2 - l2 l3 -
+    /// l1 l3) / (3 r) (eq. 5.2), theta = atan2(sqrt(3) (l3 - l2), l2 + l3 - 2 l1)
+    /// (eq. 5.3, with the two-argument arctangent of listing D.6), s = L0 + (l1 + l2 +
+    /// l3) / 3 (eq. 5.4 / 5.6).
+    pub fn arc_from_observed(&self, observed: [T; 3]) -> Result<Arc<T>, Error> {
+        for l in observed {
+            finite(l, Quantity::LengthChange)?;
+        }
+        let inv = self.inverse_layout();
+        let row = |r: &[T; 3]| r[0] * observed[0] + r[1] * observed[1] + r[2] * observed[2];
+        let extension = row(&inv[0]);
+        let ux = row(&inv[1]);
+        let uy = row(&inv[2]);
+        Arc::from_bending_vector(ux, uy, self.length() + extension)
+    }
+
+    /// The shape from *modeled* length changes and compression c (m), eqs. 5.5, 5.2, 5.3
+    /// and 5.6 (and 5.41-5.43 when they come from a count model). Modeled plus
+    /// compression is the observed change (eqs. 5.23-5.25).
+    pub fn arc_from_modeled(&self, modeled: [T; 3], compression: T) -> Result<Arc<T>, Error> {
+        let c = finite(compression, Quantity::Compression)?;
+        self.arc_from_observed([modeled[0] + c, modeled[1] + c, modeled[2] + c])
+    }
+}
+
+/// Radius and bending angle of an arc from its width W and height H in an image
+/// (eqs. 5.39-5.40): lambda = H/2 + W²/(8H), phi = 2 asin(W / (2 lambda)).
+///
+/// W is the chord between the section's ends and H the sagitta (both m, > 0). The
+/// formulas hold for arcs up to a half circle, so H > W/2 is refused.
+/// Returns (lambda, phi).
+pub fn arc_from_image<T: Real>(width: T, height: T) -> Result<(T, T), Error> {
+    let w = finite(width, Quantity::ImageWidth)?;
+    let h = finite(height, Quantity::ImageHeight)?;
+    if !(w > T::zero()) {
+        return Err(Error::NotPositive(Quantity::ImageWidth));
+    }
+    if !(h > T::zero()) {
+        return Err(Error::NotPositive(Quantity::ImageHeight));
+    }
+    if h > w / T::lit(2.0) {
+        return Err(Error::ImageBeyondHalfCircle);
+    }
+    let lambda = h / T::lit(2.0) + w * w / (T::lit(8.0) * h);
+    // W/(2 lambda) = 4WH / (4H² + W²) <= 1; clamp the rounding at the half circle.
+    let ratio = (w / (T::lit(2.0) * lambda)).min(T::one());
+    Ok((lambda, T::lit(2.0) * ratio.asin()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn straight_lengths_give_straight_arc() {
+        let sec = Section::<f64>::thesis_distal();
+        let a = sec.arc_from_observed([-0.01, -0.01, -0.01]).unwrap();
+        assert_eq!(a.curvature(), 0.0);
+        assert_eq!(a.plane_angle(), 0.0);
+        assert!((a.arc_length() - 0.33).abs() < 1e-15);
+        assert!(a.radius().is_infinite());
+    }
+
+    /// Eqs. 5.1-5.3 as printed (with atan2) against the layout inverse.
+    #[test]
+    fn matches_printed_formulas() {
+        let sec = Section::<f64>::new(0.34, 0.00213, true).unwrap();
+        for l in [[-0.004, 0.001, 0.0005], [0.0, -0.002, -0.003], [0.002, 0.002, -0.001]] {
+            let a = sec.arc_from_observed(l).unwrap();
+            let q = l[0] * l[0] + l[1] * l[1] + l[2] * l[2] - l[0] * l[1] - l[1] * l[2] - l[0] * l[2];
+            let lambda = (3.0 * 0.34 + l[0] + l[1] + l[2]) * 0.00213 / (2.0 * q.sqrt());
+            let phi = 2.0 * q.sqrt() / (3.0 * 0.00213);
+            let theta = (3f64.sqrt() * (l[2] - l[1])).atan2(l[1] + l[2] - 2.0 * l[0]);
+            assert!((a.radius() - lambda).abs() < 1e-12 * lambda);
+            assert!((a.bending_angle() - phi).abs() < 1e-12);
+            assert!((a.plane_angle() - theta).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn image_measurement() {
+        // half circle of radius 0.1: W = 0.2, H = 0.1
+        let (l, p) = arc_from_image(0.2f64, 0.1).unwrap();
+        assert!((l - 0.1).abs() < 1e-15);
+        assert!((p - core::f64::consts::PI).abs() < 1e-7);
+        // quarter circle of radius 1: W = sqrt(2), H = 1 - cos(45 deg)
+        let (l, p) = arc_from_image(2f64.sqrt(), 1.0 - 0.5f64.sqrt()).unwrap();
+        assert!((l - 1.0).abs() < 1e-12);
+        assert!((p - core::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert_eq!(arc_from_image(0.2f64, 0.11), Err(Error::ImageBeyondHalfCircle));
+        assert_eq!(arc_from_image(0.0f64, 0.1), Err(Error::NotPositive(Quantity::ImageWidth)));
+        assert_eq!(arc_from_image(0.2f64, f64::NAN), Err(Error::NonFinite(Quantity::ImageHeight)));
+    }
+
+    #[test]
+    fn from_radius_rejects_straight_and_nan() {
+        assert!(Arc::from_radius(f64::INFINITY, 0.0, 0.0).is_err());
+        assert!(Arc::from_radius(f64::NAN, 0.1, 0.0).is_err());
+        let a = Arc::from_radius(0.5f64, 0.4, -3.5).unwrap();
+        assert!((a.arc_length() - 0.2).abs() < 1e-15);
+        assert!(a.plane_angle() > 2.7); // -3.5 wrapped
+    }
+}
