@@ -2,8 +2,8 @@
 //! split of observed changes into compression and modeled changes (eqs. 5.23-5.25).
 
 use crate::error::{finite, Error, Quantity};
-use crate::shape::Arc;
 use crate::section::Section;
+use crate::shape::Arc;
 use crate::Real;
 
 /// Observed length changes split into a common compression and the modeled changes that
@@ -45,17 +45,26 @@ impl<T: Real> Section<T> {
             finite(l, Quantity::LengthChange)?;
         }
         if !self.has_springs() {
-            return Ok(Actuation { compression: T::zero(), modeled: observed });
+            return Ok(Actuation {
+                compression: T::zero(),
+                modeled: observed,
+            });
         }
         let c = observed[0].max(observed[1]).max(observed[2]);
-        Ok(Actuation { compression: c, modeled: [observed[0] - c, observed[1] - c, observed[2] - c] })
+        Ok(Actuation {
+            compression: c,
+            modeled: [observed[0] - c, observed[1] - c, observed[2] - c],
+        })
     }
 
     /// Compression and modeled length changes of a shape: eqs. 5.20-5.25 in one step.
     pub fn actuation(&self, arc: &Arc<T>) -> Actuation<T> {
         let obs = self.observed_lengths(arc);
         // `observed_lengths` of a valid arc is finite.
-        self.split_compression(obs).unwrap_or(Actuation { compression: T::zero(), modeled: obs })
+        self.split_compression(obs).unwrap_or(Actuation {
+            compression: T::zero(),
+            modeled: obs,
+        })
     }
 }
 

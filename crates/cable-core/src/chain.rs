@@ -74,7 +74,11 @@ pub fn chain_backbone<T: Real>(
             base = base.compose(&rz);
         }
         for i in 1..=points_per_section {
-            let f = if i == points_per_section { T::one() } else { T::lit(i as f64) / k };
+            let f = if i == points_per_section {
+                T::one()
+            } else {
+                T::lit(i as f64) / k
+            };
             let local = arc.transform_at(f)?;
             out[1 + j * points_per_section + i - 1] = base.transform_point(&local.translation);
         }
@@ -86,7 +90,8 @@ pub fn chain_backbone<T: Real>(
 /// The tip frame of a planar chain (eq. 5.19): T = T_1 T_2 ... T_n with the planar HTM
 /// of eq. 5.18.
 pub fn planar_chain_pose<T: Real>(arcs: &[PlanarArc<T>]) -> Pose<T> {
-    arcs.iter().fold(Pose::identity(), |p, a| p.compose(&a.transform()))
+    arcs.iter()
+        .fold(Pose::identity(), |p, a| p.compose(&a.transform()))
 }
 
 #[cfg(test)]
@@ -117,13 +122,27 @@ mod tests {
         let (c40, s40) = (40f64.to_radians().cos(), 40f64.to_radians().sin());
         let (ct_m, st_m, cp_m, sp_m) = (tm.cos(), tm.sin(), pm.cos(), pm.sin());
         let (ct_d, st_d, cp_d, sp_d) = (td.cos(), td.sin(), pd.cos(), pd.sin());
-        let x = ct_m * ld * sp_d * sp_m - ct_m * lm * (cp_m - 1.0)
-            - ct_d * ld * (cp_d - 1.0) * (c40 * cp_m * ct_m * ct_m + c40 * st_m * st_m - s40 * ct_m * st_m * (cp_m - 1.0))
-            - ld * st_d * (cp_d - 1.0) * (s40 * cp_m * ct_m * ct_m + s40 * st_m * st_m + c40 * ct_m * st_m * (cp_m - 1.0));
-        let y = ld * sp_d * sp_m * st_m - lm * st_m * (cp_m - 1.0)
-            - ld * st_d * (cp_d - 1.0) * (c40 * cp_m * st_m * st_m + c40 * ct_m * ct_m + s40 * ct_m * st_m * (cp_m - 1.0))
-            + ct_d * ld * (cp_d - 1.0) * (s40 * cp_m * st_m * st_m + s40 * ct_m * ct_m - c40 * ct_m * st_m * (cp_m - 1.0));
-        let z = lm * sp_m + cp_m * ld * sp_d + ct_d * ld * (c40 * ct_m * sp_m - s40 * sp_m * st_m) * (cp_d - 1.0)
+        let x = ct_m * ld * sp_d * sp_m
+            - ct_m * lm * (cp_m - 1.0)
+            - ct_d
+                * ld
+                * (cp_d - 1.0)
+                * (c40 * cp_m * ct_m * ct_m + c40 * st_m * st_m - s40 * ct_m * st_m * (cp_m - 1.0))
+            - ld * st_d
+                * (cp_d - 1.0)
+                * (s40 * cp_m * ct_m * ct_m + s40 * st_m * st_m + c40 * ct_m * st_m * (cp_m - 1.0));
+        let y = ld * sp_d * sp_m * st_m
+            - lm * st_m * (cp_m - 1.0)
+            - ld * st_d
+                * (cp_d - 1.0)
+                * (c40 * cp_m * st_m * st_m + c40 * ct_m * ct_m + s40 * ct_m * st_m * (cp_m - 1.0))
+            + ct_d
+                * ld
+                * (cp_d - 1.0)
+                * (s40 * cp_m * st_m * st_m + s40 * ct_m * ct_m - c40 * ct_m * st_m * (cp_m - 1.0));
+        let z = lm * sp_m
+            + cp_m * ld * sp_d
+            + ct_d * ld * (c40 * ct_m * sp_m - s40 * sp_m * st_m) * (cp_d - 1.0)
             + ld * st_d * (s40 * ct_m * sp_m + c40 * sp_m * st_m) * (cp_d - 1.0);
         assert!((p.x - x).abs() < 1e-14, "{} {}", p.x, x);
         assert!((p.y - y).abs() < 1e-14, "{} {}", p.y, y);
@@ -141,6 +160,9 @@ mod tests {
         assert!((pts[10] - tip).norm() < 1e-15);
         assert!((pts[5] - a.tip()).norm() < 1e-15);
         let mut short = [Vector3::zeros(); 3];
-        assert_eq!(chain_backbone(&[a, b], -0.7, 5, &mut short), Err(Error::OutputLength));
+        assert_eq!(
+            chain_backbone(&[a, b], -0.7, 5, &mut short),
+            Err(Error::OutputLength)
+        );
     }
 }

@@ -140,3 +140,5 @@ pub(crate) fn positive<T: crate::Real>(x: T, q: Quantity) -> Result<T, Error> {
         Err(Error::NotPositive(q))
     }
 }
+
+impl core::error::Error for Error {}

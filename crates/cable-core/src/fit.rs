@@ -65,7 +65,11 @@ impl fmt::Display for FitError {
                 write!(f, "row {row}: count sigma{} is not finite", channel + 1)
             }
             FitError::NonFiniteTarget { row, output } => {
-                write!(f, "row {row}: target {} is not finite", ["c", "l1", "l2", "l3"][*output])
+                write!(
+                    f,
+                    "row {row}: target {} is not finite",
+                    ["c", "l1", "l2", "l3"][*output]
+                )
             }
             FitError::DegeneratePlanarData { row } if *row == usize::MAX => {
                 f.write_str("planar data has no non-zero counts")
@@ -137,7 +141,10 @@ impl<T: Real> PlanarFit<T> {
         if !(self.sxx > T::zero()) {
             return Err(FitError::DegeneratePlanarData { row: usize::MAX });
         }
-        Ok(PlanarModel { m: self.sxl / self.sxx, n: self.sxc / self.sxx })
+        Ok(PlanarModel {
+            m: self.sxl / self.sxx,
+            n: self.sxc / self.sxx,
+        })
     }
 }
 
@@ -318,7 +325,10 @@ impl<T: Real> Poly27Fit<T> {
             }
         }
         Ok(Self {
-            model: Poly27 { coefficients, domain: CountDomain { range, patterns } },
+            model: Poly27 {
+                coefficients,
+                domain: CountDomain { range, patterns },
+            },
             rows,
             rank,
             condition_number,
@@ -346,7 +356,11 @@ impl<T: Real> Poly27Fit<T> {
     /// determined monomials. For a training row, 0 <= h <= 1; near 1 the row alone fixes
     /// part of the fit.
     pub fn leverage(&self, counts: [T; 3]) -> T {
-        let mono = poly27_monomials([counts[0] / self.scale[0], counts[1] / self.scale[1], counts[2] / self.scale[2]]);
+        let mono = poly27_monomials([
+            counts[0] / self.scale[0],
+            counts[1] / self.scale[1],
+            counts[2] / self.scale[2],
+        ]);
         let x: [T; N] = core::array::from_fn(|k| {
             if self.retained[k] {
                 mono[k] / self.column_norm[k]
@@ -376,9 +390,13 @@ impl<T: Real> Poly27Fit<T> {
         }
         let p = self.model.evaluate(counts);
         let fitted = [p.compression, p.modeled[0], p.modeled[1], p.modeled[2]];
-        Some(core::array::from_fn(|o| target[o] - (target[o] - fitted[o]) / denom))
+        Some(core::array::from_fn(|o| {
+            target[o] - (target[o] - fitted[o]) / denom
+        }))
     }
 }
+
+impl core::error::Error for FitError {}
 
 fn powi<T: Real>(x: T, p: u8) -> T {
     match p {
@@ -393,7 +411,9 @@ mod tests {
     use super::*;
 
     fn lcg(state: &mut u64) -> f64 {
-        *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((*state >> 11) as f64) / ((1u64 << 53) as f64)
     }
 
@@ -408,11 +428,18 @@ mod tests {
                 *v = (lcg(&mut st) - 0.5) * term_scale(k);
             }
         }
-        let model = Poly27 { coefficients: truth, domain: CountDomain::unbounded() };
+        let model = Poly27 {
+            coefficients: truth,
+            domain: CountDomain::unbounded(),
+        };
         let mut counts = [[0.0; 3]; 80];
         let mut targets = [[0.0; 4]; 80];
         for i in 0..80 {
-            counts[i] = [(lcg(&mut st) * 60.0).round(), (lcg(&mut st) * 60.0).round(), (lcg(&mut st) * 60.0).round()];
+            counts[i] = [
+                (lcg(&mut st) * 60.0).round(),
+                (lcg(&mut st) * 60.0).round(),
+                (lcg(&mut st) * 60.0).round(),
+            ];
             let a = model.evaluate(counts[i]);
             targets[i] = [a.compression, a.modeled[0], a.modeled[1], a.modeled[2]];
         }
@@ -458,9 +485,15 @@ mod tests {
     fn bad_input_is_named() {
         let c = [[0.0f64, 1.0, f64::NAN]];
         let t = [[0.0f64; 4]];
-        assert_eq!(Poly27Fit::fit(&c, &t).unwrap_err(), FitError::NonFiniteCount { row: 0, channel: 2 });
+        assert_eq!(
+            Poly27Fit::fit(&c, &t).unwrap_err(),
+            FitError::NonFiniteCount { row: 0, channel: 2 }
+        );
         assert_eq!(Poly27Fit::<f64>::fit(&[], &[]).unwrap_err(), FitError::NoRows);
         let t2 = [[0.0, f64::INFINITY, 0.0, 0.0]];
-        assert_eq!(Poly27Fit::fit(&[[1.0, 1.0, 1.0]], &t2).unwrap_err(), FitError::NonFiniteTarget { row: 0, output: 1 });
+        assert_eq!(
+            Poly27Fit::fit(&[[1.0, 1.0, 1.0]], &t2).unwrap_err(),
+            FitError::NonFiniteTarget { row: 0, output: 1 }
+        );
     }
 }

@@ -39,7 +39,9 @@ pub use actuation::Actuation;
 pub use chain::{chain_backbone, chain_pose, chain_section_poses, chain_tip, planar_chain_pose};
 pub use error::{Error, Quantity};
 pub use fit::{FitError, PlanarFit, Poly27Fit};
-pub use model::{CountDomain, CountModel, Coverage, PlanarModel, Poly27, POLY27_TERMS};
+pub use model::{
+    poly27_exponents, poly27_monomials, CountDomain, CountModel, Coverage, PlanarModel, Poly27, POLY27_TERMS,
+};
 pub use real::{sinc, Real};
 pub use robot::{CalibratedSection, Robot, MAX_SECTIONS};
 pub use section::{

@@ -62,13 +62,19 @@ impl<T: Real> PlanarModel<T> {
     /// The distal constants printed in Section 5.1.1: m3 = -3.648e-5 m, n3 = -4.12e-4 m
     /// (the means of the bend-left and bend-right fits).
     pub fn thesis_distal() -> Self {
-        Self { m: T::lit(-3.648e-5), n: T::lit(-4.12e-4) }
+        Self {
+            m: T::lit(-3.648e-5),
+            n: T::lit(-4.12e-4),
+        }
     }
 
     /// The middle constants printed in Section 5.1.1: m2 = -1.329e-5 m, n2 = -2.36e-4 m
     /// (the bend-right fit).
     pub fn thesis_middle() -> Self {
-        Self { m: T::lit(-1.329e-5), n: T::lit(-2.36e-4) }
+        Self {
+            m: T::lit(-1.329e-5),
+            n: T::lit(-2.36e-4),
+        }
     }
 }
 
@@ -97,7 +103,10 @@ impl<T: Real> Poly27<T> {
                 y[j] += *mk * row[j];
             }
         }
-        Actuation { compression: y[0], modeled: [y[1], y[2], y[3]] }
+        Actuation {
+            compression: y[0],
+            modeled: [y[1], y[2], y[3]],
+        }
     }
 }
 
@@ -118,13 +127,18 @@ impl<T: Real> CountDomain<T> {
     /// A domain that accepts everything: no information about the fit.
     pub fn unbounded() -> Self {
         let inf = T::one() / T::zero();
-        Self { range: [[-inf, inf]; 3], patterns: 0xff }
+        Self {
+            range: [[-inf, inf]; 3],
+            patterns: 0xff,
+        }
     }
 
     /// The activity pattern of `counts`: bit i set when channel i is non-zero.
     #[inline]
     pub fn pattern(counts: [T; 3]) -> u8 {
-        (counts[0] != T::zero()) as u8 | ((counts[1] != T::zero()) as u8) << 1 | ((counts[2] != T::zero()) as u8) << 2
+        (counts[0] != T::zero()) as u8
+            | ((counts[1] != T::zero()) as u8) << 1
+            | ((counts[2] != T::zero()) as u8) << 2
     }
 
     /// Where `counts` lie relative to the training data.
@@ -204,17 +218,29 @@ mod tests {
         let m = poly27_monomials([2.0f64, 3.0, 5.0]);
         for (k, v) in m.iter().enumerate() {
             let [p1, p2, p3] = poly27_exponents(k);
-            assert_eq!(*v, 2f64.powi(p1 as i32) * 3f64.powi(p2 as i32) * 5f64.powi(p3 as i32));
+            assert_eq!(
+                *v,
+                2f64.powi(p1 as i32) * 3f64.powi(p2 as i32) * 5f64.powi(p3 as i32)
+            );
         }
     }
 
     #[test]
     fn coverage_classes() {
-        let d = CountDomain { range: [[0.0f64, 50.0], [0.0, 60.0], [0.0, 70.0]], patterns: 0b0111_1111 };
+        let d = CountDomain {
+            range: [[0.0f64, 50.0], [0.0, 60.0], [0.0, 70.0]],
+            patterns: 0b0111_1111,
+        };
         assert_eq!(d.classify([1.0, 2.0, 3.0]), Coverage::UnseenPattern);
         assert_eq!(d.classify([1.0, 0.0, 3.0]), Coverage::Covered);
-        assert_eq!(d.classify([1.0, 61.0, 0.0]), Coverage::OutsideRange { channel: 1 });
-        assert_eq!(d.classify([f64::NAN, 1.0, 0.0]), Coverage::OutsideRange { channel: 0 });
+        assert_eq!(
+            d.classify([1.0, 61.0, 0.0]),
+            Coverage::OutsideRange { channel: 1 }
+        );
+        assert_eq!(
+            d.classify([f64::NAN, 1.0, 0.0]),
+            Coverage::OutsideRange { channel: 0 }
+        );
     }
 
     #[test]

@@ -62,17 +62,6 @@ pub fn sinc<T: Real>(x: T) -> T {
     }
 }
 
-/// sin(x)/x given sin(x) already computed (saves one sine).
-#[inline]
-pub(crate) fn sinc_with_sin<T: Real>(x: T, sin_x: T) -> T {
-    if x.abs() < T::SINC_SERIES_LIMIT {
-        let x2 = x * x;
-        T::one() - x2 / T::lit(6.0) * (T::one() - x2 / T::lit(20.0))
-    } else {
-        sin_x / x
-    }
-}
-
 /// Maps an angle from `atan2` onto (-pi, pi] and turns -0 into +0, so that the straight
 /// configuration reports a plane angle of exactly 0.
 #[inline]
@@ -132,7 +121,10 @@ mod tests {
 
     #[test]
     fn plane_angle_normalisation() {
-        assert_eq!(normalize_plane_angle(-core::f64::consts::PI), core::f64::consts::PI);
+        assert_eq!(
+            normalize_plane_angle(-core::f64::consts::PI),
+            core::f64::consts::PI
+        );
         assert!(normalize_plane_angle(-0.0f64).is_sign_positive());
         assert_eq!(normalize_plane_angle(0.5f64), 0.5);
     }

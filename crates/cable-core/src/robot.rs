@@ -70,7 +70,11 @@ impl<T: Real> Robot<T> {
         for (dst, src) in s.iter_mut().zip(sections) {
             *dst = Some(*src);
         }
-        Ok(Self { sections: s, len: sections.len(), section_offset })
+        Ok(Self {
+            sections: s,
+            len: sections.len(),
+            section_offset,
+        })
     }
 
     /// Number of sections.
@@ -148,7 +152,12 @@ impl<T: Real> Robot<T> {
 
     /// Backbone points for drawing: the base origin, then `k` points per section at arc
     /// fractions j/k (the last is the tip); `1 + len * k` points.
-    pub fn backbone(&self, counts: &[T], points_per_section: usize, out: &mut [Vector3<T>]) -> Result<(), Error> {
+    pub fn backbone(
+        &self,
+        counts: &[T],
+        points_per_section: usize,
+        out: &mut [Vector3<T>],
+    ) -> Result<(), Error> {
         let arcs = self.arc_buffer(counts)?;
         chain_backbone(&arcs[..self.len], self.section_offset, points_per_section, out)
     }

@@ -49,7 +49,12 @@ impl<T: Real> Section<T> {
     /// (the base).
     pub fn new(length: T, tendon_radius: T, springs: bool) -> Result<Self, Error> {
         let a = DEFAULT_TENDON_ANGLES_RAD;
-        Self::with_tendon_angles(length, tendon_radius, [T::lit(a[0]), T::lit(a[1]), T::lit(a[2])], springs)
+        Self::with_tendon_angles(
+            length,
+            tendon_radius,
+            [T::lit(a[0]), T::lit(a[1]), T::lit(a[2])],
+            springs,
+        )
     }
 
     /// A section with arbitrary tendon angles (rad). Fails when two angles coincide, which
@@ -89,20 +94,32 @@ impl<T: Real> Section<T> {
 
     /// The thesis prototype's base section: L0 = 0.60 m, r = 0.00213 m, no springs.
     pub fn thesis_base() -> Self {
-        Self::new(T::lit(THESIS_BASE_LENGTH_M), T::lit(THESIS_TENDON_RADIUS_M), false)
-            .unwrap_or_else(|_| unreachable!("constants are valid"))
+        Self::new(
+            T::lit(THESIS_BASE_LENGTH_M),
+            T::lit(THESIS_TENDON_RADIUS_M),
+            false,
+        )
+        .unwrap_or_else(|_| unreachable!("constants are valid"))
     }
 
     /// The thesis prototype's middle section: L0 = 0.45 m, r = 0.00213 m, springs.
     pub fn thesis_middle() -> Self {
-        Self::new(T::lit(THESIS_MIDDLE_LENGTH_M), T::lit(THESIS_TENDON_RADIUS_M), true)
-            .unwrap_or_else(|_| unreachable!("constants are valid"))
+        Self::new(
+            T::lit(THESIS_MIDDLE_LENGTH_M),
+            T::lit(THESIS_TENDON_RADIUS_M),
+            true,
+        )
+        .unwrap_or_else(|_| unreachable!("constants are valid"))
     }
 
     /// The thesis prototype's distal section: L0 = 0.34 m, r = 0.00213 m, springs.
     pub fn thesis_distal() -> Self {
-        Self::new(T::lit(THESIS_DISTAL_LENGTH_M), T::lit(THESIS_TENDON_RADIUS_M), true)
-            .unwrap_or_else(|_| unreachable!("constants are valid"))
+        Self::new(
+            T::lit(THESIS_DISTAL_LENGTH_M),
+            T::lit(THESIS_TENDON_RADIUS_M),
+            true,
+        )
+        .unwrap_or_else(|_| unreachable!("constants are valid"))
     }
 
     /// Relaxed length L0 (m).
@@ -148,9 +165,21 @@ fn invert3<T: Real>(m: [[T; 3]; 3], scale: T) -> Option<[[T; 3]; 3]> {
     }
     let inv = T::one() / det;
     Some([
-        [c00 * inv, (m[0][2] * m[2][1] - m[0][1] * m[2][2]) * inv, (m[0][1] * m[1][2] - m[0][2] * m[1][1]) * inv],
-        [c01 * inv, (m[0][0] * m[2][2] - m[0][2] * m[2][0]) * inv, (m[0][2] * m[1][0] - m[0][0] * m[1][2]) * inv],
-        [c02 * inv, (m[0][1] * m[2][0] - m[0][0] * m[2][1]) * inv, (m[0][0] * m[1][1] - m[0][1] * m[1][0]) * inv],
+        [
+            c00 * inv,
+            (m[0][2] * m[2][1] - m[0][1] * m[2][2]) * inv,
+            (m[0][1] * m[1][2] - m[0][2] * m[1][1]) * inv,
+        ],
+        [
+            c01 * inv,
+            (m[0][0] * m[2][2] - m[0][2] * m[2][0]) * inv,
+            (m[0][2] * m[1][0] - m[0][0] * m[1][2]) * inv,
+        ],
+        [
+            c02 * inv,
+            (m[0][1] * m[2][0] - m[0][0] * m[2][1]) * inv,
+            (m[0][0] * m[1][1] - m[0][1] * m[1][0]) * inv,
+        ],
     ])
 }
 
@@ -160,8 +189,14 @@ mod tests {
 
     #[test]
     fn rejects_bad_geometry() {
-        assert_eq!(Section::new(0.0f64, 0.002, true), Err(Error::NotPositive(Quantity::Length)));
-        assert_eq!(Section::new(0.3f64, f64::NAN, true), Err(Error::NonFinite(Quantity::TendonRadius)));
+        assert_eq!(
+            Section::new(0.0f64, 0.002, true),
+            Err(Error::NotPositive(Quantity::Length))
+        );
+        assert_eq!(
+            Section::new(0.3f64, f64::NAN, true),
+            Err(Error::NonFinite(Quantity::TendonRadius))
+        );
         assert_eq!(
             Section::with_tendon_angles(0.3f64, 0.002, [0.0, 0.0, 2.0], true),
             Err(Error::DegenerateTendonLayout)

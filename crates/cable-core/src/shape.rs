@@ -43,7 +43,11 @@ impl<T: Real> Arc<T> {
         } else {
             normalize_plane_angle(plane_angle.sin().atan2(plane_angle.cos()))
         };
-        Ok(Self { curvature, plane_angle, arc_length })
+        Ok(Self {
+            curvature,
+            plane_angle,
+            arc_length,
+        })
     }
 
     /// An arc from the thesis' shape variables: radius lambda (m, may be +inf for
@@ -126,7 +130,10 @@ impl<T: Real> Arc<T> {
     /// The curvature vector kappa (cos theta, sin theta) (1/m).
     #[inline]
     pub fn curvature_vector(&self) -> [T; 2] {
-        [self.curvature * self.plane_angle.cos(), self.curvature * self.plane_angle.sin()]
+        [
+            self.curvature * self.plane_angle.cos(),
+            self.curvature * self.plane_angle.sin(),
+        ]
     }
     /// The same arc cut at arc fraction `f` in \[0, 1\] (the first f*s metres), for
     /// drawing the backbone. `f = 0` has no length and is refused: its pose is the
@@ -136,7 +143,10 @@ impl<T: Real> Arc<T> {
         if !(f > T::zero() && f <= T::one()) {
             return Err(Error::OutOfDomain(Quantity::ArcFraction));
         }
-        Ok(Self { arc_length: self.arc_length * f, ..*self })
+        Ok(Self {
+            arc_length: self.arc_length * f,
+            ..*self
+        })
     }
 }
 
@@ -212,7 +222,11 @@ mod tests {
     #[test]
     fn matches_printed_formulas() {
         let sec = Section::<f64>::new(0.34, 0.00213, true).unwrap();
-        for l in [[-0.004, 0.001, 0.0005], [0.0, -0.002, -0.003], [0.002, 0.002, -0.001]] {
+        for l in [
+            [-0.004, 0.001, 0.0005],
+            [0.0, -0.002, -0.003],
+            [0.002, 0.002, -0.001],
+        ] {
             let a = sec.arc_from_observed(l).unwrap();
             let q = l[0] * l[0] + l[1] * l[1] + l[2] * l[2] - l[0] * l[1] - l[1] * l[2] - l[0] * l[2];
             let lambda = (3.0 * 0.34 + l[0] + l[1] + l[2]) * 0.00213 / (2.0 * q.sqrt());
@@ -235,8 +249,14 @@ mod tests {
         assert!((l - 1.0).abs() < 1e-12);
         assert!((p - core::f64::consts::FRAC_PI_2).abs() < 1e-12);
         assert_eq!(arc_from_image(0.2f64, 0.11), Err(Error::ImageBeyondHalfCircle));
-        assert_eq!(arc_from_image(0.0f64, 0.1), Err(Error::NotPositive(Quantity::ImageWidth)));
-        assert_eq!(arc_from_image(0.2f64, f64::NAN), Err(Error::NonFinite(Quantity::ImageHeight)));
+        assert_eq!(
+            arc_from_image(0.0f64, 0.1),
+            Err(Error::NotPositive(Quantity::ImageWidth))
+        );
+        assert_eq!(
+            arc_from_image(0.2f64, f64::NAN),
+            Err(Error::NonFinite(Quantity::ImageHeight))
+        );
     }
 
     #[test]

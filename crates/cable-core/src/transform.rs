@@ -27,7 +27,10 @@ pub struct Pose<T: Real> {
 impl<T: Real> Pose<T> {
     /// The identity transform.
     pub fn identity() -> Self {
-        Self { rotation: Matrix3::identity(), translation: Vector3::zeros() }
+        Self {
+            rotation: Matrix3::identity(),
+            translation: Vector3::zeros(),
+        }
     }
 
     /// A rotation by `angle` (rad) about the z axis, R_z(angle). The thesis' inter-section
@@ -36,7 +39,10 @@ impl<T: Real> Pose<T> {
         let (s, c) = angle.sin_cos();
         let z = T::zero();
         let o = T::one();
-        Self { rotation: Matrix3::new(c, -s, z, s, c, z, z, z, o), translation: Vector3::zeros() }
+        Self {
+            rotation: Matrix3::new(c, -s, z, s, c, z, z, z, o),
+            translation: Vector3::zeros(),
+        }
     }
 
     /// The composition `self * other` (apply `other` first, in `self`'s frame).
@@ -57,7 +63,10 @@ impl<T: Real> Pose<T> {
     /// The inverse transform.
     pub fn inverse(&self) -> Pose<T> {
         let rt = self.rotation.transpose();
-        Pose { rotation: rt, translation: -(rt * self.translation) }
+        Pose {
+            rotation: rt,
+            translation: -(rt * self.translation),
+        }
     }
 
     /// The 4x4 homogeneous transformation matrix.
@@ -125,7 +134,11 @@ impl<T: Real> Arc<T> {
         if !(f >= T::zero() && f <= T::one()) {
             return Err(Error::OutOfDomain(Quantity::ArcFraction));
         }
-        Ok(spatial_transform(self.curvature(), self.plane_angle(), self.arc_length() * f))
+        Ok(spatial_transform(
+            self.curvature(),
+            self.plane_angle(),
+            self.arc_length() * f,
+        ))
     }
 }
 
@@ -150,7 +163,10 @@ pub(crate) fn spatial_transform<T: Real>(kappa: T, theta: T, s: T) -> Pose<T> {
         one - t.vers,
     );
     let translation = Vector3::new(s * t.g * ct, s * t.g * st, s * t.sinc_phi);
-    Pose { rotation, translation }
+    Pose {
+        rotation,
+        translation,
+    }
 }
 
 /// The shape of a section bending in the plane (Section 5.1): signed curvature and arc
@@ -170,7 +186,10 @@ impl<T: Real> PlanarArc<T> {
         if arc_length <= T::zero() {
             return Err(Error::NonPositiveArcLength);
         }
-        Ok(Self { curvature, arc_length })
+        Ok(Self {
+            curvature,
+            arc_length,
+        })
     }
     /// Signed curvature (1/m).
     pub fn curvature(&self) -> T {
@@ -206,15 +225,30 @@ mod tests {
     /// Eq. 5.44 as the product of five elementary transforms, built independently.
     fn five_factor(lambda: f64, phi: f64, theta: f64) -> Pose<f64> {
         let rz = |a: f64| Pose::rotation_z(a);
-        let px = |d: f64| Pose { rotation: Matrix3::identity(), translation: Vector3::new(d, 0.0, 0.0) };
+        let px = |d: f64| Pose {
+            rotation: Matrix3::identity(),
+            translation: Vector3::new(d, 0.0, 0.0),
+        };
         let (s, c) = phi.sin_cos();
-        let ry = Pose { rotation: Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c), translation: Vector3::zeros() };
-        rz(theta).compose(&px(lambda)).compose(&ry).compose(&px(-lambda)).compose(&rz(-theta))
+        let ry = Pose {
+            rotation: Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c),
+            translation: Vector3::zeros(),
+        };
+        rz(theta)
+            .compose(&px(lambda))
+            .compose(&ry)
+            .compose(&px(-lambda))
+            .compose(&rz(-theta))
     }
 
     #[test]
     fn closed_form_equals_five_factor_product() {
-        for &(lam, phi, th) in &[(0.5, 0.3, 0.2), (0.2, 1.5, -2.0), (1.2, 0.05, 3.0), (0.1, 3.0, -0.7)] {
+        for &(lam, phi, th) in &[
+            (0.5, 0.3, 0.2),
+            (0.2, 1.5, -2.0),
+            (1.2, 0.05, 3.0),
+            (0.1, 3.0, -0.7),
+        ] {
             let arc = Arc::from_radius(lam, phi, th).unwrap();
             let a = arc.transform();
             let b = five_factor(lam, phi, th);

@@ -1,0 +1,438 @@
+//! The calibration file: a versioned JSON description of a cable's sections and their
+//! count models, shared by the Rust crates, the Python package, `cable-cli` and the
+//! simulator. See `docs/calibration-format.md` for the schema.
+
+use std::path::Path;
+
+use cable_core::{
+    CalibratedSection, CountDomain, CountModel, PlanarModel, Poly27, Robot, Section, POLY27_TERMS,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// The `format` field of every calibration file.
+pub const FORMAT: &str = "cable-calibration";
+/// The schema version this crate writes and reads.
+pub const VERSION: u32 = 1;
+
+/// A calibration file: one section (as written by `cable-cli fit`) or a whole robot,
+/// sections ordered base to tip.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationFile {
+    /// Always `"cable-calibration"`.
+    pub format: String,
+    /// Schema version, 1.
+    pub version: u32,
+    /// A short name.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// Free text: provenance, caveats.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    /// Signed rotation about z from one section's end frame to the next section's base
+    /// frame (rad); -2 pi / 9 for the thesis prototype (R_z^T(40 deg) of eq. 5.46).
+    /// Required when there is more than one section.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub section_offset_rad: Option<f64>,
+    /// The sections, base to tip.
+    pub sections: Vec<SectionEntry>,
+}
+
+/// One section of a calibration file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SectionEntry {
+    /// A name (`base`, `middle`, `distal`, ...).
+    pub name: String,
+    /// Relaxed length L0 (m).
+    pub length_m: f64,
+    /// Tendon radius r (m).
+    pub tendon_radius_m: f64,
+    /// Tendon angles around the backbone (rad); default 0, 2 pi/3, 4 pi/3.
+    #[serde(default = "default_angles")]
+    pub tendon_angles_rad: [f64; 3],
+    /// Whether the section has springs (compresses).
+    pub springs: bool,
+    /// True when the model is not fitted to measurements (e.g. the synthetic base).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub synthetic: bool,
+    /// The count model.
+    pub model: ModelEntry,
+}
+
+fn default_angles() -> [f64; 3] {
+    cable_core::DEFAULT_TENDON_ANGLES_RAD
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
+/// A count model, tagged by `family`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "family", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ModelEntry {
+    /// The planar linear model: l_i = m sigma_i, c = n (sigma_1 + sigma_2 + sigma_3)
+    /// (eqs. 5.11, 5.13).
+    Planar {
+        /// m (m per count).
+        m_m_per_count: f64,
+        /// n (m per count).
+        n_m_per_count: f64,
+    },
+    /// The 27-coefficient quadratic of eq. 5.38.
+    Poly27 {
+        /// 27 rows \[c, l1, l2, l3\] (m) in Appendix C order: row k multiplies
+        /// sigma1^p1 sigma2^p2 sigma3^p3 with k = 9 p1 + 3 p2 + p3 (0-based), for raw counts.
+        coefficients_m: Vec<[f64; 4]>,
+        /// \[min, max\] of each count channel in the fitted data.
+        count_range: [[f64; 2]; 3],
+        /// The combinations of non-zero channels (1-based channel lists, `[]` for all
+        /// zero) that occurred in the fitted data: the model's coverage.
+        active_channel_sets: Vec<Vec<u8>>,
+        /// Summary of the fit that produced the coefficients, when there was one.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        fit: Option<FitSummary>,
+    },
+}
+
+/// How a model was fitted.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitSummary {
+    /// The data the model was fitted on (file, rows).
+    pub data: String,
+    /// Number of rows.
+    pub rows: usize,
+    /// Rank of the design.
+    pub rank: usize,
+    /// Condition number of the column-scaled design over the determined monomials.
+    pub condition_number: f64,
+    /// Exponent triples of the monomials the data cannot determine (coefficients 0).
+    pub undetermined: Vec<[u8; 3]>,
+    /// Training RMS residual per output (m).
+    pub rms_m: OutputValues,
+    /// Leave-one-out RMS residual per output (m), when defined.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cv_rms_m: Option<OutputValues>,
+    /// Training RMS tip position error (m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tip_rms_m: Option<f64>,
+    /// Leave-one-out RMS tip position error (m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tip_cv_rms_m: Option<f64>,
+}
+
+/// One value per model output.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputValues {
+    /// Compression c.
+    pub c: f64,
+    /// Modeled length change of tendon 1.
+    pub l1: f64,
+    /// Modeled length change of tendon 2.
+    pub l2: f64,
+    /// Modeled length change of tendon 3.
+    pub l3: f64,
+}
+
+impl From<[f64; 4]> for OutputValues {
+    fn from(v: [f64; 4]) -> Self {
+        Self {
+            c: v[0],
+            l1: v[1],
+            l2: v[2],
+            l3: v[3],
+        }
+    }
+}
+
+/// Activity-pattern bits of `CountDomain` as 1-based channel lists.
+pub fn patterns_to_sets(patterns: u8) -> Vec<Vec<u8>> {
+    (0..8u8)
+        .filter(|p| patterns & (1 << p) != 0)
+        .map(|p| (0..3u8).filter(|c| p & (1 << c) != 0).map(|c| c + 1).collect())
+        .collect()
+}
+
+fn sets_to_patterns(sets: &[Vec<u8>], file: &str, section: &str) -> Result<u8> {
+    let mut bits = 0u8;
+    for set in sets {
+        let mut p = 0u8;
+        for &c in set {
+            if !(1..=3).contains(&c) {
+                return Err(Error::calibration(
+                    file,
+                    format!("section `{section}`: active_channel_sets: channel {c} is not 1, 2 or 3"),
+                ));
+            }
+            p |= 1 << (c - 1);
+        }
+        bits |= 1 << p;
+    }
+    Ok(bits)
+}
+
+impl SectionEntry {
+    /// An entry from core types.
+    pub fn from_core(
+        name: &str,
+        cs: &CalibratedSection<f64>,
+        synthetic: bool,
+        fit: Option<FitSummary>,
+    ) -> Self {
+        let model = match cs.model {
+            CountModel::Poly27(p) => ModelEntry::Poly27 {
+                coefficients_m: p.coefficients.to_vec(),
+                count_range: p.domain.range,
+                active_channel_sets: patterns_to_sets(p.domain.patterns),
+                fit,
+            },
+            CountModel::Planar(p) => ModelEntry::Planar {
+                m_m_per_count: p.m,
+                n_m_per_count: p.n,
+            },
+            _ => unreachable!("every CountModel family has a file form"),
+        };
+        Self {
+            name: name.to_string(),
+            length_m: cs.section.length(),
+            tendon_radius_m: cs.section.tendon_radius(),
+            tendon_angles_rad: cs.section.tendon_angles(),
+            springs: cs.section.has_springs(),
+            synthetic,
+            model,
+        }
+    }
+
+    /// The core section with its model; `file` names the file in errors.
+    pub fn to_core(&self, file: &str) -> Result<CalibratedSection<f64>> {
+        let ctx = |field: &str, msg: String| {
+            Error::calibration(file, format!("section `{}`: {field}: {msg}", self.name))
+        };
+        let section = Section::with_tendon_angles(
+            self.length_m,
+            self.tendon_radius_m,
+            self.tendon_angles_rad,
+            self.springs,
+        )
+        .map_err(|e| {
+            ctx(
+                "geometry (length_m, tendon_radius_m, tendon_angles_rad)",
+                e.to_string(),
+            )
+        })?;
+        let model = match &self.model {
+            ModelEntry::Planar {
+                m_m_per_count,
+                n_m_per_count,
+            } => {
+                if !m_m_per_count.is_finite() || !n_m_per_count.is_finite() {
+                    return Err(ctx("model", "slopes must be finite".into()));
+                }
+                CountModel::Planar(PlanarModel {
+                    m: *m_m_per_count,
+                    n: *n_m_per_count,
+                })
+            }
+            ModelEntry::Poly27 {
+                coefficients_m,
+                count_range,
+                active_channel_sets,
+                ..
+            } => {
+                if coefficients_m.len() != POLY27_TERMS {
+                    return Err(ctx(
+                        "model.coefficients_m",
+                        format!("expected 27 rows, found {}", coefficients_m.len()),
+                    ));
+                }
+                let mut coefficients = [[0.0; 4]; POLY27_TERMS];
+                for (k, row) in coefficients_m.iter().enumerate() {
+                    if row.iter().any(|v| !v.is_finite()) {
+                        return Err(ctx(
+                            "model.coefficients_m",
+                            format!("row {} is not finite", k + 1),
+                        ));
+                    }
+                    coefficients[k] = *row;
+                }
+                for (ch, r) in count_range.iter().enumerate() {
+                    if r.iter().any(|v| v.is_nan()) || r[0] > r[1] {
+                        return Err(ctx(
+                            "model.count_range",
+                            format!("channel {} range is invalid", ch + 1),
+                        ));
+                    }
+                }
+                let patterns = sets_to_patterns(active_channel_sets, file, &self.name)?;
+                CountModel::Poly27(Poly27 {
+                    coefficients,
+                    domain: CountDomain {
+                        range: *count_range,
+                        patterns,
+                    },
+                })
+            }
+        };
+        Ok(CalibratedSection { section, model })
+    }
+}
+
+impl CalibrationFile {
+    /// A file describing one section.
+    pub fn single(section: SectionEntry) -> Self {
+        Self {
+            format: FORMAT.into(),
+            version: VERSION,
+            name: None,
+            description: None,
+            section_offset_rad: None,
+            sections: vec![section],
+        }
+    }
+
+    /// Parses JSON text; `file` names the source in errors.
+    pub fn parse(text: &str, file: &str) -> Result<Self> {
+        let value: serde_json::Value = serde_json::from_str(text).map_err(|e| {
+            Error::calibration(file, format!("line {}, column {}: {e}", e.line(), e.column()))
+        })?;
+        match value.get("format").and_then(|f| f.as_str()) {
+            Some(FORMAT) => {}
+            Some(other) => {
+                return Err(Error::calibration(
+                    file,
+                    format!("format: expected `{FORMAT}`, found `{other}`"),
+                ))
+            }
+            None => {
+                return Err(Error::calibration(
+                    file,
+                    format!("format: missing (expected `{FORMAT}`)"),
+                ))
+            }
+        }
+        match value.get("version").and_then(|v| v.as_u64()) {
+            Some(v) if v == VERSION as u64 => {}
+            Some(v) => {
+                return Err(Error::calibration(
+                    file,
+                    format!("version: {v} is not supported (this build reads {VERSION})"),
+                ))
+            }
+            None => return Err(Error::calibration(file, "version: missing")),
+        }
+        let parsed: Self =
+            serde_json::from_value(value).map_err(|e| Error::calibration(file, e.to_string()))?;
+        parsed.to_robot(file)?;
+        Ok(parsed)
+    }
+
+    /// Reads a file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    /// Pretty JSON text.
+    pub fn to_json(&self) -> String {
+        let mut s =
+            serde_json::to_string_pretty(self).unwrap_or_else(|_| unreachable!("plain data serializes"));
+        s.push('\n');
+        s
+    }
+
+    /// Writes the file.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        std::fs::write(path, self.to_json()).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+
+    /// The robot described by the file.
+    pub fn to_robot(&self, file: &str) -> Result<Robot<f64>> {
+        if self.sections.is_empty() || self.sections.len() > cable_core::MAX_SECTIONS {
+            return Err(Error::calibration(
+                file,
+                format!(
+                    "sections: expected 1 to {} sections, found {}",
+                    cable_core::MAX_SECTIONS,
+                    self.sections.len()
+                ),
+            ));
+        }
+        let offset = match (self.section_offset_rad, self.sections.len()) {
+            (Some(o), _) if !o.is_finite() => {
+                return Err(Error::calibration(file, "section_offset_rad: not finite"))
+            }
+            (Some(o), _) => o,
+            (None, 1) => 0.0,
+            (None, _) => {
+                return Err(Error::calibration(
+                    file,
+                    "section_offset_rad: required when there is more than one section",
+                ))
+            }
+        };
+        let sections = self
+            .sections
+            .iter()
+            .map(|s| s.to_core(file))
+            .collect::<Result<Vec<_>>>()?;
+        Robot::new(&sections, offset).map_err(|source| Error::Model {
+            context: file.to_string(),
+            source,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pattern_sets_round_trip() {
+        for bits in [0u8, 1, 0b0111_1111, 0xff, 0b1000_0010] {
+            let sets = patterns_to_sets(bits);
+            assert_eq!(sets_to_patterns(&sets, "f", "s").unwrap(), bits);
+        }
+        assert_eq!(
+            patterns_to_sets(0b1000_0011),
+            vec![vec![], vec![1], vec![1, 2, 3]]
+        );
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let e = CalibrationFile::parse(
+            "{\"format\":\"cable-calibration\",\"version\":2,\"sections\":[]}",
+            "x.json",
+        )
+        .unwrap_err()
+        .to_string();
+        assert_eq!(e, "x.json: version: 2 is not supported (this build reads 1)");
+        let e = CalibrationFile::parse("{\"format\":\"other\"}", "x.json")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("format: expected"), "{e}");
+        let e = CalibrationFile::parse("{", "x.json").unwrap_err().to_string();
+        assert!(e.starts_with("x.json: line 1, column 1"), "{e}");
+        let text = r#"{"format":"cable-calibration","version":1,"sections":[
+            {"name":"d","length_m":-1,"tendon_radius_m":0.002,"springs":true,
+             "model":{"family":"planar","m_m_per_count":-1e-5,"n_m_per_count":-1e-4}}]}"#;
+        let e = CalibrationFile::parse(text, "x.json").unwrap_err().to_string();
+        assert!(e.contains("section `d`: geometry"), "{e}");
+        let text2 = text
+            .replace("-1,\"t", "0.3,\"t")
+            .replace("\"springs\"", "\"sprngs\"");
+        let e = CalibrationFile::parse(&text2, "x.json").unwrap_err().to_string();
+        assert!(e.contains("sprngs"), "{e}");
+    }
+}

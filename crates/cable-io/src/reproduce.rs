@@ -1,0 +1,343 @@
+//! The thesis' results recomputed from the shipped data: the planar constants, the
+//! Appendix C coefficients, and the tip errors of the fitted models (which the thesis
+//! shows only as figures).
+
+use cable_core::{chain_tip, poly27_exponents, Section, POLY27_TERMS, THESIS_SECTION_OFFSET_RAD};
+use serde::Serialize;
+
+use crate::calibrate::{fit_planar, fit_poly27, spatial_targets};
+use crate::dataset::SpatialData;
+use crate::error::Result;
+use crate::table::Table;
+use crate::thesis;
+
+/// Everything `cable-cli reproduce` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct Reproduction {
+    /// Planar slopes per data set, printed against refitted.
+    pub planar: Vec<PlanarComparison>,
+    /// The averaged distal constants m3, n3.
+    pub distal_mean: MeanComparison,
+    /// Appendix C, per section.
+    pub appendix_c: Vec<CoefficientComparison>,
+    /// Tip errors of our least-squares fits against the measured shapes, per section.
+    pub tip_errors: Vec<SectionTipErrors>,
+    /// The two-section comparison of listing D.8 (rows of two separate experiments paired).
+    pub two_section: TwoSection,
+}
+
+/// One planar data set.
+#[derive(Debug, Clone, Serialize)]
+pub struct PlanarComparison {
+    /// Data set name.
+    pub set: String,
+    /// Listing it came from.
+    pub listing: String,
+    /// Rows.
+    pub rows: usize,
+    /// Printed m (m per count).
+    pub m_printed: f64,
+    /// Refitted m.
+    pub m_fit: f64,
+    /// (fit - printed) / |printed|.
+    pub m_rel_diff: f64,
+    /// Printed n (m per count).
+    pub n_printed: f64,
+    /// Refitted n.
+    pub n_fit: f64,
+    /// (fit - printed) / |printed|.
+    pub n_rel_diff: f64,
+    /// RMS planar tip error of the refitted model against the measurements (m).
+    pub tip_rms_m: Option<f64>,
+}
+
+/// The distal averages m3 = mean of left and right.
+#[derive(Debug, Clone, Serialize)]
+pub struct MeanComparison {
+    /// Printed m3.
+    pub m_printed: f64,
+    /// Mean of the refitted left and right m.
+    pub m_fit: f64,
+    /// Printed n3.
+    pub n_printed: f64,
+    /// Mean of the refitted n.
+    pub n_fit: f64,
+}
+
+/// Appendix C printed against our fit.
+#[derive(Debug, Clone, Serialize)]
+pub struct CoefficientComparison {
+    /// `distal` or `middle`.
+    pub section: String,
+    /// Rows fitted.
+    pub rows: usize,
+    /// Rank.
+    pub rank: usize,
+    /// Condition number of the scaled design.
+    pub condition_number: f64,
+    /// Undetermined monomials (exponent triples).
+    pub undetermined: Vec<[u8; 3]>,
+    /// Legible, determined cells compared.
+    pub cells_compared: usize,
+    /// Of those, cells whose fit rounds to the printed digits (within half a unit of the
+    /// last printed digit, plus 1% of a unit for the fit's own rounding).
+    pub cells_matching: usize,
+    /// Illegible cells (no printed value).
+    pub cells_illegible: usize,
+    /// Largest |fit - printed| / |printed| over the compared cells.
+    pub max_rel_diff: f64,
+    /// Every cell.
+    pub cells: Vec<CoefficientCell>,
+}
+
+/// One coefficient cell.
+#[derive(Debug, Clone, Serialize)]
+pub struct CoefficientCell {
+    /// 1-based row a(k).
+    pub k: usize,
+    /// Exponents of sigma1, sigma2, sigma3.
+    pub exponents: [u8; 3],
+    /// Output `c`, `l1`, `l2` or `l3`.
+    pub output: &'static str,
+    /// The printed value, `None` where illegible.
+    pub printed: Option<f64>,
+    /// Our least-squares value (0 when undetermined).
+    pub fitted: f64,
+    /// Whether the data leaves this monomial undetermined.
+    pub undetermined: bool,
+    /// Whether the fit rounds to the printed value.
+    pub matches: Option<bool>,
+}
+
+/// Tip errors of one section's fits (m).
+#[derive(Debug, Clone, Serialize)]
+pub struct SectionTipErrors {
+    /// `distal` or `middle`.
+    pub section: String,
+    /// Rows fitted.
+    pub rows: usize,
+    /// Training RMS tip error (m).
+    pub train_rms_m: Option<f64>,
+    /// Leave-one-out RMS tip error (m).
+    pub cv_rms_m: Option<f64>,
+    /// Median leave-one-out tip error (m).
+    pub cv_median_m: Option<f64>,
+    /// The rows with the largest leverage (row number, leverage), most first.
+    pub high_leverage_rows: Vec<(usize, f64)>,
+}
+
+/// The two-section comparison.
+#[derive(Debug, Clone, Serialize)]
+pub struct TwoSection {
+    /// Always true: the rows of two separate experiments are paired by index, as
+    /// listing D.8 does; no such two-section measurement exists.
+    pub synthetic: bool,
+    /// How rows were paired.
+    pub pairing: String,
+    /// Pairs compared.
+    pub rows: usize,
+    /// RMS tip error of the chained fitted models against the chained measured shapes (m).
+    pub train_rms_m: Option<f64>,
+    /// The same with leave-one-out predictions for both sections (m).
+    pub cv_rms_m: Option<f64>,
+}
+
+/// Significant digits of a printed number ("-6.72E-05" has 3, "-0.0030884" has 5).
+fn unit_in_last_place(text: &str) -> Option<f64> {
+    let t = text.trim().trim_start_matches(['-', '+']);
+    let (mantissa, exp) = match t.find(['e', 'E']) {
+        Some(i) => (&t[..i], t[i + 1..].parse::<i32>().ok()?),
+        None => (t, 0),
+    };
+    let decimals = mantissa.find('.').map(|i| mantissa.len() - i - 1).unwrap_or(0) as i32;
+    Some(10f64.powi(exp - decimals))
+}
+
+fn compare_coefficients(
+    name: &str,
+    csv: &str,
+    source: &str,
+    section: &Section<f64>,
+    data: &SpatialData,
+) -> Result<CoefficientComparison> {
+    let (fit, report) = fit_poly27(section, data)?;
+    let table = Table::parse(csv, source)?;
+    let outputs = ["c", "l1", "l2", "l3"];
+    let mut cells = Vec::new();
+    let (mut compared, mut matching, mut illegible, mut max_rel) = (0, 0, 0, 0.0f64);
+    for (k, rec) in table.records().iter().enumerate().take(POLY27_TERMS) {
+        for (j, out) in outputs.iter().enumerate() {
+            let col = table.column(out).unwrap_or(0);
+            let text = rec.fields[col].trim();
+            let printed: Option<f64> = text.parse().ok();
+            let fitted = fit.model.coefficients[k][j];
+            let undetermined = fit.is_undetermined(k);
+            let matches = match (printed, undetermined) {
+                (Some(p), false) => {
+                    compared += 1;
+                    let ulp = unit_in_last_place(text).unwrap_or(f64::INFINITY);
+                    let ok = (fitted - p).abs() <= 0.51 * ulp;
+                    matching += ok as usize;
+                    max_rel = max_rel.max((fitted - p).abs() / p.abs());
+                    Some(ok)
+                }
+                (None, _) => {
+                    illegible += 1;
+                    None
+                }
+                _ => None,
+            };
+            cells.push(CoefficientCell {
+                k: k + 1,
+                exponents: poly27_exponents(k),
+                output: out,
+                printed,
+                fitted,
+                undetermined,
+                matches,
+            });
+        }
+    }
+    Ok(CoefficientComparison {
+        section: name.into(),
+        rows: report.rows,
+        rank: report.rank,
+        condition_number: report.condition_number,
+        undetermined: report.undetermined.clone(),
+        cells_compared: compared,
+        cells_matching: matching,
+        cells_illegible: illegible,
+        max_rel_diff: max_rel,
+        cells,
+    })
+}
+
+fn tip_errors(name: &str, section: &Section<f64>, data: &SpatialData) -> Result<SectionTipErrors> {
+    let (_, report) = fit_poly27(section, data)?;
+    let mut lev: Vec<(usize, f64)> = report.per_row.iter().map(|r| (r.row, r.leverage)).collect();
+    lev.sort_by(|a, b| b.1.total_cmp(&a.1));
+    lev.truncate(5);
+    Ok(SectionTipErrors {
+        section: name.into(),
+        rows: report.rows,
+        train_rms_m: report.tip_rms,
+        cv_rms_m: report.tip_cv_rms,
+        cv_median_m: report.tip_cv_median,
+        high_leverage_rows: lev,
+    })
+}
+
+fn two_section() -> Result<TwoSection> {
+    let (ms, ds) = (Section::thesis_middle(), Section::thesis_distal());
+    let (mdata, ddata) = (thesis::appendix_b().thesis_fit_rows(), thesis::appendix_a());
+    let (mfit, _) = fit_poly27(&ms, &mdata)?;
+    let (dfit, _) = fit_poly27(&ds, &ddata)?;
+    let mt = spatial_targets(&ms, &mdata)?;
+    let dt = spatial_targets(&ds, &ddata)?;
+    let n = mdata.len().min(ddata.len());
+    let (mut train, mut cv) = (Vec::new(), Vec::new());
+    let predict = |sec: &Section<f64>, y: [f64; 4]| sec.arc_from_modeled([y[1], y[2], y[3]], y[0]).ok();
+    for i in 0..n {
+        let measured = chain_tip(
+            &[mdata.arc(i, &ms)?, ddata.arc(i, &ds)?],
+            THESIS_SECTION_OFFSET_RAD,
+        );
+        let pm = mfit.model.evaluate(mdata.sigma[i]);
+        let pd = dfit.model.evaluate(ddata.sigma[i]);
+        let fm = [pm.compression, pm.modeled[0], pm.modeled[1], pm.modeled[2]];
+        let fd = [pd.compression, pd.modeled[0], pd.modeled[1], pd.modeled[2]];
+        train.push(match (predict(&ms, fm), predict(&ds, fd)) {
+            (Some(a), Some(b)) => Some((chain_tip(&[a, b], THESIS_SECTION_OFFSET_RAD) - measured).norm()),
+            _ => None,
+        });
+        let lm = mfit.loo_prediction(mdata.sigma[i], mt[i]);
+        let ld = dfit.loo_prediction(ddata.sigma[i], dt[i]);
+        cv.push(
+            match (lm.and_then(|y| predict(&ms, y)), ld.and_then(|y| predict(&ds, y))) {
+                (Some(a), Some(b)) => Some((chain_tip(&[a, b], THESIS_SECTION_OFFSET_RAD) - measured).norm()),
+                _ => None,
+            },
+        );
+    }
+    let rms = |v: &[Option<f64>]| -> Option<f64> {
+        let vals: Option<Vec<f64>> = v.iter().copied().collect();
+        vals.map(|v| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt())
+    };
+    Ok(TwoSection {
+        synthetic: true,
+        pairing: format!(
+            "row i of the 124 fitted Appendix B rows with row i of Appendix A, i = 1..{n} (as listing D.8: two separate single-section experiments)"
+        ),
+        rows: n,
+        train_rms_m: rms(&train),
+        cv_rms_m: rms(&cv),
+    })
+}
+
+/// Recomputes everything from the shipped data.
+pub fn reproduce() -> Result<Reproduction> {
+    let mut planar = Vec::new();
+    for ((name, listing, _), (_, m_printed, n_printed)) in
+        thesis::PLANAR_SETS.iter().zip(thesis::PRINTED_PLANAR)
+    {
+        let data = thesis::planar(name).unwrap_or_else(|| unreachable!("listed set"));
+        let (model, report) = fit_planar(&thesis::planar_section(name), &data)?;
+        planar.push(PlanarComparison {
+            set: name.to_string(),
+            listing: listing.to_string(),
+            rows: data.len(),
+            m_printed,
+            m_fit: model.m,
+            m_rel_diff: (model.m - m_printed) / m_printed.abs(),
+            n_printed,
+            n_fit: model.n,
+            n_rel_diff: (model.n - n_printed) / n_printed.abs(),
+            tip_rms_m: report.tip_rms,
+        });
+    }
+    let distal_mean = MeanComparison {
+        m_printed: -3.648e-5,
+        m_fit: 0.5 * (planar[0].m_fit + planar[1].m_fit),
+        n_printed: -4.12e-4,
+        n_fit: 0.5 * (planar[0].n_fit + planar[1].n_fit),
+    };
+    let (ds, ms) = (Section::thesis_distal(), Section::thesis_middle());
+    let a = thesis::appendix_a();
+    let b = thesis::appendix_b().thesis_fit_rows();
+    let appendix_c = vec![
+        compare_coefficients(
+            "distal",
+            thesis::APPENDIX_C_DISTAL_CSV,
+            "data/appendix_c_distal.csv",
+            &ds,
+            &a,
+        )?,
+        compare_coefficients(
+            "middle",
+            thesis::APPENDIX_C_MIDDLE_CSV,
+            "data/appendix_c_middle.csv",
+            &ms,
+            &b,
+        )?,
+    ];
+    let tip_errors = vec![tip_errors("distal", &ds, &a)?, tip_errors("middle", &ms, &b)?];
+    Ok(Reproduction {
+        planar,
+        distal_mean,
+        appendix_c,
+        tip_errors,
+        two_section: two_section()?,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ulp_of_printed_numbers() {
+        assert_eq!(unit_in_last_place("-6.72E-05"), Some(1e-7));
+        assert!((unit_in_last_place("-0.0030884").unwrap() - 1e-7).abs() < 1e-20);
+        assert!((unit_in_last_place("0.067439").unwrap() - 1e-6).abs() < 1e-20);
+    }
+}
