@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# The whole test suite: the Rust workspace and the Python package.
+# Usage: bash scripts/test.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+echo "== Rust: cargo test --workspace"
+cargo test --workspace --locked
+
+echo "== Python: build the package into .venv and run pytest"
+python3 -m venv .venv
+.venv/bin/python -m pip install --quiet --upgrade pip
+.venv/bin/python -m pip install --quiet "./crates/cable-py[test]"
+.venv/bin/python -m pytest -q crates/cable-py/tests
