@@ -146,9 +146,9 @@ impl<T: Real> Section<T> {
     }
 
     /// The inverse layout map: rows give (s - L0, phi cos theta, phi sin theta) from the
-    /// observed length changes.
+    /// observed length changes (the linear form of eqs. 5.2-5.4 for any tendon angles).
     #[inline]
-    pub(crate) fn inverse_layout(&self) -> &[[T; 3]; 3] {
+    pub fn inverse_layout(&self) -> &[[T; 3]; 3] {
         &self.inverse
     }
 }
