@@ -61,7 +61,7 @@ proptest! {
         prop_assert!((b.tip() - a.tip()).norm() < 1e-15);
         if sec.has_springs() {
             prop_assert!(split.modeled.iter().all(|&m| m <= 0.0));
-            prop_assert!(split.modeled.iter().any(|&m| m == 0.0));
+            prop_assert!(split.modeled.contains(&0.0));
         }
         prop_assert!(a.plane_angle() > -core::f64::consts::PI && a.plane_angle() <= core::f64::consts::PI);
     }
@@ -80,7 +80,7 @@ proptest! {
 
     /// The closed form equals the product of five transforms wherever lambda is finite.
     #[test]
-    fn closed_form_is_five_factor_product(phi in 1e-3..3.0, theta in -3.14..3.14, s in 0.05..1.0) {
+    fn closed_form_is_five_factor_product(phi in 1e-3..3.0, theta in -3.1..3.1, s in 0.05..1.0) {
         let a = Arc::new(phi / s, theta, s).unwrap();
         let b = five_factor(s / phi, phi, theta);
         let p = a.transform();
@@ -91,7 +91,7 @@ proptest! {
 
     /// Continuity through straight: the tip moves by no more than |du| s, whatever theta.
     #[test]
-    fn continuous_through_straight(theta in -3.14..3.14, eps in 1e-12..1e-4, s in 0.05..1.0) {
+    fn continuous_through_straight(theta in -3.1..3.1, eps in 1e-12..1e-4, s in 0.05..1.0) {
         let straight = Arc::straight(s).unwrap();
         let bent = Arc::new(eps / s, theta, s).unwrap();
         let d = (bent.tip() - straight.tip()).norm();

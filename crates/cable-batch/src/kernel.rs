@@ -19,6 +19,9 @@
 //! because it relies on the compiler's vectorisable sqrt, round and floor, which
 //! `#![no_std]` code reaches only through scalar libm calls.
 
+// The polynomial constants are written as published (more digits than an f64 holds).
+#![allow(clippy::excessive_precision)]
+
 use cable_core::{CountModel, Robot, MAX_SECTIONS, POLY27_TERMS};
 
 /// Configurations processed together; a multiple of every SIMD width in use.
@@ -247,8 +250,10 @@ fn section_block<M: MulAdd>(
         let c = y[0][l];
         let o = [y[1][l] + c, y[2][l] + c, y[3][l] + c];
         let e = p.inv[0][0] * o[0] + p.inv[0][1] * o[1] + p.inv[0][2] * o[2];
-        let ux = p.inv[1][0] * o[0] + p.inv[1][1] * o[1] + p.inv[1][2] * o[2];
-        let uy = p.inv[2][0] * o[0] + p.inv[2][1] * o[1] + p.inv[2][2] * o[2];
+        // bending from differences, exactly 0 for equal changes (as `Section::arc_from_observed`)
+        let (d2, d3) = (o[1] - o[0], o[2] - o[0]);
+        let ux = p.inv[1][1] * d2 + p.inv[1][2] * d3;
+        let uy = p.inv[2][1] * d2 + p.inv[2][2] * d3;
         let s = p.length + e;
         let phi = (ux * ux + uy * uy).sqrt();
         // 2: no physical shape; 3: bending angle beyond the polynomial sine's range

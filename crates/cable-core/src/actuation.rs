@@ -91,7 +91,7 @@ mod tests {
         let a = sec.split_compression(l).unwrap();
         let c = want[0].max(want[1]).max(want[2]);
         assert!((a.compression - c).abs() < 1e-15);
-        assert!(a.modeled.iter().any(|&m| m == 0.0));
+        assert!(a.modeled.contains(&0.0));
         assert!(a.modeled.iter().all(|&m| m <= 0.0));
     }
 

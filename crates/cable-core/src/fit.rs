@@ -17,6 +17,7 @@
 //! fitted by least squares restricted to the determined monomials, which is then of full
 //! rank.
 
+use crate::real::math;
 use core::fmt;
 
 use crate::model::{poly27_exponents, poly27_monomials, CountDomain, PlanarModel, Poly27, POLY27_TERMS};
@@ -223,7 +224,7 @@ impl<T: Real> Poly27Fit<T> {
                 }
                 let a = r[j][j];
                 let b = x[j];
-                let h = a.hypot(b);
+                let h = math::hypot(a, b);
                 let (cs, sn) = (a / h, b / h);
                 for k in j..AUG {
                     let (rk, xk) = (r[j][k], x[k]);
@@ -240,7 +241,7 @@ impl<T: Real> Poly27Fit<T> {
         let mut column_norm = [T::zero(); N];
         let mut cols = [[T::zero(); N]; N];
         for j in 0..N {
-            let norm = (0..N).fold(T::zero(), |acc, i| acc + r[i][j] * r[i][j]).sqrt();
+            let norm = math::sqrt((0..N).fold(T::zero(), |acc, i| acc + r[i][j] * r[i][j]));
             column_norm[j] = norm;
             if norm > T::zero() {
                 for i in 0..N {
@@ -315,7 +316,7 @@ impl<T: Real> Poly27Fit<T> {
                 let d = b[i] - fitted;
                 inner += d * d;
             }
-            rms[o] = ((tail_ss[o] + inner) / T::lit(rows as f64)).sqrt();
+            rms[o] = math::sqrt((tail_ss[o] + inner) / T::lit(rows as f64));
             for k in 0..N {
                 if retained[k] {
                     let [p1, p2, p3] = poly27_exponents(k);

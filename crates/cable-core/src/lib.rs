@@ -42,7 +42,7 @@ pub use fit::{FitError, PlanarFit, Poly27Fit};
 pub use model::{
     poly27_exponents, poly27_monomials, CountDomain, CountModel, Coverage, PlanarModel, Poly27, POLY27_TERMS,
 };
-pub use real::{sinc, Real};
+pub use real::{math, sinc, Real};
 pub use robot::{CalibratedSection, Robot, MAX_SECTIONS};
 pub use section::{
     Section, DEFAULT_TENDON_ANGLES_RAD, THESIS_BASE_LENGTH_M, THESIS_DISTAL_LENGTH_M, THESIS_MIDDLE_LENGTH_M,

@@ -2,8 +2,9 @@
 //!
 //! Every formula in this crate is written once, generic over [`Real`], so the same code
 //! runs as `f32` on a microcontroller with a single-precision FPU and as `f64` on a
-//! host. Transcendentals come from nalgebra's `RealField` (backed by `libm` in
-//! `no_std` builds).
+//! host. Every transcendental goes through [`math`], which calls `libm` explicitly: the
+//! results do not change with the features other crates turn on in a build (nalgebra's
+//! own `sin` switches between libm and the platform's libm when `std` is unified in).
 
 use nalgebra::RealField;
 
@@ -18,6 +19,88 @@ pub trait Real: RealField + Copy {
     /// Below this |x| the series of [`sinc`] is used; chosen so that the first omitted
     /// term, x^6/5040, is below the type's epsilon.
     const SINC_SERIES_LIMIT: Self;
+    #[doc(hidden)]
+    fn libm_sin(self) -> Self;
+    #[doc(hidden)]
+    fn libm_cos(self) -> Self;
+    #[doc(hidden)]
+    fn libm_sqrt(self) -> Self;
+    #[doc(hidden)]
+    fn libm_atan2(self, x: Self) -> Self;
+    #[doc(hidden)]
+    fn libm_hypot(self, y: Self) -> Self;
+    #[doc(hidden)]
+    fn libm_asin(self) -> Self;
+}
+
+macro_rules! libm_impl {
+    ($t:ty, $sin:ident, $cos:ident, $sqrt:ident, $atan2:ident, $hypot:ident, $asin:ident) => {
+        #[inline(always)]
+        fn libm_sin(self) -> Self {
+            libm::$sin(self)
+        }
+        #[inline(always)]
+        fn libm_cos(self) -> Self {
+            libm::$cos(self)
+        }
+        #[inline(always)]
+        fn libm_sqrt(self) -> Self {
+            libm::$sqrt(self)
+        }
+        #[inline(always)]
+        fn libm_atan2(self, x: Self) -> Self {
+            libm::$atan2(self, x)
+        }
+        #[inline(always)]
+        fn libm_hypot(self, y: Self) -> Self {
+            libm::$hypot(self, y)
+        }
+        #[inline(always)]
+        fn libm_asin(self) -> Self {
+            libm::$asin(self)
+        }
+    };
+}
+
+/// The float functions of the model, always from `libm` (see the module docs).
+pub mod math {
+    use super::Real;
+
+    /// sin(x)
+    #[inline(always)]
+    pub fn sin<T: Real>(x: T) -> T {
+        x.libm_sin()
+    }
+    /// cos(x)
+    #[inline(always)]
+    pub fn cos<T: Real>(x: T) -> T {
+        x.libm_cos()
+    }
+    /// (sin(x), cos(x))
+    #[inline(always)]
+    pub fn sin_cos<T: Real>(x: T) -> (T, T) {
+        (x.libm_sin(), x.libm_cos())
+    }
+    /// Square root.
+    #[inline(always)]
+    pub fn sqrt<T: Real>(x: T) -> T {
+        x.libm_sqrt()
+    }
+    /// atan2(y, x) in (-pi, pi].
+    #[inline(always)]
+    pub fn atan2<T: Real>(y: T, x: T) -> T {
+        y.libm_atan2(x)
+    }
+    /// sqrt(x² + y²) without overflow.
+    #[inline(always)]
+    pub fn hypot<T: Real>(x: T, y: T) -> T {
+        x.libm_hypot(y)
+    }
+    /// asin(x)
+    #[inline(always)]
+    pub fn asin<T: Real>(x: T) -> T {
+        x.libm_asin()
+    }
 }
 
 impl Real for f64 {
@@ -32,6 +115,7 @@ impl Real for f64 {
     const EPSILON: Self = f64::EPSILON;
     // (5040 * 2.2e-16)^(1/6) = 0.0102
     const SINC_SERIES_LIMIT: Self = 1.0e-2;
+    libm_impl!(f64, sin, cos, sqrt, atan2, hypot, asin);
 }
 
 impl Real for f32 {
@@ -46,6 +130,7 @@ impl Real for f32 {
     const EPSILON: Self = f32::EPSILON;
     // (5040 * 1.2e-7)^(1/6) = 0.29
     const SINC_SERIES_LIMIT: Self = 0.25;
+    libm_impl!(f32, sinf, cosf, sqrtf, atan2f, hypotf, asinf);
 }
 
 /// sin(x)/x, equal to 1 at x = 0, accurate to a few ulp of `T` for all finite x.
@@ -58,7 +143,7 @@ pub fn sinc<T: Real>(x: T) -> T {
         let x2 = x * x;
         T::one() - x2 / T::lit(6.0) * (T::one() - x2 / T::lit(20.0))
     } else {
-        x.sin() / x
+        math::sin(x) / x
     }
 }
 

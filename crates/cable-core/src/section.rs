@@ -1,5 +1,6 @@
 //! The geometry of one section: relaxed length, tendon radius, tendon angles, springs.
 
+use crate::real::math;
 use crate::error::{finite, positive, Error, Quantity};
 use crate::Real;
 
@@ -71,8 +72,8 @@ impl<T: Real> Section<T> {
         let mut sin_b = [T::zero(); 3];
         for i in 0..3 {
             let b = finite(tendon_angles[i], Quantity::TendonAngle)?;
-            cos_b[i] = b.cos();
-            sin_b[i] = b.sin();
+            cos_b[i] = math::cos(b);
+            sin_b[i] = math::sin(b);
         }
         // Forward map: l_i = e - r cx_i ux - r sx_i uy, with e = s - L0, (ux, uy) = phi (cos, sin) theta.
         let m = [
@@ -80,7 +81,12 @@ impl<T: Real> Section<T> {
             [T::one(), -tendon_radius * cos_b[1], -tendon_radius * sin_b[1]],
             [T::one(), -tendon_radius * cos_b[2], -tendon_radius * sin_b[2]],
         ];
-        let inverse = invert3(m, tendon_radius * tendon_radius).ok_or(Error::DegenerateTendonLayout)?;
+        let mut inverse = invert3(m, tendon_radius * tendon_radius).ok_or(Error::DegenerateTendonLayout)?;
+        // Bending does not respond to a common change of all tendons: make the bending
+        // rows sum to zero exactly, as they do analytically.
+        for row in inverse.iter_mut().skip(1) {
+            row[0] = -(row[1] + row[2]);
+        }
         Ok(Self {
             length,
             tendon_radius,

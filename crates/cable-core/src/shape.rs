@@ -6,6 +6,7 @@
 //! shape is stored as curvature kappa = 1/lambda, plane angle theta and arc length s, so
 //! straight is the ordinary value kappa = 0, theta = 0.
 
+use crate::real::math;
 use crate::error::{finite, Error, Quantity};
 use crate::real::normalize_plane_angle;
 use crate::section::Section;
@@ -41,7 +42,7 @@ impl<T: Real> Arc<T> {
         let plane_angle = if curvature == T::zero() {
             T::zero()
         } else {
-            normalize_plane_angle(plane_angle.sin().atan2(plane_angle.cos()))
+            normalize_plane_angle(math::atan2(math::sin(plane_angle), math::cos(plane_angle)))
         };
         Ok(Self {
             curvature,
@@ -55,6 +56,7 @@ impl<T: Real> Arc<T> {
     /// is s = lambda * phi (below eq. 5.3). A straight arc cannot be given this way
     /// (s = inf * 0); use [`Arc::straight`].
     pub fn from_radius(radius: T, bending_angle: T, plane_angle: T) -> Result<Self, Error> {
+        #[allow(clippy::eq_op)] // NaN is the only value unequal to itself; T has no is_nan
         if radius != radius {
             return Err(Error::NonFinite(Quantity::Radius));
         }
@@ -81,9 +83,9 @@ impl<T: Real> Arc<T> {
         if arc_length <= T::zero() {
             return Err(Error::NonPositiveArcLength);
         }
-        let phi = ux.hypot(uy);
+        let phi = math::hypot(ux, uy);
         // atan2(0, 0) = 0: the straight pose gets theta = 0.
-        let theta = normalize_plane_angle(uy.atan2(ux));
+        let theta = normalize_plane_angle(math::atan2(uy, ux));
         Ok(Self {
             curvature: phi / arc_length,
             plane_angle: if phi == T::zero() { T::zero() } else { theta },
@@ -125,14 +127,14 @@ impl<T: Real> Arc<T> {
     #[inline]
     pub fn bending_vector(&self) -> [T; 2] {
         let phi = self.bending_angle();
-        [phi * self.plane_angle.cos(), phi * self.plane_angle.sin()]
+        [phi * math::cos(self.plane_angle), phi * math::sin(self.plane_angle)]
     }
     /// The curvature vector kappa (cos theta, sin theta) (1/m).
     #[inline]
     pub fn curvature_vector(&self) -> [T; 2] {
         [
-            self.curvature * self.plane_angle.cos(),
-            self.curvature * self.plane_angle.sin(),
+            self.curvature * math::cos(self.plane_angle),
+            self.curvature * math::sin(self.plane_angle),
         ]
     }
     /// The same arc cut at arc fraction `f` in \[0, 1\] (the first f*s metres), for
@@ -164,10 +166,13 @@ impl<T: Real> Section<T> {
             finite(l, Quantity::LengthChange)?;
         }
         let inv = self.inverse_layout();
-        let row = |r: &[T; 3]| r[0] * observed[0] + r[1] * observed[1] + r[2] * observed[2];
-        let extension = row(&inv[0]);
-        let ux = row(&inv[1]);
-        let uy = row(&inv[2]);
+        let extension = inv[0][0] * observed[0] + inv[0][1] * observed[1] + inv[0][2] * observed[2];
+        // The bending rows annihilate a common change of all three tendons, so they act
+        // on differences only: equal changes give exactly u = 0 (straight), whatever
+        // the rounding of the layout inverse.
+        let (d2, d3) = (observed[1] - observed[0], observed[2] - observed[0]);
+        let ux = inv[1][1] * d2 + inv[1][2] * d3;
+        let uy = inv[2][1] * d2 + inv[2][2] * d3;
         Arc::from_bending_vector(ux, uy, self.length() + extension)
     }
 
@@ -201,7 +206,7 @@ pub fn arc_from_image<T: Real>(width: T, height: T) -> Result<(T, T), Error> {
     let lambda = h / T::lit(2.0) + w * w / (T::lit(8.0) * h);
     // W/(2 lambda) = 4WH / (4H² + W²) <= 1; clamp the rounding at the half circle.
     let ratio = (w / (T::lit(2.0) * lambda)).min(T::one());
-    Ok((lambda, T::lit(2.0) * ratio.asin()))
+    Ok((lambda, T::lit(2.0) * math::asin(ratio)))
 }
 
 #[cfg(test)]

@@ -5,6 +5,7 @@
 //! them in V; at convergence A V = U diag(sigma). It is slower than Golub-Kahan but
 //! simple and accurate to high relative precision, which is what rank detection needs.
 
+use crate::real::math;
 use crate::Real;
 
 /// The decomposition A = U diag(sigma) V^T of an N x N matrix stored by columns.
@@ -34,14 +35,14 @@ pub(crate) fn jacobi_svd<T: Real, const N: usize>(mut cols: [[T; N]; N]) -> Svd<
                     beta += cols[q][i] * cols[q][i];
                     gamma += cols[p][i] * cols[q][i];
                 }
-                if gamma == T::zero() || gamma.abs() <= tol * (alpha * beta).sqrt() {
+                if gamma == T::zero() || gamma.abs() <= tol * math::sqrt(alpha * beta) {
                     continue;
                 }
                 rotated = true;
                 let zeta = (beta - alpha) / (T::lit(2.0) * gamma);
                 let sign = if zeta >= T::zero() { T::one() } else { -T::one() };
-                let t = sign / (zeta.abs() + (T::one() + zeta * zeta).sqrt());
-                let c = T::one() / (T::one() + t * t).sqrt();
+                let t = sign / (zeta.abs() + math::sqrt(T::one() + zeta * zeta));
+                let c = T::one() / math::sqrt(T::one() + t * t);
                 let s = c * t;
                 for i in 0..N {
                     let (a, b) = (cols[p][i], cols[q][i]);
@@ -59,7 +60,7 @@ pub(crate) fn jacobi_svd<T: Real, const N: usize>(mut cols: [[T; N]; N]) -> Svd<
     }
     let mut sigma = [T::zero(); N];
     for j in 0..N {
-        sigma[j] = cols[j].iter().fold(T::zero(), |acc, &x| acc + x * x).sqrt();
+        sigma[j] = math::sqrt(cols[j].iter().fold(T::zero(), |acc, &x| acc + x * x));
     }
     Svd { us: cols, sigma, v }
 }

@@ -8,6 +8,7 @@
 //! are evaluated without cancellation for every phi, so the straight pose is the
 //! ordinary value (0, 0, s) and the transform is smooth (analytic) through it.
 
+use crate::real::math;
 use nalgebra::{Matrix3, Matrix4, Vector3};
 
 use crate::error::{finite, Error, Quantity};
@@ -36,7 +37,7 @@ impl<T: Real> Pose<T> {
     /// A rotation by `angle` (rad) about the z axis, R_z(angle). The thesis' inter-section
     /// rotation R_z^T(2 pi/9) of eq. 5.46 is `rotation_z(-2 pi / 9)`.
     pub fn rotation_z(angle: T) -> Self {
-        let (s, c) = angle.sin_cos();
+        let (s, c) = math::sin_cos(angle);
         let z = T::zero();
         let o = T::one();
         Self {
@@ -99,7 +100,7 @@ struct BendTerms<T> {
 #[inline]
 fn bend_terms<T: Real>(phi: T) -> BendTerms<T> {
     let h = phi / T::lit(2.0);
-    let (sh, ch) = h.sin_cos();
+    let (sh, ch) = math::sin_cos(h);
     let sinc_h = sinc(h);
     BendTerms {
         sp: T::lit(2.0) * sh * ch,
@@ -122,7 +123,7 @@ impl<T: Real> Arc<T> {
     #[inline]
     pub fn tip(&self) -> Vector3<T> {
         let t = bend_terms(self.bending_angle());
-        let (st, ct) = self.plane_angle().sin_cos();
+        let (st, ct) = math::sin_cos(self.plane_angle());
         let s = self.arc_length();
         Vector3::new(s * t.g * ct, s * t.g * st, s * t.sinc_phi)
     }
@@ -147,7 +148,7 @@ impl<T: Real> Arc<T> {
 #[inline]
 pub(crate) fn spatial_transform<T: Real>(kappa: T, theta: T, s: T) -> Pose<T> {
     let t = bend_terms(kappa * s);
-    let (st, ct) = theta.sin_cos();
+    let (st, ct) = math::sin_cos(theta);
     let one = T::one();
     let vc = t.vers * ct;
     let vs = t.vers * st;

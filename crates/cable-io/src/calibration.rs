@@ -71,6 +71,7 @@ fn is_false(b: &bool) -> bool {
 }
 
 /// A count model, tagged by `family`.
+#[allow(clippy::large_enum_variant)] // read once per file; boxing would only complicate the schema code
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "family", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ModelEntry {

@@ -2,18 +2,94 @@
 //! Appendix C coefficients, and the tip errors of the fitted models (which the thesis
 //! shows only as figures).
 
+use std::path::Path;
+
 use cable_core::{chain_tip, poly27_exponents, Section, POLY27_TERMS, THESIS_SECTION_OFFSET_RAD};
 use serde::Serialize;
 
 use crate::calibrate::{fit_planar, fit_poly27, spatial_targets};
-use crate::dataset::SpatialData;
-use crate::error::Result;
+use crate::dataset::{PlanarData, SpatialData};
+use crate::error::{Error, Result};
 use crate::table::Table;
 use crate::thesis;
+
+/// File name of Appendix A in `data/`.
+pub const APPENDIX_A_FILE: &str = "appendix_a_distal.csv";
+/// File name of Appendix B in `data/`.
+pub const APPENDIX_B_FILE: &str = "appendix_b_middle.csv";
+/// File name of the Appendix C distal matrix in `data/`.
+pub const APPENDIX_C_DISTAL_FILE: &str = "appendix_c_distal.csv";
+/// File name of the Appendix C middle matrix in `data/`.
+pub const APPENDIX_C_MIDDLE_FILE: &str = "appendix_c_middle.csv";
+
+/// File name in `data/` of a planar set of [`thesis::PLANAR_SETS`] (`planar_<name>.csv`).
+pub fn planar_file(name: &str) -> String {
+    format!("planar_{name}.csv")
+}
+
+/// The data sets a reproduction is computed from: the copy embedded at build time, or
+/// files with the names of `data/` in some directory.
+#[derive(Debug, Clone)]
+pub struct ThesisData {
+    /// Where the data came from, for the report.
+    pub origin: String,
+    /// Appendix A (distal; all rows are fitted).
+    pub appendix_a: SpatialData,
+    /// Appendix B (middle; the rows with `in_thesis_fit` true are fitted, all rows when
+    /// the column is absent).
+    pub appendix_b: SpatialData,
+    /// The Appendix C distal matrix as printed (columns `c`, `l1`, `l2`, `l3`, 27 rows,
+    /// empty cells illegible).
+    pub appendix_c_distal: Table,
+    /// The Appendix C middle matrix as printed.
+    pub appendix_c_middle: Table,
+    /// The planar sets, in the order of [`thesis::PLANAR_SETS`].
+    pub planar: Vec<PlanarData>,
+}
+
+impl ThesisData {
+    /// The copy of `data/` embedded in this build.
+    pub fn embedded() -> Result<Self> {
+        Ok(Self {
+            origin: "the embedded copy of data/".into(),
+            appendix_a: SpatialData::parse(thesis::APPENDIX_A_CSV, &format!("data/{APPENDIX_A_FILE}"))?,
+            appendix_b: SpatialData::parse(thesis::APPENDIX_B_CSV, &format!("data/{APPENDIX_B_FILE}"))?,
+            appendix_c_distal: Table::parse(
+                thesis::APPENDIX_C_DISTAL_CSV,
+                &format!("data/{APPENDIX_C_DISTAL_FILE}"),
+            )?,
+            appendix_c_middle: Table::parse(
+                thesis::APPENDIX_C_MIDDLE_CSV,
+                &format!("data/{APPENDIX_C_MIDDLE_FILE}"),
+            )?,
+            planar: thesis::PLANAR_SETS
+                .iter()
+                .map(|(name, _, text)| PlanarData::parse(text, &format!("data/{}", planar_file(name))))
+                .collect::<Result<_>>()?,
+        })
+    }
+
+    /// The files of `data/` read from `dir` (same names; errors name file, line, column).
+    pub fn from_dir(dir: &Path) -> Result<Self> {
+        Ok(Self {
+            origin: dir.display().to_string(),
+            appendix_a: SpatialData::read(&dir.join(APPENDIX_A_FILE))?,
+            appendix_b: SpatialData::read(&dir.join(APPENDIX_B_FILE))?,
+            appendix_c_distal: Table::read(&dir.join(APPENDIX_C_DISTAL_FILE))?,
+            appendix_c_middle: Table::read(&dir.join(APPENDIX_C_MIDDLE_FILE))?,
+            planar: thesis::PLANAR_SETS
+                .iter()
+                .map(|(name, _, _)| PlanarData::read(&dir.join(planar_file(name))))
+                .collect::<Result<_>>()?,
+        })
+    }
+}
 
 /// Everything `cable-cli reproduce` prints.
 #[derive(Debug, Clone, Serialize)]
 pub struct Reproduction {
+    /// Where the data came from (the embedded copy or a directory).
+    pub data: String,
     /// Planar slopes per data set, printed against refitted.
     pub planar: Vec<PlanarComparison>,
     /// The averaged distal constants m3, n3.
@@ -153,23 +229,72 @@ fn unit_in_last_place(text: &str) -> Option<f64> {
     Some(10f64.powi(exp - decimals))
 }
 
+/// Checks the shape of a printed Appendix C table: columns `c`, `l1`, `l2`, `l3`, 27 rows
+/// in Appendix C order (checked against `p1`, `p2`, `p3` when present); returns the
+/// output columns.
+fn coefficient_columns(table: &Table) -> Result<[usize; 4]> {
+    let mut cols = [0; 4];
+    for (j, out) in ["c", "l1", "l2", "l3"].iter().enumerate() {
+        cols[j] = table
+            .column(out)
+            .ok_or_else(|| Error::csv(table.source(), 1, None, format!("missing column `{out}`")))?;
+    }
+    if table.len() != POLY27_TERMS {
+        return Err(Error::csv(
+            table.source(),
+            table.records().last().map(|r| r.line).unwrap_or(1),
+            None,
+            format!(
+                "expected {POLY27_TERMS} coefficient rows a(1)..a({POLY27_TERMS}), found {}",
+                table.len()
+            ),
+        ));
+    }
+    for (p, name) in ["p1", "p2", "p3"].iter().enumerate() {
+        if let Some(col) = table.column(name) {
+            for (k, rec) in table.records().iter().enumerate() {
+                let want = poly27_exponents(k)[p];
+                if rec.fields[col].trim().parse::<u8>().ok() != Some(want) {
+                    return Err(table.error_at(
+                        k,
+                        Some(name),
+                        format!("row a({}) must have {name} = {want} (Appendix C order)", k + 1),
+                    ));
+                }
+            }
+        }
+    }
+    Ok(cols)
+}
+
 fn compare_coefficients(
     name: &str,
-    csv: &str,
-    source: &str,
+    table: &Table,
     section: &Section<f64>,
     data: &SpatialData,
 ) -> Result<CoefficientComparison> {
+    let cols = coefficient_columns(table)?;
     let (fit, report) = fit_poly27(section, data)?;
-    let table = Table::parse(csv, source)?;
     let outputs = ["c", "l1", "l2", "l3"];
     let mut cells = Vec::new();
     let (mut compared, mut matching, mut illegible, mut max_rel) = (0, 0, 0, 0.0f64);
-    for (k, rec) in table.records().iter().enumerate().take(POLY27_TERMS) {
+    for (k, rec) in table.records().iter().enumerate() {
         for (j, out) in outputs.iter().enumerate() {
-            let col = table.column(out).unwrap_or(0);
-            let text = rec.fields[col].trim();
-            let printed: Option<f64> = text.parse().ok();
+            let text = rec.fields[cols[j]].trim();
+            let printed: Option<f64> = if text.is_empty() {
+                None
+            } else {
+                match text.parse::<f64>() {
+                    Ok(v) if v.is_finite() => Some(v),
+                    _ => {
+                        return Err(table.error_at(
+                            k,
+                            Some(out),
+                            format!("`{text}` is not a finite number (leave illegible cells empty)"),
+                        ))
+                    }
+                }
+            };
             let fitted = fit.model.coefficients[k][j];
             let undetermined = fit.is_undetermined(k);
             let matches = match (printed, undetermined) {
@@ -227,13 +352,12 @@ fn tip_errors(name: &str, section: &Section<f64>, data: &SpatialData) -> Result<
     })
 }
 
-fn two_section() -> Result<TwoSection> {
+fn two_section(mdata: &SpatialData, ddata: &SpatialData) -> Result<TwoSection> {
     let (ms, ds) = (Section::thesis_middle(), Section::thesis_distal());
-    let (mdata, ddata) = (thesis::appendix_b().thesis_fit_rows(), thesis::appendix_a());
-    let (mfit, _) = fit_poly27(&ms, &mdata)?;
-    let (dfit, _) = fit_poly27(&ds, &ddata)?;
-    let mt = spatial_targets(&ms, &mdata)?;
-    let dt = spatial_targets(&ds, &ddata)?;
+    let (mfit, _) = fit_poly27(&ms, mdata)?;
+    let (dfit, _) = fit_poly27(&ds, ddata)?;
+    let mt = spatial_targets(&ms, mdata)?;
+    let dt = spatial_targets(&ds, ddata)?;
     let n = mdata.len().min(ddata.len());
     let (mut train, mut cv) = (Vec::new(), Vec::new());
     let predict = |sec: &Section<f64>, y: [f64; 4]| sec.arc_from_modeled([y[1], y[2], y[3]], y[0]).ok();
@@ -266,7 +390,9 @@ fn two_section() -> Result<TwoSection> {
     Ok(TwoSection {
         synthetic: true,
         pairing: format!(
-            "row i of the 124 fitted Appendix B rows with row i of Appendix A, i = 1..{n} (as listing D.8: two separate single-section experiments)"
+            "row i of the {} fitted Appendix B rows with row i of the {} Appendix A rows, i = 1..{n} (as listing D.8: two separate single-section experiments)",
+            mdata.len(),
+            ddata.len()
         ),
         rows: n,
         train_rms_m: rms(&train),
@@ -274,14 +400,20 @@ fn two_section() -> Result<TwoSection> {
     })
 }
 
-/// Recomputes everything from the shipped data.
+/// Recomputes everything from the shipped data (the copy embedded at build time).
 pub fn reproduce() -> Result<Reproduction> {
+    reproduce_from(&ThesisData::embedded()?)
+}
+
+/// Recomputes everything from the given data sets.
+pub fn reproduce_from(sets: &ThesisData) -> Result<Reproduction> {
     let mut planar = Vec::new();
-    for ((name, listing, _), (_, m_printed, n_printed)) in
-        thesis::PLANAR_SETS.iter().zip(thesis::PRINTED_PLANAR)
+    for (((name, listing, _), (_, m_printed, n_printed)), data) in thesis::PLANAR_SETS
+        .iter()
+        .zip(thesis::PRINTED_PLANAR)
+        .zip(&sets.planar)
     {
-        let data = thesis::planar(name).unwrap_or_else(|| unreachable!("listed set"));
-        let (model, report) = fit_planar(&thesis::planar_section(name), &data)?;
+        let (model, report) = fit_planar(&thesis::planar_section(name), data)?;
         planar.push(PlanarComparison {
             set: name.to_string(),
             listing: listing.to_string(),
@@ -302,31 +434,20 @@ pub fn reproduce() -> Result<Reproduction> {
         n_fit: 0.5 * (planar[0].n_fit + planar[1].n_fit),
     };
     let (ds, ms) = (Section::thesis_distal(), Section::thesis_middle());
-    let a = thesis::appendix_a();
-    let b = thesis::appendix_b().thesis_fit_rows();
+    let a = &sets.appendix_a;
+    let b = sets.appendix_b.thesis_fit_rows();
     let appendix_c = vec![
-        compare_coefficients(
-            "distal",
-            thesis::APPENDIX_C_DISTAL_CSV,
-            "data/appendix_c_distal.csv",
-            &ds,
-            &a,
-        )?,
-        compare_coefficients(
-            "middle",
-            thesis::APPENDIX_C_MIDDLE_CSV,
-            "data/appendix_c_middle.csv",
-            &ms,
-            &b,
-        )?,
+        compare_coefficients("distal", &sets.appendix_c_distal, &ds, a)?,
+        compare_coefficients("middle", &sets.appendix_c_middle, &ms, &b)?,
     ];
-    let tip_errors = vec![tip_errors("distal", &ds, &a)?, tip_errors("middle", &ms, &b)?];
+    let tip_errors = vec![tip_errors("distal", &ds, a)?, tip_errors("middle", &ms, &b)?];
     Ok(Reproduction {
+        data: sets.origin.clone(),
         planar,
         distal_mean,
         appendix_c,
         tip_errors,
-        two_section: two_section()?,
+        two_section: two_section(&b, a)?,
     })
 }
 

@@ -45,8 +45,11 @@ fn unit_scale(dim: Dimension, unit: &str) -> Option<f64> {
     }
 }
 
-/// Splits one CSV line into fields (RFC 4180 quoting, no embedded newlines).
-fn split_fields(line: &str) -> std::result::Result<Vec<String>, String> {
+/// Splits one CSV line (without its line end) into fields: RFC 4180 quoting with `""`
+/// for a quote inside, no embedded newlines; unquoted fields are trimmed. The error says
+/// what is malformed. [`Table::parse`] uses it for every line; readers that stream a file
+/// record by record (`cable-cli fk`) use it directly so both accept the same files.
+pub fn split_fields(line: &str) -> std::result::Result<Vec<String>, String> {
     let mut fields = Vec::new();
     let mut cur = String::new();
     let mut chars = line.chars().peekable();

@@ -1,0 +1,422 @@
+//! `cable-cli fk`: forward kinematics of a calibrated cable for every row of a CSV of
+//! encoder counts, streamed: one row is read, computed and written at a time, so memory
+//! does not grow with the file.
+
+use std::fs::File;
+use std::io::{self, BufRead, BufReader, Write};
+use std::path::Path;
+
+use cable_core::{chain_pose, Arc, CountModel, Coverage, Pose, Robot, MAX_SECTIONS};
+use cable_io::table::{split_fields, Table};
+use cable_io::CalibrationFile;
+
+use crate::cli::{FkArgs, TableFormat};
+use crate::error::{CliError, CliResult};
+use crate::output::{write_num, Output};
+use crate::progress;
+
+/// The CSV header of the output.
+pub fn csv_header(pose: bool) -> &'static str {
+    if pose {
+        "x_m,y_m,z_m,r11,r12,r13,r21,r22,r23,r31,r32,r33\n"
+    } else {
+        "x_m,y_m,z_m\n"
+    }
+}
+
+/// How many rows out of coverage are listed by line in the warning.
+const LISTED_ROWS: usize = 5;
+/// Rows between progress updates.
+const PROGRESS_EVERY: u64 = 4096;
+
+/// `sigmaN` with N >= 1 written without leading zeros: N, else `None`.
+fn sigma_index(name: &str) -> Option<usize> {
+    let digits = name.strip_prefix("sigma")?;
+    let n: usize = digits.parse().ok()?;
+    (digits.bytes().all(|b| b.is_ascii_digit()) && format!("{n}") == digits).then_some(n)
+}
+
+/// The columns holding the counts, in count order (sigma1 first), for `count_len`
+/// (= 3 S) counts: the columns named `sigma1`..`sigma{3S}` when the header has any
+/// `sigmaN` column (other columns are ignored), otherwise all columns, of which there must
+/// be exactly `count_len`. `headers` are lower-cased, as [`Table`] gives them.
+pub fn select_columns(headers: &[String], count_len: usize) -> Result<Vec<usize>, String> {
+    let sections = count_len / 3;
+    let plural = if sections == 1 { "" } else { "s" };
+    if !headers.is_empty() && headers.iter().all(|h| h.parse::<f64>().is_ok()) {
+        return Err(
+            "the first line looks like data, not a header: the file needs a header row \
+                    (e.g. sigma1,sigma2,sigma3)"
+                .into(),
+        );
+    }
+    let named: Vec<(usize, usize)> = headers
+        .iter()
+        .enumerate()
+        .filter_map(|(i, h)| sigma_index(h).map(|n| (n, i)))
+        .collect();
+    if named.is_empty() {
+        if headers.len() != count_len {
+            return Err(format!(
+                "expected columns sigma1..sigma{count_len} or exactly {count_len} columns \
+                 ({sections} section{plural} of 3 counts each), found {} columns",
+                headers.len()
+            ));
+        }
+        return Ok((0..count_len).collect());
+    }
+    if let Some((n, _)) = named.iter().find(|(n, _)| *n == 0 || *n > count_len) {
+        return Err(format!(
+            "column `sigma{n}`, but the calibration has {sections} section{plural}: counts \
+             sigma1..sigma{count_len}"
+        ));
+    }
+    (1..=count_len)
+        .map(|n| {
+            named
+                .iter()
+                .find(|(m, _)| *m == n)
+                .map(|(_, i)| *i)
+                .ok_or_else(|| {
+                    format!(
+                        "missing column `sigma{n}` (the calibration has {sections} section{plural}: \
+                         counts sigma1..sigma{count_len})"
+                    )
+                })
+        })
+        .collect()
+}
+
+/// Writes one output row (CSV) or one element of the JSON list (with its leading comma
+/// unless `first`).
+pub fn write_row(
+    w: &mut impl Write,
+    format: TableFormat,
+    pose: bool,
+    p: &Pose<f64>,
+    first: bool,
+) -> io::Result<()> {
+    let t = &p.translation;
+    let r = &p.rotation;
+    match format {
+        TableFormat::Csv => {
+            write_num(w, t.x)?;
+            w.write_all(b",")?;
+            write_num(w, t.y)?;
+            w.write_all(b",")?;
+            write_num(w, t.z)?;
+            if pose {
+                for i in 0..3 {
+                    for j in 0..3 {
+                        w.write_all(b",")?;
+                        write_num(w, r[(i, j)])?;
+                    }
+                }
+            }
+            w.write_all(b"\n")
+        }
+        TableFormat::Json => {
+            w.write_all(if first { b"  " } else { b",\n  " })?;
+            w.write_all(b"{\"tip_m\": [")?;
+            write_num(w, t.x)?;
+            w.write_all(b", ")?;
+            write_num(w, t.y)?;
+            w.write_all(b", ")?;
+            write_num(w, t.z)?;
+            w.write_all(b"]")?;
+            if pose {
+                w.write_all(b", \"rotation\": [")?;
+                for i in 0..3 {
+                    w.write_all(if i == 0 { b"[" } else { b", [" })?;
+                    for j in 0..3 {
+                        if j > 0 {
+                            w.write_all(b", ")?;
+                        }
+                        write_num(w, r[(i, j)])?;
+                    }
+                    w.write_all(b"]")?;
+                }
+                w.write_all(b"]")?;
+            }
+            w.write_all(b"}")
+        }
+    }
+}
+
+/// Why a configuration lies outside a section model's training data, for the warning.
+fn coverage_note(robot: &Robot<f64>, names: &[String], counts: &[f64]) -> Option<String> {
+    for (j, sec) in robot.sections().enumerate() {
+        let c = [counts[3 * j], counts[3 * j + 1], counts[3 * j + 2]];
+        match sec.coverage(c) {
+            Coverage::Covered => {}
+            Coverage::OutsideRange { channel } => {
+                let ch = channel as usize;
+                let range = match sec.model {
+                    CountModel::Poly27(p) => {
+                        format!(" [{}, {}]", p.domain.range[ch][0], p.domain.range[ch][1])
+                    }
+                    _ => String::new(),
+                };
+                return Some(format!(
+                    "section `{}`: sigma{} = {} outside the fitted range{range}",
+                    names[j],
+                    3 * j + ch + 1,
+                    c[ch]
+                ));
+            }
+            Coverage::UnseenPattern => {
+                return Some(format!(
+                    "section `{}`: this combination of non-zero counts never occurs in the fitted data",
+                    names[j]
+                ))
+            }
+        }
+    }
+    None
+}
+
+/// A CSV error at `line` of `file`.
+fn csv_error(file: &str, line: usize, column: Option<&str>, message: impl Into<String>) -> CliError {
+    CliError::File(cable_io::Error::Csv {
+        file: file.to_string(),
+        line,
+        column: column.map(str::to_string),
+        message: message.into(),
+    })
+}
+
+/// Runs the command.
+pub fn run(args: &FkArgs) -> CliResult {
+    let calib_path = &args.calibration.calib;
+    let calib = CalibrationFile::load(calib_path)?;
+    let robot = calib.to_robot(&calib_path.display().to_string())?;
+    let names: Vec<String> = calib.sections.iter().map(|s| s.name.clone()).collect();
+    let mut out = Output::to(args.out.as_deref())?;
+    match stream(args, &robot, &names, &mut out) {
+        Ok(()) => out.finish(),
+        Err(e) => {
+            out.abandon();
+            Err(e)
+        }
+    }
+}
+
+fn stream(args: &FkArgs, robot: &Robot<f64>, names: &[String], out: &mut Output) -> CliResult {
+    let path: &Path = &args.counts;
+    let file_name = path.display().to_string();
+    let io_err = |source: io::Error| {
+        CliError::File(cable_io::Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+    };
+    let file = File::open(path).map_err(io_err)?;
+    let size = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let mut reader = BufReader::with_capacity(1 << 16, file);
+    let bar = progress::bytes(size, &file_name);
+
+    let count_len = robot.count_len();
+    let mut line = String::new();
+    let mut line_no = 0usize;
+    let mut consumed = 0u64;
+    let mut header: Option<(Vec<String>, Vec<usize>)> = None;
+    let mut counts = [0.0f64; 3 * MAX_SECTIONS];
+    let mut arcs = [Arc::straight(1.0).unwrap_or_else(|_| unreachable!("valid")); MAX_SECTIONS];
+    let (mut rows, mut outside) = (0u64, 0u64);
+    let mut listed: Vec<String> = Vec::new();
+
+    loop {
+        line.clear();
+        let n = reader.read_line(&mut line).map_err(|e| {
+            if e.kind() == io::ErrorKind::InvalidData {
+                csv_error(&file_name, line_no + 1, None, "the line is not valid UTF-8 text")
+            } else {
+                io_err(e)
+            }
+        })?;
+        if n == 0 {
+            break;
+        }
+        line_no += 1;
+        consumed += n as u64;
+        let mut text = line.strip_suffix('\n').unwrap_or(&line);
+        text = text.strip_suffix('\r').unwrap_or(text);
+        if line_no == 1 {
+            text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        }
+        if text.trim().is_empty() {
+            continue;
+        }
+        let Some((headers, columns)) = &header else {
+            // The header line, validated by the same parser as every data file (blank
+            // lines keep the line number right).
+            let padded = format!("{}{text}", "\n".repeat(line_no - 1));
+            let table = Table::parse(&padded, &file_name)?;
+            let headers = table.headers().to_vec();
+            let columns =
+                select_columns(&headers, count_len).map_err(|m| csv_error(&file_name, line_no, None, m))?;
+            let e = out.error();
+            match args.format {
+                TableFormat::Csv => out.writer().write_all(csv_header(args.pose).as_bytes()),
+                TableFormat::Json => out.writer().write_all(b"[\n"),
+            }
+            .map_err(e)?;
+            header = Some((headers, columns));
+            continue;
+        };
+        let fields = split_fields(text).map_err(|m| csv_error(&file_name, line_no, None, m))?;
+        if fields.len() != headers.len() {
+            return Err(csv_error(
+                &file_name,
+                line_no,
+                None,
+                format!(
+                    "expected {} fields as in the header, found {}",
+                    headers.len(),
+                    fields.len()
+                ),
+            ));
+        }
+        for (slot, &col) in counts.iter_mut().zip(columns.iter()) {
+            let f = fields[col].as_str();
+            let v: f64 = f.parse().map_err(|_| {
+                csv_error(
+                    &file_name,
+                    line_no,
+                    Some(&headers[col]),
+                    format!("`{f}` is not a number"),
+                )
+            })?;
+            if !v.is_finite() {
+                return Err(csv_error(
+                    &file_name,
+                    line_no,
+                    Some(&headers[col]),
+                    format!("`{f}` is not a finite number"),
+                ));
+            }
+            *slot = v;
+        }
+        let counts = &counts[..count_len];
+        if let Some(note) = coverage_note(robot, names, counts) {
+            outside += 1;
+            if listed.len() < LISTED_ROWS {
+                listed.push(format!("line {line_no} ({note})"));
+            }
+        }
+        for (j, sec) in robot.sections().enumerate() {
+            arcs[j] = sec
+                .arc([counts[3 * j], counts[3 * j + 1], counts[3 * j + 2]])
+                .map_err(|e| {
+                    CliError::Input(format!("{file_name}:{line_no}: section `{}`: {e}", names[j]))
+                })?;
+        }
+        let pose = chain_pose(&arcs[..robot.len()], robot.section_offset());
+        if !(pose.translation.iter().all(|v| v.is_finite()) && pose.rotation.iter().all(|v| v.is_finite())) {
+            return Err(CliError::Input(format!(
+                "{file_name}:{line_no}: the model gives a non-finite pose"
+            )));
+        }
+        let e = out.error();
+        write_row(out.writer(), args.format, args.pose, &pose, rows == 0).map_err(e)?;
+        rows += 1;
+        if let Some(b) = &bar {
+            if rows % PROGRESS_EVERY == 0 {
+                b.set_position(consumed);
+            }
+        }
+    }
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    if header.is_none() {
+        return Err(csv_error(&file_name, 1, None, "no header row"));
+    }
+    if args.format == TableFormat::Json {
+        let e = out.error();
+        out.writer()
+            .write_all(if rows == 0 { b"]\n" } else { b"\n]\n" })
+            .map_err(e)?;
+    }
+    if outside > 0 {
+        let more = if outside as usize > listed.len() {
+            ", ..."
+        } else {
+            ""
+        };
+        eprintln!(
+            "warning: {file_name}: {outside} of {rows} rows lie outside the data the calibration was \
+             fitted on (extrapolated): {}{more}",
+            listed.join("; ")
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn h(names: &[&str]) -> Vec<String> {
+        names.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn named_columns_win_in_any_order() {
+        let hs = h(&["row", "sigma3", "note", "sigma1", "sigma2"]);
+        assert_eq!(select_columns(&hs, 3), Ok(vec![3, 4, 1]));
+        let hs = h(&["sigma4", "sigma5", "sigma6", "sigma1", "sigma2", "sigma3", "t"]);
+        assert_eq!(select_columns(&hs, 6), Ok(vec![3, 4, 5, 0, 1, 2]));
+    }
+
+    #[test]
+    fn named_columns_must_be_complete_and_in_range() {
+        let e = select_columns(&h(&["sigma1", "sigma2", "x"]), 3).unwrap_err();
+        assert!(e.contains("missing column `sigma3`"), "{e}");
+        let e = select_columns(&h(&["sigma1", "sigma2", "sigma3", "sigma4"]), 3).unwrap_err();
+        assert!(e.contains("`sigma4`") && e.contains("1 section:"), "{e}");
+        let e = select_columns(&h(&["sigma0", "sigma1", "sigma2", "sigma3"]), 3).unwrap_err();
+        assert!(e.contains("`sigma0`"), "{e}");
+    }
+
+    #[test]
+    fn unnamed_columns_are_taken_in_order_when_exactly_3s() {
+        assert_eq!(select_columns(&h(&["a", "b", "c"]), 3), Ok(vec![0, 1, 2]));
+        // `sigma` (planar) and `sigma01` are not sigmaN names
+        assert_eq!(
+            select_columns(&h(&["sigma", "sigma01", "c"]), 3),
+            Ok(vec![0, 1, 2])
+        );
+        let e = select_columns(&h(&["a", "b", "c", "d"]), 3).unwrap_err();
+        assert!(e.contains("exactly 3 columns") && e.contains("found 4"), "{e}");
+        let e = select_columns(&h(&["a", "b", "c"]), 6).unwrap_err();
+        assert!(e.contains("2 sections"), "{e}");
+        let e = select_columns(&h(&["0", "10", "2.5"]), 3).unwrap_err();
+        assert!(e.contains("header row"), "{e}");
+    }
+
+    #[test]
+    fn rows_are_formatted() {
+        let p = Pose {
+            rotation: cable_core::nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0),
+            translation: cable_core::nalgebra::Vector3::new(0.0, -0.0, 0.79),
+        };
+        let mut v = Vec::new();
+        write_row(&mut v, TableFormat::Csv, false, &p, true).unwrap();
+        write_row(&mut v, TableFormat::Csv, true, &p, false).unwrap();
+        assert_eq!(
+            String::from_utf8(v).unwrap(),
+            "0.0,0.0,0.79\n0.0,0.0,0.79,1.0,0.0,0.0,0.0,0.0,-1.0,0.0,1.0,0.0\n"
+        );
+        let mut v = b"[\n".to_vec();
+        write_row(&mut v, TableFormat::Json, true, &p, true).unwrap();
+        write_row(&mut v, TableFormat::Json, false, &p, false).unwrap();
+        v.extend_from_slice(b"\n]\n");
+        let parsed: serde_json::Value = serde_json::from_slice(&v).unwrap();
+        assert_eq!(parsed[0]["tip_m"], serde_json::json!([0.0, 0.0, 0.79]));
+        assert_eq!(parsed[0]["rotation"][1], serde_json::json!([0.0, 0.0, -1.0]));
+        assert!(parsed[1].get("rotation").is_none());
+        assert_eq!(csv_header(false), "x_m,y_m,z_m\n");
+        assert_eq!(csv_header(true).trim_end().split(',').count(), 12);
+    }
+}

@@ -1,0 +1,169 @@
+//! `cable-cli shape`: the shape of one section from its tendon length changes
+//! (eqs. 5.1-5.6, with the compression split of eqs. 5.23-5.25).
+
+use cable_core::{Arc, Section};
+use serde_json::json;
+
+use crate::cli::{ReportFormat, ShapeArgs};
+use crate::commands::{fmt_value, section_from};
+use crate::error::{CliError, CliResult};
+use crate::output::Output;
+
+/// The computed shape and the inputs it came from.
+#[derive(Debug, Clone, Copy)]
+pub struct ShapeResult {
+    /// Observed length changes (m).
+    pub observed: [f64; 3],
+    /// Compression c (m).
+    pub compression: f64,
+    /// Modeled length changes (m).
+    pub modeled: [f64; 3],
+    /// The arc.
+    pub arc: Arc<f64>,
+}
+
+/// The shape from `--lengths` (observed, or modeled with `--compression`).
+pub fn compute(
+    section: &Section<f64>,
+    lengths: [f64; 3],
+    compression: Option<f64>,
+) -> CliResult<ShapeResult> {
+    let (observed, compression, modeled) = match compression {
+        Some(c) => (lengths.map(|l| l + c), c, lengths),
+        None => {
+            let a = section
+                .split_compression(lengths)
+                .map_err(|e| CliError::Input(format!("--lengths: {e}")))?;
+            (lengths, a.compression, a.modeled)
+        }
+    };
+    let arc = section
+        .arc_from_observed(observed)
+        .map_err(|e| CliError::Input(format!("--lengths: {e}")))?;
+    Ok(ShapeResult {
+        observed,
+        compression,
+        modeled,
+        arc,
+    })
+}
+
+/// Runs the command.
+pub fn run(args: &ShapeArgs) -> CliResult {
+    let (name, section) = section_from(&args.geometry)?;
+    let r = compute(&section, args.lengths, args.compression)?;
+    let text = match args.format.format {
+        ReportFormat::Text => text(name, &section, &r),
+        ReportFormat::Json => {
+            let mut s = serde_json::to_string_pretty(&json_value(name, &section, &r))
+                .unwrap_or_else(|_| unreachable!("finite numbers serialize"));
+            s.push('\n');
+            s
+        }
+    };
+    let mut out = Output::stdout();
+    out.text(&text)?;
+    out.finish()
+}
+
+/// -0 as 0, for printing.
+fn z(x: f64) -> f64 {
+    x + 0.0
+}
+
+/// The JSON report (SI units; `radius_m` is null when straight).
+pub fn json_value(name: &str, section: &Section<f64>, r: &ShapeResult) -> serde_json::Value {
+    let a = &r.arc;
+    let tip = a.tip();
+    let radius = a.radius();
+    json!({
+        "section": {
+            "name": name,
+            "length_m": section.length(),
+            "tendon_radius_m": section.tendon_radius(),
+            "springs": section.has_springs(),
+        },
+        "observed_m": r.observed.map(z),
+        "compression_m": z(r.compression),
+        "modeled_m": r.modeled.map(z),
+        "curvature_per_m": z(a.curvature()),
+        "radius_m": radius.is_finite().then_some(radius),
+        "bending_angle_rad": z(a.bending_angle()),
+        "bending_angle_deg": z(a.bending_angle().to_degrees()),
+        "plane_angle_rad": z(a.plane_angle()),
+        "plane_angle_deg": z(a.plane_angle().to_degrees()),
+        "arc_length_m": a.arc_length(),
+        "tip_m": [z(tip.x), z(tip.y), z(tip.z)],
+    })
+}
+
+/// The text report.
+pub fn text(name: &str, section: &Section<f64>, r: &ShapeResult) -> String {
+    let a = &r.arc;
+    let tip = a.tip();
+    let radius = if a.radius().is_finite() {
+        format!("{} m", fmt_value(a.radius()))
+    } else {
+        "inf (straight)".into()
+    };
+    let f = fmt_value;
+    format!(
+        "section        {name}: L0 = {} m, r = {} m, {}\n\
+         observed       l1 = {}, l2 = {}, l3 = {} m\n\
+         compression    c = {} m; modeled l1 = {}, l2 = {}, l3 = {} m\n\
+         curvature      {} 1/m\n\
+         radius         {radius}\n\
+         bending angle  {} rad ({} deg)\n\
+         plane angle    {} rad ({} deg)\n\
+         arc length     {} m\n\
+         tip            x = {}, y = {}, z = {} m\n",
+        section.length(),
+        section.tendon_radius(),
+        if section.has_springs() {
+            "springs"
+        } else {
+            "no springs"
+        },
+        f(r.observed[0]),
+        f(r.observed[1]),
+        f(r.observed[2]),
+        f(r.compression),
+        f(r.modeled[0]),
+        f(r.modeled[1]),
+        f(r.modeled[2]),
+        f(a.curvature()),
+        f(a.bending_angle()),
+        f(a.bending_angle().to_degrees()),
+        f(a.plane_angle()),
+        f(a.plane_angle().to_degrees()),
+        f(a.arc_length()),
+        f(tip.x),
+        f(tip.y),
+        f(tip.z),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn straight_and_modeled() {
+        let s = Section::thesis_distal();
+        let r = compute(&s, [-0.01; 3], None).unwrap();
+        assert_eq!(r.compression, -0.01);
+        assert_eq!(r.modeled, [0.0; 3]);
+        let r = compute(&s, [0.0; 3], None).unwrap();
+        assert_eq!(r.arc.curvature(), 0.0);
+        let v = json_value("distal", &s, &r);
+        assert!(v["radius_m"].is_null());
+        assert_eq!(v["plane_angle_rad"], 0.0);
+        // modeled + compression is the same shape as the observed changes
+        let obs = [-0.004, 0.001, 0.0005];
+        let a = compute(&s, obs, None).unwrap();
+        let b = compute(&s, a.modeled, Some(a.compression)).unwrap();
+        assert!((a.arc.curvature() - b.arc.curvature()).abs() < 1e-12);
+        assert!((a.arc.plane_angle() - b.arc.plane_angle()).abs() < 1e-12);
+        assert!(compute(&s, [-0.4; 3], None).is_err());
+    }
+}

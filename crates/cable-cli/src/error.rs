@@ -1,0 +1,54 @@
+//! The error of the offline commands, and its exit status.
+
+use std::io;
+
+/// Why an offline command failed. Every message is one line that names the file (and
+/// line, column or JSON field) or the flag at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// A file could not be read or is invalid (CSV, calibration JSON). Exit status 2.
+    #[error(transparent)]
+    File(#[from] cable_io::Error),
+    /// A flag value or an input row is invalid. Exit status 2.
+    #[error("{0}")]
+    Input(String),
+    /// Writing the output failed. Exit status 1 (a closed pipe is not reported).
+    #[error("{target}: {source}")]
+    Output {
+        /// `stdout` or the output file.
+        target: String,
+        /// The OS error.
+        #[source]
+        source: io::Error,
+    },
+}
+
+/// Exit status for bad input.
+pub const EXIT_BAD_INPUT: u8 = 2;
+/// Exit status when the output cannot be written.
+pub const EXIT_FAILURE: u8 = 1;
+
+impl CliError {
+    /// The process exit status for this error.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            CliError::File(_) | CliError::Input(_) => EXIT_BAD_INPUT,
+            CliError::Output { .. } => EXIT_FAILURE,
+        }
+    }
+
+    /// Whether the error is a closed output pipe (`cable-cli fk ... | head`), which ends
+    /// the command quietly.
+    pub fn is_broken_pipe(&self) -> bool {
+        matches!(self, CliError::Output { source, .. } if source.kind() == io::ErrorKind::BrokenPipe)
+    }
+
+    /// An output error on `target`.
+    pub fn output(target: impl Into<String>) -> impl FnOnce(io::Error) -> CliError {
+        let target = target.into();
+        move |source| CliError::Output { target, source }
+    }
+}
+
+/// Result of the offline commands.
+pub type CliResult<T = ()> = Result<T, CliError>;

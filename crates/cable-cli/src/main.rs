@@ -1,0 +1,51 @@
+//! `cable-cli`: the command-line tool of the cable toolkit.
+//!
+//! `main` parses the command line, dispatches to one module of [`commands`] per
+//! subcommand and turns an error into one line on stderr and an exit status: 0 success,
+//! 2 bad input (clap's usage errors too), 1 output failure. A closed output pipe ends
+//! the command quietly.
+
+mod cli;
+mod commands;
+mod error;
+mod output;
+mod progress;
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+use crate::cli::{Cli, Command};
+use crate::error::{CliError, EXIT_FAILURE};
+
+/// Runs one command. Each arm may return its own error type; they meet here as
+/// `anyhow::Error`, and `main` picks the exit status from the concrete type.
+fn dispatch(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Shape(a) => commands::shape::run(&a)?,
+        Command::Fk(a) => commands::fk::run(&a)?,
+        Command::Fit(a) => commands::fit::run(&a)?,
+        Command::Reproduce(a) => commands::reproduce::run(&a)?,
+        Command::Calibrations(a) => commands::calibrations::run(&a)?,
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    // Usage errors exit with status 2, --help and --version with 0 (clap's convention).
+    let cli = Cli::parse();
+    match dispatch(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let code = match e.downcast_ref::<CliError>() {
+                Some(c) if c.is_broken_pipe() => return ExitCode::SUCCESS,
+                Some(c) => c.exit_code(),
+                None => EXIT_FAILURE,
+            };
+            // One line, whatever the message holds.
+            let msg = e.to_string().replace(['\n', '\r'], " ");
+            eprintln!("error: {msg}");
+            ExitCode::from(code)
+        }
+    }
+}

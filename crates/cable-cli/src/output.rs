@@ -1,0 +1,122 @@
+//! Where command output goes (stdout or `--out FILE`, buffered), and how numbers are
+//! written for machines.
+
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use serde_json::ser::{CompactFormatter, Formatter};
+
+use crate::error::{CliError, CliResult};
+
+/// A buffered output stream: stdout, or a file that is removed again when the command
+/// fails half way ([`Output::abandon`]).
+pub struct Output {
+    target: String,
+    path: Option<PathBuf>,
+    writer: BufWriter<Box<dyn Write>>,
+}
+
+impl std::fmt::Debug for Output {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Output").field("target", &self.target).finish()
+    }
+}
+
+impl Output {
+    /// Standard output.
+    pub fn stdout() -> Self {
+        Self {
+            target: "stdout".into(),
+            path: None,
+            writer: BufWriter::with_capacity(1 << 16, Box::new(io::stdout().lock())),
+        }
+    }
+
+    /// A new file (truncated when it exists). Failing to create it is bad input.
+    pub fn create(path: &Path) -> CliResult<Self> {
+        let file = File::create(path).map_err(|source| {
+            CliError::File(cable_io::Error::Io {
+                path: path.to_path_buf(),
+                source,
+            })
+        })?;
+        Ok(Self {
+            target: path.display().to_string(),
+            path: Some(path.to_path_buf()),
+            writer: BufWriter::with_capacity(1 << 16, Box::new(file)),
+        })
+    }
+
+    /// `--out FILE` when given, else stdout.
+    pub fn to(path: Option<&Path>) -> CliResult<Self> {
+        match path {
+            Some(p) => Self::create(p),
+            None => Ok(Self::stdout()),
+        }
+    }
+
+    /// The error constructor for a failed write.
+    pub fn error(&self) -> impl FnOnce(io::Error) -> CliError {
+        CliError::output(self.target.clone())
+    }
+
+    /// The underlying buffered writer.
+    pub fn writer(&mut self) -> &mut impl Write {
+        &mut self.writer
+    }
+
+    /// Writes text.
+    pub fn text(&mut self, s: &str) -> CliResult {
+        let e = self.error();
+        self.writer.write_all(s.as_bytes()).map_err(e)
+    }
+
+    /// Flushes; the output is complete.
+    pub fn finish(mut self) -> CliResult {
+        let e = self.error();
+        self.writer.flush().map_err(e)
+    }
+
+    /// Drops the output after an error: what is still buffered is discarded (for a small
+    /// input that is all of it), and a partly written file is removed.
+    pub fn abandon(self) {
+        let Self { path, writer, .. } = self;
+        let (inner, _unflushed) = writer.into_parts();
+        drop(inner);
+        if let Some(p) = path {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
+/// Writes a finite number as the shortest text that reads back to the same `f64`
+/// (`0.34`, `1e-17`), valid in CSV and JSON; -0 is written as 0.
+pub fn write_num(w: &mut impl Write, x: f64) -> io::Result<()> {
+    debug_assert!(x.is_finite());
+    CompactFormatter.write_f64(w, x + 0.0)
+}
+
+/// A number as [`write_num`] writes it.
+#[cfg(test)]
+pub fn num(x: f64) -> String {
+    let mut v = Vec::with_capacity(24);
+    let _ = write_num(&mut v, x);
+    String::from_utf8(v).unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_round_trip_and_stay_short() {
+        assert_eq!(num(0.34), "0.34");
+        assert_eq!(num(-0.0), "0.0");
+        assert_eq!(num(1.2e-17), "1.2e-17");
+        assert_eq!(num(0.79), "0.79");
+        for x in [0.1 + 0.2, 1.0 / 3.0, -2.5e-300, 6.02e23] {
+            assert_eq!(num(x).parse::<f64>().unwrap(), x);
+        }
+    }
+}
