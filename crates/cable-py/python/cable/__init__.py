@@ -1,0 +1,66 @@
+"""cable: kinematics of multi-section, tendon-driven robotic cables with compressible
+sections, on numpy arrays.
+
+The model is Chapter 5 of the 2014 thesis "Space-Capable Long and Thin Continuum
+Robotic Cable" (Clemson University), computed in Rust (``cable-core``); this package is
+a thin layer that takes and returns numpy arrays, vectorised over N rows, in SI units
+(m, rad; counts are encoder pulses).
+
+* Shapes: :func:`shape_from_lengths`, :func:`lengths_from_shape`,
+  :func:`split_compression`, :class:`Shapes`.
+* Count models: :class:`PolyModel` (eq. 5.38), :class:`PlanarModel`,
+  :func:`fit_planar`.
+* Robots: :class:`Robot`, :class:`Section`; shipped calibrations in :mod:`cable.thesis`.
+* Data: :mod:`cable.datasets`. Errors: :mod:`cable.errors` (root :class:`CableError`).
+* Plots (``pip install cable[plot]``): :mod:`cable.plot`; ``python -m cable.reproduce``.
+"""
+
+from __future__ import annotations
+
+from cable._cable import __version__
+from cable.errors import (
+    CableError,
+    CalibrationError,
+    CoverageError,
+    DomainError,
+    DtypeError,
+    FitError,
+    GeometryError,
+    NonFiniteError,
+    ShapeError,
+    UnknownNameError,
+)
+from cable.fit import COVERED, OUTSIDE_RANGE, UNSEEN_PATTERN, PlanarModel, PolyModel, fit_planar
+from cable.robot import Robot, Section
+from cable.shape import Shapes, lengths_from_shape, shape_from_lengths, shape_poses, split_compression
+
+from cable import datasets, thesis  # noqa: E402  (submodules, after the names they use)
+
+__all__ = [
+    "__version__",
+    "CableError",
+    "CalibrationError",
+    "CoverageError",
+    "DomainError",
+    "DtypeError",
+    "FitError",
+    "GeometryError",
+    "NonFiniteError",
+    "ShapeError",
+    "UnknownNameError",
+    "COVERED",
+    "OUTSIDE_RANGE",
+    "UNSEEN_PATTERN",
+    "PlanarModel",
+    "PolyModel",
+    "fit_planar",
+    "Robot",
+    "Section",
+    "Shapes",
+    "lengths_from_shape",
+    "shape_from_lengths",
+    "shape_poses",
+    "split_compression",
+    "datasets",
+    "thesis",
+]

@@ -1,0 +1,342 @@
+"""Calibrated multi-section cables: from encoder counts to shapes, frames and points.
+
+A :class:`Robot` is a chain of sections, base to tip; each section has its geometry
+and a count model. The frame at the end of section j is carried to the base frame of
+section j+1 by a rotation about the local z axis, ``section_offset`` (rad): -2 pi / 9
+(R_z^T(40 deg) of eq. 5.46) for the thesis prototype. Each section's base tangent is
++z; at theta = 0 it bends towards +x. Units are SI (m, rad); counts are encoder pulses.
+
+Robots are read from and written to the calibration JSON files shared with the Rust
+crates and ``cable-cli`` (``docs/calibration-format.md``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+
+from cable import _cable
+from cable._arrays import angles, rows, scalar
+from cable.errors import CalibrationError, DomainError
+from cable.fit import PlanarModel, PolyModel
+from cable.shape import Shapes
+
+__all__ = ["Section", "Robot"]
+
+_DEFAULT_ANGLES = tuple(float(a) for a in _cable.DEFAULT_TENDON_ANGLES_RAD)
+
+
+class Section:
+    """One constant-curvature section: geometry and count model.
+
+    Args:
+        length: relaxed length L0 (m), > 0.
+        tendon_radius: tendon distance r from the backbone (m), > 0.
+        model: the count model, a :class:`PolyModel` or :class:`PlanarModel`.
+        springs: whether the section compresses (the thesis' middle and distal do, its
+            base does not).
+        tendon_angles: (3,) tendon angles (rad); default (0, 2 pi/3, 4 pi/3).
+        name: a name (``base``, ``middle``, ``distal``, ...).
+        synthetic: True when the model was not fitted to measurements.
+
+    Geometry is validated when the section goes into :meth:`Robot.from_sections`.
+    """
+
+    __slots__ = ("length", "tendon_radius", "model", "springs", "tendon_angles", "name", "synthetic")
+
+    def __init__(
+        self,
+        length,
+        tendon_radius,
+        model,
+        *,
+        springs=True,
+        tendon_angles=None,
+        name="section",
+        synthetic=False,
+    ):
+        if not isinstance(model, (PolyModel, PlanarModel)):
+            raise TypeError("model: expected a cable.PolyModel or cable.PlanarModel")
+        self.length = scalar(length, "length")
+        self.tendon_radius = scalar(tendon_radius, "tendon_radius")
+        self.model = model
+        self.springs = bool(springs)
+        a = angles(tendon_angles)
+        self.tendon_angles = _DEFAULT_ANGLES if a is None else tuple(a)
+        self.name = str(name)
+        self.synthetic = bool(synthetic)
+
+    def _entry(self):
+        e = {
+            "name": self.name,
+            "length_m": self.length,
+            "tendon_radius_m": self.tendon_radius,
+            "tendon_angles_rad": list(self.tendon_angles),
+            "springs": self.springs,
+            "model": self.model._entry(),
+        }
+        if self.synthetic:
+            e["synthetic"] = True
+        return e
+
+    @classmethod
+    def _from_entry(cls, e):
+        m = e["model"]
+        if m["family"] == "planar":
+            model = PlanarModel(m["m_m_per_count"], m["n_m_per_count"])
+        else:
+            model = PolyModel._from_entry(m)
+        return cls(
+            e["length_m"],
+            e["tendon_radius_m"],
+            model,
+            springs=e["springs"],
+            tendon_angles=e.get("tendon_angles_rad"),
+            name=e["name"],
+            synthetic=e.get("synthetic", False),
+        )
+
+    def __repr__(self):
+        return (
+            f"Section(name={self.name!r}, length={self.length!r}, tendon_radius={self.tendon_radius!r}, "
+            f"springs={self.springs!r}, model={self.model!r})"
+        )
+
+
+class Robot:
+    """A calibrated multi-section cable, sections ordered base to tip.
+
+    Make one with :meth:`load`, :meth:`from_json`, :meth:`from_sections` or the shipped
+    calibrations of :mod:`cable.thesis`. Every batch method takes counts of shape
+    (N, 3 S) (sigma1..3 of the base section, then of the next, ...), or one
+    configuration of shape (3 S,) for which the leading N axis is dropped from the
+    result. Arrays may be float or integer, any memory layout; results are new float64
+    arrays. The GIL is released while the batch runs.
+
+    ``strict=True`` refuses counts outside the data a section's model was fitted on
+    (:class:`cable.CoverageError`); by default the models extrapolate.
+    """
+
+    __slots__ = ("_core", "_file", "_sections")
+
+    def __init__(self, core):
+        if not isinstance(core, _cable.RobotCore):
+            raise TypeError("use Robot.load, Robot.from_json or Robot.from_sections")
+        self._core = core
+        self._file = json.loads(core.to_json())
+        self._sections = None
+
+    # -- files ------------------------------------------------------------------------
+
+    @classmethod
+    def load(cls, path):
+        """Reads a calibration file (JSON, the format of the Rust crates and
+        ``cable-cli``).
+
+        Args:
+            path: file path (str or os.PathLike).
+
+        Raises:
+            FileNotFoundError / OSError: the file cannot be read.
+            CalibrationError: the file is malformed; the message names the field.
+        """
+        return cls(_cable.RobotCore.load(os.fspath(path)))
+
+    def save(self, path):
+        """Writes the calibration file (pretty JSON); :meth:`load` reads it back."""
+        self._core.save(os.fspath(path))
+
+    @classmethod
+    def from_json(cls, text, source="<string>"):
+        """A robot from calibration-file JSON text; ``source`` names it in errors."""
+        return cls(_cable.RobotCore.from_json(text, source))
+
+    def to_json(self):
+        """The calibration file as pretty JSON text."""
+        return self._core.to_json()
+
+    @classmethod
+    def from_sections(cls, sections, section_offset=_cable.THESIS_SECTION_OFFSET_RAD, name=None, description=None):
+        """A robot from :class:`Section` objects, base to tip.
+
+        Args:
+            sections: 1 to 8 sections, base to tip.
+            section_offset: rotation about z (rad) from one section's end frame to the
+                next one's base frame; default -2 pi / 9, the thesis prototype's.
+            name: optional short name stored in the file.
+            description: optional free text stored in the file.
+
+        Raises:
+            CalibrationError: no sections, too many, or a section's geometry or model
+                is invalid (the message names the section and field).
+        """
+        sections = list(sections)
+        for s in sections:
+            if not isinstance(s, Section):
+                raise TypeError("sections: expected cable.Section objects")
+        offset = scalar(section_offset, "section_offset")
+        if not math.isfinite(offset):
+            raise CalibrationError("section_offset_rad: not finite")
+        f = {"format": "cable-calibration", "version": 1}
+        if name is not None:
+            f["name"] = str(name)
+        if description is not None:
+            f["description"] = str(description)
+        f["section_offset_rad"] = offset
+        f["sections"] = [s._entry() for s in sections]
+        return cls.from_json(json.dumps(f), "<Robot.from_sections>")
+
+    # -- properties -------------------------------------------------------------------
+
+    @property
+    def sections(self):
+        """The sections, base to tip (a new list of :class:`Section`)."""
+        if self._sections is None:
+            self._sections = [Section._from_entry(e) for e in self._file["sections"]]
+        return list(self._sections)
+
+    @property
+    def n_sections(self):
+        """Number of sections S."""
+        return self._core.sections
+
+    @property
+    def count_len(self):
+        """Counts per configuration, 3 S."""
+        return 3 * self._core.sections
+
+    @property
+    def section_offset(self):
+        """Rotation about z between sections (rad)."""
+        return self._core.section_offset
+
+    @property
+    def name(self):
+        """The file's name field, or None."""
+        return self._file.get("name")
+
+    @property
+    def description(self):
+        """The file's description field, or None."""
+        return self._file.get("description")
+
+    def __len__(self):
+        return self._core.sections
+
+    def __repr__(self):
+        names = ", ".join(e["name"] for e in self._file["sections"])
+        return f"Robot(name={self.name!r}, sections=[{names}], section_offset={self.section_offset!r})"
+
+    # -- batches ----------------------------------------------------------------------
+
+    def _counts(self, counts):
+        return rows(counts, "counts", self.count_len, single=True)
+
+    def tip(self, counts, strict=False):
+        """Tip positions in the base frame (eq. 5.46).
+
+        Args:
+            counts: (N, 3 S) encoder counts, sections base to tip; or (3 S,).
+            strict: refuse counts outside each model's fit data.
+
+        Returns:
+            (N, 3) float64 tip positions x, y, z (m); (3,) for one configuration.
+
+        Raises:
+            ShapeError: counts not (N, 3 S).
+            NonFiniteError: NaN/inf counts (``row``, ``section`` say where).
+            DomainError: a model gives no physical shape (arc length <= 0).
+            CoverageError: with ``strict``, counts outside the fit data.
+        """
+        c, single = self._counts(counts)
+        out = self._core.tip(c, bool(strict))
+        return out[0] if single else out
+
+    def poses(self, counts, strict=False):
+        """Tip frames: homogeneous transforms base -> tip (eq. 5.46).
+
+        Args:
+            counts: (N, 3 S) encoder counts, or (3 S,).
+            strict: refuse counts outside each model's fit data.
+
+        Returns:
+            (N, 4, 4) float64: rotation in ``[:, :3, :3]``, position (m) in
+            ``[:, :3, 3]``, last row (0, 0, 0, 1); (4, 4) for one configuration.
+        """
+        c, single = self._counts(counts)
+        out = self._core.poses(c, bool(strict))
+        return out[0] if single else out
+
+    def section_poses(self, counts, strict=False):
+        """The frame at the end of each section, in the base frame, as chained by
+        eq. 5.46 (``section_poses(c)[:, -1]`` equals ``poses(c)``).
+
+        Args:
+            counts: (N, 3 S) encoder counts, or (3 S,).
+            strict: refuse counts outside each model's fit data.
+
+        Returns:
+            (N, S, 4, 4) float64 homogeneous transforms (m); (S, 4, 4) for one
+            configuration.
+        """
+        c, single = self._counts(counts)
+        out = self._core.section_poses(c, bool(strict))
+        return out[0] if single else out
+
+    def backbone(self, counts, points_per_section=10, strict=False):
+        """Points along the backbone, for drawing.
+
+        Args:
+            counts: (N, 3 S) encoder counts, or (3 S,).
+            points_per_section: k >= 1 points per section.
+            strict: refuse counts outside each model's fit data.
+
+        Returns:
+            (N, 1 + S k, 3) float64 points (m) in the base frame: the base origin, then
+            for each section the points at arc fractions j/k, j = 1..k (so the last
+            point is the tip); (1 + S k, 3) for one configuration.
+
+        Raises:
+            DomainError: ``points_per_section`` < 1.
+        """
+        k = int(points_per_section)
+        if k != points_per_section:
+            raise TypeError("points_per_section: expected an integer")
+        if k < 1:
+            raise DomainError(f"points_per_section: expected >= 1, got {k}")
+        c, single = self._counts(counts)
+        out = self._core.backbone(c, k, bool(strict))
+        return out[0] if single else out
+
+    def shapes(self, counts, strict=False):
+        """The shape of every section: each count model, then eqs. 5.41-5.43.
+
+        Args:
+            counts: (N, 3 S) encoder counts, or (3 S,).
+            strict: refuse counts outside each model's fit data.
+
+        Returns:
+            :class:`cable.Shapes` of (N, S) arrays (curvature 1/m, phi rad, theta rad,
+            arc_length m, radius m); (S,) arrays for one configuration.
+        """
+        c, single = self._counts(counts)
+        out = self._core.shapes(c, bool(strict))
+        return Shapes(*(a[0] for a in out)) if single else Shapes(*out)
+
+    def coverage(self, counts):
+        """Where counts lie relative to each section model's fit data.
+
+        Args:
+            counts: (N, 3 S) encoder counts, or (3 S,).
+
+        Returns:
+            (N, S) uint8 codes: 0 covered, 1 outside a channel's fitted range, 2 a
+            combination of active tendons never seen in the fit data (planar models
+            cover everything); (S,) for one configuration.
+        """
+        c, single = self._counts(counts)
+        out = self._core.coverage(c)
+        return out[0] if single else out
