@@ -12,7 +12,11 @@ fn section_index() -> impl Strategy<Value = usize> {
 }
 
 fn lengths() -> impl Strategy<Value = [f64; 3]> {
-    [length_change_range(), length_change_range(), length_change_range()]
+    [
+        length_change_range(),
+        length_change_range(),
+        length_change_range(),
+    ]
 }
 
 /// Bending vectors from exactly straight through tiny to large bends.
@@ -26,10 +30,20 @@ fn arcs() -> impl Strategy<Value = Arc<f64>> {
 
 /// Eq. 5.44 as five explicit factors, from (lambda, phi, theta); only for phi > 0.
 fn five_factor(lambda: f64, phi: f64, theta: f64) -> Pose<f64> {
-    let px = |d: f64| Pose { rotation: Matrix3::identity(), translation: Vector3::new(d, 0.0, 0.0) };
+    let px = |d: f64| Pose {
+        rotation: Matrix3::identity(),
+        translation: Vector3::new(d, 0.0, 0.0),
+    };
     let (s, c) = phi.sin_cos();
-    let ry = Pose { rotation: Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c), translation: Vector3::zeros() };
-    Pose::rotation_z(theta).compose(&px(lambda)).compose(&ry).compose(&px(-lambda)).compose(&Pose::rotation_z(-theta))
+    let ry = Pose {
+        rotation: Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c),
+        translation: Vector3::zeros(),
+    };
+    Pose::rotation_z(theta)
+        .compose(&px(lambda))
+        .compose(&ry)
+        .compose(&px(-lambda))
+        .compose(&Pose::rotation_z(-theta))
 }
 
 proptest! {
@@ -146,17 +160,24 @@ proptest! {
 /// configuration gives a finite pose or a typed error.
 #[test]
 fn no_nan_over_the_calibrated_range() {
-    let robot = cable_io::thesis::three_section_robot().unwrap().to_robot("three").unwrap();
+    let robot = cable_io::thesis::three_section_robot()
+        .unwrap()
+        .to_robot("three")
+        .unwrap();
     let mut state = 0x9e37_79b9_7f4a_7c15u64;
     let mut uniform = |lo: f64, hi: f64| {
-        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         lo + (hi - lo) * ((state >> 11) as f64 / (1u64 << 53) as f64)
     };
     let mut errors = 0;
     for _ in 0..20_000 {
         let mut counts = [0.0; 9];
         for (j, sec) in robot.sections().enumerate() {
-            let cable_core::CountModel::Poly27(p) = sec.model else { unreachable!() };
+            let cable_core::CountModel::Poly27(p) = sec.model else {
+                unreachable!()
+            };
             for ch in 0..3 {
                 let [lo, hi] = p.domain.range[ch];
                 counts[3 * j + ch] = uniform(lo, hi).round();
@@ -166,8 +187,14 @@ fn no_nan_over_the_calibrated_range() {
             Ok(p) => {
                 assert!(p.translation.iter().all(|v| v.is_finite()), "{counts:?}");
                 assert!(p.orthonormality_error() < 1e-12);
+                // the tip-only path (offset folded into plane angles) equals the full chain
+                let tip = robot.tip(&counts).unwrap();
+                assert!((tip - p.translation).norm() < 1e-13, "{counts:?}");
             }
-            Err(cable_core::Error::NonPositiveArcLength) => errors += 1,
+            Err(cable_core::Error::NonPositiveArcLength) => {
+                assert_eq!(robot.tip(&counts), Err(cable_core::Error::NonPositiveArcLength));
+                errors += 1
+            }
             Err(e) => panic!("unexpected error {e} at {counts:?}"),
         }
     }
@@ -175,7 +202,10 @@ fn no_nan_over_the_calibrated_range() {
     // where the 27-term models extrapolate into non-physical shapes: a typed error.
     assert!(errors < 20_000, "{errors}");
     // Every measured configuration gives a physical shape.
-    for (j, data) in [(1, cable_io::thesis::appendix_b()), (2, cable_io::thesis::appendix_a())] {
+    for (j, data) in [
+        (1, cable_io::thesis::appendix_b()),
+        (2, cable_io::thesis::appendix_a()),
+    ] {
         let sec = robot.section(j).unwrap();
         for c in &data.sigma {
             let arc = sec.arc(*c).unwrap();
@@ -197,5 +227,8 @@ fn non_finite_input_is_an_error_not_nan() {
     assert!(sec.arc_from_observed([0.0, f64::NAN, 0.0]).is_err());
     assert!(sec.arc_from_modeled([0.0, 0.0, 0.0], f64::NEG_INFINITY).is_err());
     // a compression longer than the section is refused, not a negative arc
-    assert_eq!(sec.arc_from_observed([-0.5, -0.5, -0.5]), Err(cable_core::Error::NonPositiveArcLength));
+    assert_eq!(
+        sec.arc_from_observed([-0.5, -0.5, -0.5]),
+        Err(cable_core::Error::NonPositiveArcLength)
+    );
 }

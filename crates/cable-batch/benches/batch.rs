@@ -41,7 +41,18 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("tip_1e6");
     g.throughput(Throughput::Elements(n as u64));
     g.sample_size(10);
-    g.bench_function("scalar_loop", |b| {
+    // the baseline: one configuration at a time, the formulas as written (shape with
+    // atan2, eq. 5.45 per section, eq. 5.46 as matrix products), libm
+    g.bench_function("scalar_loop_as_written", |b| {
+        b.iter(|| {
+            for (row, out) in counts.chunks_exact(9).zip(tips.chunks_exact_mut(3)) {
+                let t = robot.pose(black_box(row)).unwrap().translation;
+                out.copy_from_slice(t.as_slice());
+            }
+        })
+    });
+    // Robot::tip: scalar, tip-only (offset folded into plane angles, no atan2)
+    g.bench_function("scalar_loop_tip_only", |b| {
         b.iter(|| {
             for (row, out) in counts.chunks_exact(9).zip(tips.chunks_exact_mut(3)) {
                 let t = robot.tip(black_box(row)).unwrap();

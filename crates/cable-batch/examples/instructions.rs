@@ -3,6 +3,7 @@
 //!
 //! ```sh
 //! cargo build --release -p cable-batch --example instructions
+//! valgrind --tool=callgrind target/release/examples/instructions as_written 100000
 //! valgrind --tool=callgrind target/release/examples/instructions scalar 100000
 //! valgrind --tool=callgrind target/release/examples/instructions batch 100000
 //! valgrind --tool=callgrind target/release/examples/instructions single 1
@@ -40,6 +41,17 @@ fn main() {
     }
     let mut tips = vec![0.0; n * 3];
     match mode.as_str() {
+        "as_written" => {
+            for (row, out) in counts.chunks_exact(9).zip(tips.chunks_exact_mut(3)) {
+                out.copy_from_slice(
+                    robot
+                        .pose(black_box(row))
+                        .expect("covered")
+                        .translation
+                        .as_slice(),
+                );
+            }
+        }
         "scalar" | "single" => {
             for (row, out) in counts.chunks_exact(9).zip(tips.chunks_exact_mut(3)) {
                 out.copy_from_slice(robot.tip(black_box(row)).expect("covered").as_slice());
@@ -50,7 +62,7 @@ fn main() {
             tip_positions(&b, black_box(&counts), &mut tips, Isa::detect(), Some(1)).expect("covered");
         }
         "none" => {}
-        other => panic!("mode {other}: use scalar, batch, single or none"),
+        other => panic!("mode {other}: use as_written, scalar, batch, single or none"),
     }
     println!("{}", tips.iter().sum::<f64>());
 }

@@ -6,6 +6,7 @@ use crate::actuation::Actuation;
 use crate::chain::{chain_backbone, chain_pose, chain_section_poses};
 use crate::error::{finite, Error, Quantity};
 use crate::model::{CountModel, Coverage};
+use crate::real::{math, sinc};
 use crate::section::Section;
 use crate::shape::Arc;
 use crate::transform::Pose;
@@ -55,6 +56,8 @@ pub struct Robot<T: Real> {
     sections: [Option<CalibratedSection<T>>; MAX_SECTIONS],
     len: usize,
     section_offset: T,
+    /// cos and sin of j * section_offset, for folding the offset into plane angles.
+    offset_cs: [(T, T); MAX_SECTIONS],
 }
 
 impl<T: Real> Robot<T> {
@@ -70,10 +73,16 @@ impl<T: Real> Robot<T> {
         for (dst, src) in s.iter_mut().zip(sections) {
             *dst = Some(*src);
         }
+        let mut offset_cs = [(T::one(), T::zero()); MAX_SECTIONS];
+        for (j, cs) in offset_cs.iter_mut().enumerate() {
+            let (sn, c) = math::sin_cos(section_offset * T::lit(j as f64));
+            *cs = (c, sn);
+        }
         Ok(Self {
             sections: s,
             len: sections.len(),
             section_offset,
+            offset_cs,
         })
     }
 
@@ -139,9 +148,62 @@ impl<T: Real> Robot<T> {
         Ok(chain_pose(&arcs[..self.len], self.section_offset))
     }
 
-    /// The tip position (m) for one configuration.
+    /// The tip position (m) for one configuration: the translation of [`Robot::pose`],
+    /// computed without forming any frame but the sections' own.
+    ///
+    /// The plane angle is never formed (cos and sin of theta come from the bending vector
+    /// directly, both 0 when straight), and the inter-section rotation of eq. 5.46 is
+    /// folded into the next section's plane angle, R_z(a) T(theta) = T(theta + a) R_z(a),
+    /// so the tip is T_1 T_2(theta_2 + a) T_3(theta_3 + 2a) applied to the origin.
     pub fn tip(&self, counts: &[T]) -> Result<Vector3<T>, Error> {
-        Ok(self.pose(counts)?.translation)
+        if counts.len() != self.count_len() {
+            return Err(Error::CountsLength);
+        }
+        let mut p = Vector3::zeros();
+        for j in (0..self.len).rev() {
+            let sec = self.sections[j].as_ref().ok_or(Error::SectionCount)?;
+            let c = [counts[3 * j], counts[3 * j + 1], counts[3 * j + 2]];
+            let a = sec.model.evaluate(c)?;
+            if !(a.compression.is_finite() && a.modeled.iter().all(|l| l.is_finite())) {
+                return Err(Error::NonFinite(Quantity::LengthChange));
+            }
+            let o = [
+                a.modeled[0] + a.compression,
+                a.modeled[1] + a.compression,
+                a.modeled[2] + a.compression,
+            ];
+            let inv = sec.section.inverse_layout();
+            let s = sec.section.length() + inv[0][0] * o[0] + inv[0][1] * o[1] + inv[0][2] * o[2];
+            if !(s > T::zero()) {
+                return Err(Error::NonPositiveArcLength);
+            }
+            let (d2, d3) = (o[1] - o[0], o[2] - o[0]);
+            let ux = inv[1][1] * d2 + inv[1][2] * d3;
+            let uy = inv[2][1] * d2 + inv[2][2] * d3;
+            // |u| is a bending angle: far from overflow, so no need for hypot's care
+            let phi = math::sqrt(ux * ux + uy * uy);
+            let (ct0, st0) = if phi > T::zero() {
+                (ux / phi, uy / phi)
+            } else {
+                (T::zero(), T::zero())
+            };
+            let (co, so) = self.offset_cs[j];
+            let (ct, st) = (ct0 * co - st0 * so, st0 * co + ct0 * so);
+            // eq. 5.45 in half-angle form (as `Arc::transform`)
+            let h = phi / T::lit(2.0);
+            let (sh, ch) = math::sin_cos(h);
+            let sinc_h = sinc(h);
+            let (sp, vers) = (T::lit(2.0) * sh * ch, T::lit(2.0) * sh * sh);
+            let g = sh * sinc_h;
+            let (vc, vs) = (vers * ct, vers * st);
+            let (x, y, z) = (p.x, p.y, p.z);
+            p = Vector3::new(
+                (T::one() - vc * ct) * x - vc * st * y + ct * sp * z + s * g * ct,
+                -vc * st * x + (T::one() - vs * st) * y + st * sp * z + s * g * st,
+                -ct * sp * x - st * sp * y + (T::one() - vers) * z + s * sinc_h * ch,
+            );
+        }
+        Ok(p)
     }
 
     /// The frame at the end of every section, in the base frame; `out[..len]`.
