@@ -27,6 +27,8 @@ pub mod actuation;
 pub mod chain;
 pub mod error;
 pub mod fit;
+pub mod ik;
+pub mod jacobian;
 pub mod model;
 mod real;
 pub mod robot;
@@ -39,6 +41,8 @@ pub use actuation::Actuation;
 pub use chain::{chain_backbone, chain_pose, chain_section_poses, chain_tip, planar_chain_pose};
 pub use error::{Error, Quantity};
 pub use fit::{FitError, PlanarFit, Poly27Fit};
+pub use ik::{CoverageEnvelope, IkOptions, IkSolution, IkSolver, IkStatus, IkTarget, SectionLimits};
+pub use jacobian::{arc_jacobian, ActuationJacobian, ArcJacobian, SectionJacobian, TipJacobian, MAX_COUNTS};
 pub use model::{
     poly27_exponents, poly27_monomials, CountDomain, CountModel, Coverage, PlanarModel, Poly27, POLY27_TERMS,
 };
