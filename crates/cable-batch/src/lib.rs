@@ -100,11 +100,22 @@ fn run_one(isa: Isa, r: &BatchRobot, c: &[f64], t: &mut [f64]) -> Result<(), (us
     }
 }
 
+/// The thread count from the `CABLE_NUM_THREADS` environment variable, if set to a
+/// positive integer (like `OMP_NUM_THREADS` for numerical libraries).
+pub fn env_threads() -> Option<usize> {
+    std::env::var("CABLE_NUM_THREADS")
+        .ok()?
+        .trim()
+        .parse()
+        .ok()
+        .filter(|&t| t > 0)
+}
+
 /// Tip positions (m) of `counts.len() / (3 S)` configurations, `counts` row-major with
 /// `3 S` counts per row (sections base to tip), written row-major to `tips` (n x 3).
 ///
-/// `threads = None` uses every available core for batches of at least
-/// [`PARALLEL_THRESHOLD`] rows and one thread below. On failure, returns the first
+/// `threads = None` takes `CABLE_NUM_THREADS` when set, else uses every available core
+/// for batches of at least [`PARALLEL_THRESHOLD`] rows and one thread below. On failure, returns the first
 /// faulty row (0-based) and why; all other rows are still written.
 pub fn tip_positions(
     robot: &BatchRobot,
@@ -118,7 +129,7 @@ pub fn tip_positions(
         return Err((0, BatchFault::Shape));
     }
     let n = counts.len() / stride;
-    let workers = match threads {
+    let workers = match threads.or_else(env_threads) {
         Some(t) => t.max(1),
         None if n >= PARALLEL_THRESHOLD => std::thread::available_parallelism().map(|p| p.get()).unwrap_or(1),
         None => 1,
