@@ -1,0 +1,990 @@
+//! The serial protocol of the thesis firmware (listing D.9), with no I/O.
+//!
+//! * Host to board: one byte per [`Command`]. `z`, `x`, `c` wind (shorten) tendon 1, 2,
+//!   3 for one 200 ms move, `a`, `s`, `d` unwind them, `7` stops the servos and zeroes
+//!   the three counters. The firmware ignores every other byte.
+//! * Board to host: after every pass of its main loop the firmware prints
+//!   `c1 c2 c3 ` and a CRLF (`Serial.print(count); Serial.print(" ")` three times, then
+//!   `Serial.println()`), as fast as 9600 baud allows and nothing during a move. The
+//!   counters are AVR `int`s (16-bit, signed, printed in signed decimal) that wrap from
+//!   32767 to -32768.
+//!
+//! [`Decoder`] is a push parser: give it bytes as they arrive, split anywhere, and it
+//! yields [`Event`]s: a [`Sample`] per valid line, or a [`Fault`] carrying the offending
+//! bytes. It never panics, keeps at most [`MAX_LINE_LEN`] bytes of a line (a longer line
+//! is reported and skipped up to its end), and resynchronises at the next line end (CR,
+//! LF or CRLF). The bytes before the first line end are reported as
+//! [`FaultKind::PartialLine`]: a host that opens a port mid-stream cannot know whether
+//! they are a whole line.
+//!
+//! A torn read (the firmware reads a counter without disabling interrupts, so an encoder
+//! edge that carries into the high byte between the two byte reads yields a value off by
+//! about 256) is caught by comparing each line with the last accepted one: a line in which
+//! a counter jumps by more than [`DecoderConfig::max_step`] is held back for one line. If
+//! the next line returns near the previous value, the held line was torn and is reported
+//! as [`FaultKind::TornValue`]; otherwise the jump was real (a reset, say) and the held
+//! line is released as a sample, one line late.
+
+use std::fmt;
+use std::io::{self, Write};
+
+/// The firmware's baud rate (`Serial.begin(9600)`), 8N1: 10 bits per byte on the wire,
+/// so at most 960 bytes per second.
+pub const BAUD_RATE: u32 = 9600;
+
+/// Bytes of one line kept by the decoder (line terminators excluded). The longest valid
+/// line, `-32768 -32768 -32768 `, has 21; a longer one is reported as
+/// [`FaultKind::Overlong`] and skipped to its end.
+pub const MAX_LINE_LEN: usize = 32;
+
+/// The longest valid line including its CRLF, in bytes.
+pub const MAX_VALID_LINE_LEN: usize = 23;
+
+/// Default [`DecoderConfig::max_step`]: the largest change of one counter between two
+/// consecutive lines that is taken at face value (counts).
+///
+/// A line follows the previous one by a few milliseconds, or by one 200 ms move (the
+/// firmware prints nothing during a move), during which a servo makes about 20 counts
+/// (the simulator's default; the thesis' data sets move by at most about 40 counts per
+/// step). A torn read is off by 255 or 256. 128 sits between the two.
+pub const DEFAULT_MAX_STEP: u16 = 128;
+
+/// One of the three tendons (and servos, and encoders) of a section.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Tendon {
+    /// Tendon 1: servo on pin 3, encoder on pin 2 (INT0); keys `z` / `a`.
+    T1,
+    /// Tendon 2: servo on pin 5, encoder on pin 4; keys `x` / `s`.
+    T2,
+    /// Tendon 3: servo on pin 6, encoder on pin 7; keys `c` / `d`.
+    T3,
+}
+
+impl Tendon {
+    /// The three tendons in order.
+    pub const ALL: [Tendon; 3] = [Tendon::T1, Tendon::T2, Tendon::T3];
+
+    /// 0-based index (the column of the count line).
+    pub const fn index(self) -> usize {
+        match self {
+            Tendon::T1 => 0,
+            Tendon::T2 => 1,
+            Tendon::T3 => 2,
+        }
+    }
+
+    /// The tendon of a 0-based index, if it is 0, 1 or 2.
+    pub const fn from_index(i: usize) -> Option<Tendon> {
+        match i {
+            0 => Some(Tendon::T1),
+            1 => Some(Tendon::T2),
+            2 => Some(Tendon::T3),
+            _ => None,
+        }
+    }
+}
+
+impl fmt::Display for Tendon {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "tendon {}", self.index() + 1)
+    }
+}
+
+/// Which way a servo turns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Direction {
+    /// Wind the tendon in: it shortens. The positive direction of positions (encoder
+    /// counts are positive while a tendon shortens, as in the thesis' data).
+    Wind,
+    /// Unwind the tendon: it lengthens. The negative direction.
+    Unwind,
+}
+
+impl Direction {
+    /// +1 for [`Direction::Wind`], -1 for [`Direction::Unwind`].
+    pub const fn sign(self) -> i64 {
+        match self {
+            Direction::Wind => 1,
+            Direction::Unwind => -1,
+        }
+    }
+
+    /// The direction that moves a position by `delta` (None for 0).
+    pub const fn toward(delta: i64) -> Option<Direction> {
+        if delta > 0 {
+            Some(Direction::Wind)
+        } else if delta < 0 {
+            Some(Direction::Unwind)
+        } else {
+            None
+        }
+    }
+
+    /// The other direction.
+    pub const fn reverse(self) -> Direction {
+        match self {
+            Direction::Wind => Direction::Unwind,
+            Direction::Unwind => Direction::Wind,
+        }
+    }
+}
+
+/// A command of the D.9 firmware: one byte each.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Command {
+    /// Run one servo for one move (`delay(servotime)`, 200 ms), then stop it.
+    Move {
+        /// Which servo.
+        tendon: Tendon,
+        /// Which way.
+        direction: Direction,
+    },
+    /// `7`: stop all servos and set the three counters to zero.
+    Reset,
+}
+
+impl Command {
+    /// Wind (shorten) `tendon` for one move.
+    pub const fn wind(tendon: Tendon) -> Command {
+        Command::Move {
+            tendon,
+            direction: Direction::Wind,
+        }
+    }
+
+    /// Unwind (lengthen) `tendon` for one move.
+    pub const fn unwind(tendon: Tendon) -> Command {
+        Command::Move {
+            tendon,
+            direction: Direction::Unwind,
+        }
+    }
+
+    /// The byte the firmware expects.
+    pub const fn byte(self) -> u8 {
+        match self {
+            Command::Move {
+                tendon: Tendon::T1,
+                direction: Direction::Wind,
+            } => b'z',
+            Command::Move {
+                tendon: Tendon::T2,
+                direction: Direction::Wind,
+            } => b'x',
+            Command::Move {
+                tendon: Tendon::T3,
+                direction: Direction::Wind,
+            } => b'c',
+            Command::Move {
+                tendon: Tendon::T1,
+                direction: Direction::Unwind,
+            } => b'a',
+            Command::Move {
+                tendon: Tendon::T2,
+                direction: Direction::Unwind,
+            } => b's',
+            Command::Move {
+                tendon: Tendon::T3,
+                direction: Direction::Unwind,
+            } => b'd',
+            Command::Reset => b'7',
+        }
+    }
+
+    /// The command a byte means to the firmware, if any (the firmware ignores the rest).
+    pub const fn from_byte(byte: u8) -> Option<Command> {
+        Some(match byte {
+            b'z' => Command::wind(Tendon::T1),
+            b'x' => Command::wind(Tendon::T2),
+            b'c' => Command::wind(Tendon::T3),
+            b'a' => Command::unwind(Tendon::T1),
+            b's' => Command::unwind(Tendon::T2),
+            b'd' => Command::unwind(Tendon::T3),
+            b'7' => Command::Reset,
+            _ => return None,
+        })
+    }
+
+    /// Parses a string of command bytes such as `zz7`. Every byte must be a command:
+    /// a typo is an error, not a byte the firmware would silently ignore.
+    pub fn parse(bytes: &[u8]) -> Result<Vec<Command>, UnknownCommand> {
+        bytes
+            .iter()
+            .enumerate()
+            .map(|(index, &byte)| Command::from_byte(byte).ok_or(UnknownCommand { byte, index }))
+            .collect()
+    }
+
+    /// Writes the command byte.
+    pub fn write_to<W: Write + ?Sized>(self, w: &mut W) -> io::Result<()> {
+        w.write_all(&[self.byte()])
+    }
+
+    /// The tendon a move drives (None for [`Command::Reset`]).
+    pub const fn tendon(self) -> Option<Tendon> {
+        match self {
+            Command::Move { tendon, .. } => Some(tendon),
+            Command::Reset => None,
+        }
+    }
+}
+
+impl fmt::Display for Command {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Command::Move {
+                tendon,
+                direction: Direction::Wind,
+            } => write!(f, "wind {tendon} ('{}')", self.byte() as char),
+            Command::Move {
+                tendon,
+                direction: Direction::Unwind,
+            } => {
+                write!(f, "unwind {tendon} ('{}')", self.byte() as char)
+            }
+            Command::Reset => f.write_str("stop and reset the counters ('7')"),
+        }
+    }
+}
+
+/// A byte that is not a firmware command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "byte {shown} at position {index} is not a firmware command: the commands are z x c (wind tendon 1 2 3), \
+     a s d (unwind), 7 (stop and zero the counters)",
+    shown = EscapedByte(*byte)
+)]
+pub struct UnknownCommand {
+    /// The byte.
+    pub byte: u8,
+    /// Its 0-based position in the input.
+    pub index: usize,
+}
+
+struct EscapedByte(u8);
+
+impl fmt::Display for EscapedByte {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "'{}'", self.0.escape_ascii())
+    }
+}
+
+/// One count line: the three counters as the firmware printed them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Sample {
+    /// count1, count2, count3: pulses counted on both edges, in both directions, since
+    /// the last reset, modulo 2^16.
+    pub counts: [i16; 3],
+}
+
+impl Sample {
+    /// Appends the line exactly as the firmware prints it: `c1 c2 c3 ` and CRLF.
+    pub fn encode(&self, out: &mut Vec<u8>) {
+        // Writing to a Vec cannot fail.
+        let _ = write!(
+            out,
+            "{} {} {} \r\n",
+            self.counts[0], self.counts[1], self.counts[2]
+        );
+    }
+
+    /// The number of bytes of the encoded line, CRLF included.
+    pub fn line_len(&self) -> usize {
+        let digits = |v: i16| {
+            let mut n = if v < 0 { 2 } else { 1 };
+            let mut a = v.unsigned_abs();
+            while a >= 10 {
+                a /= 10;
+                n += 1;
+            }
+            n
+        };
+        self.counts.iter().map(|&c| digits(c) + 1).sum::<usize>() + 2
+    }
+}
+
+/// The bytes of an offending line: the first [`MAX_LINE_LEN`] of them, and how many
+/// there were. Fixed size, so faults never allocate.
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+pub struct LineBytes {
+    buf: [u8; MAX_LINE_LEN],
+    len: u8,
+    total: usize,
+}
+
+impl LineBytes {
+    fn new(bytes: &[u8], total: usize) -> Self {
+        let n = bytes.len().min(MAX_LINE_LEN);
+        let mut buf = [0; MAX_LINE_LEN];
+        buf[..n].copy_from_slice(&bytes[..n]);
+        Self {
+            buf,
+            len: n as u8,
+            total: total.max(n),
+        }
+    }
+
+    /// The kept bytes (line terminators excluded).
+    pub fn as_bytes(&self) -> &[u8] {
+        &self.buf[..self.len as usize]
+    }
+
+    /// How many bytes the line had (at least `as_bytes().len()`).
+    pub fn total_len(&self) -> usize {
+        self.total
+    }
+
+    /// Whether bytes beyond the kept ones were dropped.
+    pub fn is_truncated(&self) -> bool {
+        self.total > self.len as usize
+    }
+}
+
+impl fmt::Debug for LineBytes {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "LineBytes({self})")
+    }
+}
+
+impl fmt::Display for LineBytes {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "\"{}\"", self.as_bytes().escape_ascii())?;
+        if self.is_truncated() {
+            write!(f, "... ({} bytes)", self.total)?;
+        }
+        Ok(())
+    }
+}
+
+/// What is wrong with a line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum FaultKind {
+    /// Bytes before the first line end after the decoder started: possibly the tail of a
+    /// line whose head was sent before the port was opened, so not trusted.
+    PartialLine,
+    /// Not three space-terminated signed decimal numbers; `position` is the 0-based
+    /// offset of the first unexpected byte.
+    Garbage {
+        /// Offset of the first unexpected byte in the line.
+        position: usize,
+    },
+    /// Longer than [`MAX_LINE_LEN`] bytes: reported at once, then skipped to its end.
+    Overlong,
+    /// A well-formed number outside the 16-bit range the firmware can print.
+    OutOfRange {
+        /// 0-based field (tendon) index.
+        field: u8,
+    },
+    /// A counter jumped by more than the configured step and came back on the next
+    /// line: a torn read of the 16-bit counter. The line is dropped.
+    TornValue {
+        /// 0-based channel that jumped (the first one, when several did).
+        channel: u8,
+        /// The channel's value on the last accepted line.
+        previous: i16,
+        /// The torn value.
+        value: i16,
+        /// The value on the next line, back near `previous`.
+        next: i16,
+    },
+}
+
+/// A line the decoder could not take as a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Fault {
+    /// What is wrong.
+    pub kind: FaultKind,
+    /// The offending bytes (terminators excluded).
+    pub bytes: LineBytes,
+}
+
+impl fmt::Display for Fault {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.kind {
+            FaultKind::PartialLine => write!(f, "skipped partial first line {}", self.bytes),
+            FaultKind::Garbage { position } => write!(f, "garbage at byte {position} of line {}", self.bytes),
+            FaultKind::Overlong => {
+                write!(f, "line longer than {MAX_LINE_LEN} bytes skipped: {}", self.bytes)
+            }
+            FaultKind::OutOfRange { field } => {
+                write!(
+                    f,
+                    "count {} out of the 16-bit range in line {}",
+                    field + 1,
+                    self.bytes
+                )
+            }
+            FaultKind::TornValue {
+                channel,
+                previous,
+                value,
+                next,
+            } => write!(
+                f,
+                "torn read of counter {}: {previous} -> {value} -> {next}, line {} dropped",
+                channel + 1,
+                self.bytes
+            ),
+        }
+    }
+}
+
+/// What the decoder yields.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Event {
+    /// A valid count line.
+    Sample(Sample),
+    /// A line that was not taken.
+    Fault(Fault),
+}
+
+/// Settings of a [`Decoder`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DecoderConfig {
+    /// A counter change between consecutive lines larger than this (in either direction,
+    /// modulo 2^16) holds the line back as a possible torn read; 0 disables the check.
+    pub max_step: u16,
+    /// Treat the bytes before the first line end as a partial line (true for a port just
+    /// opened). Set false when the stream is known to start at a line boundary.
+    pub skip_first_line: bool,
+}
+
+impl Default for DecoderConfig {
+    fn default() -> Self {
+        Self {
+            max_step: DEFAULT_MAX_STEP,
+            skip_first_line: true,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum State {
+    /// Before the first line end.
+    Skipping,
+    /// Inside a line (possibly empty).
+    Line,
+    /// Inside an overlong line, already reported.
+    Discarding,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Held {
+    counts: [i16; 3],
+    suspect: [bool; 3],
+    bytes: LineBytes,
+}
+
+/// The push parser of count lines. See the [module documentation](self).
+#[derive(Debug, Clone)]
+pub struct Decoder {
+    config: DecoderConfig,
+    state: State,
+    buf: [u8; MAX_LINE_LEN],
+    len: usize,
+    total: usize,
+    last: Option<[i16; 3]>,
+    held: Option<Held>,
+}
+
+impl Default for Decoder {
+    fn default() -> Self {
+        Self::new(DecoderConfig::default())
+    }
+}
+
+impl Decoder {
+    /// A decoder with the given settings.
+    pub fn new(config: DecoderConfig) -> Self {
+        let state = if config.skip_first_line {
+            State::Skipping
+        } else {
+            State::Line
+        };
+        Self {
+            config,
+            state,
+            buf: [0; MAX_LINE_LEN],
+            len: 0,
+            total: 0,
+            last: None,
+            held: None,
+        }
+    }
+
+    /// The settings.
+    pub fn config(&self) -> DecoderConfig {
+        self.config
+    }
+
+    /// Back to the state of a new decoder (for a port that was reopened). A line held as
+    /// a possible torn read is dropped: call [`Decoder::flush`] first to keep it.
+    pub fn reset(&mut self) {
+        *self = Self::new(self.config);
+    }
+
+    /// The last sample released (the reference for the torn-read check).
+    pub fn last_sample(&self) -> Option<Sample> {
+        self.last.map(|counts| Sample { counts })
+    }
+
+    /// Whether a line is held back as a possible torn read.
+    pub fn is_holding(&self) -> bool {
+        self.held.is_some()
+    }
+
+    /// Feeds bytes as they arrived; `on_event` is called for every event, in order.
+    pub fn feed(&mut self, bytes: &[u8], mut on_event: impl FnMut(Event)) {
+        for &b in bytes {
+            if b == b'\r' || b == b'\n' {
+                self.end_line(&mut on_event);
+                continue;
+            }
+            match self.state {
+                State::Skipping => {
+                    if self.len < MAX_LINE_LEN {
+                        self.buf[self.len] = b;
+                        self.len += 1;
+                    }
+                    self.total += 1;
+                }
+                State::Line => {
+                    if self.len < MAX_LINE_LEN {
+                        self.buf[self.len] = b;
+                        self.len += 1;
+                        self.total += 1;
+                    } else {
+                        self.total += 1;
+                        let bytes = LineBytes::new(&self.buf[..self.len], self.total);
+                        on_event(Event::Fault(Fault {
+                            kind: FaultKind::Overlong,
+                            bytes,
+                        }));
+                        self.state = State::Discarding;
+                    }
+                }
+                State::Discarding => self.total = self.total.saturating_add(1),
+            }
+        }
+    }
+
+    /// [`Decoder::feed`], collecting the events.
+    pub fn feed_collect(&mut self, bytes: &[u8]) -> Vec<Event> {
+        let mut v = Vec::new();
+        self.feed(bytes, |e| v.push(e));
+        v
+    }
+
+    /// Releases a line held as a possible torn read, as a sample: call it when the stream
+    /// ends (the device vanished), so that no received line is lost. An unterminated
+    /// partial line is not a line and is dropped.
+    pub fn flush(&mut self, mut on_event: impl FnMut(Event)) {
+        if let Some(h) = self.held.take() {
+            self.last = Some(h.counts);
+            on_event(Event::Sample(Sample { counts: h.counts }));
+        }
+    }
+
+    fn end_line(&mut self, on_event: &mut impl FnMut(Event)) {
+        let (state, len, total) = (self.state, self.len, self.total);
+        self.state = State::Line;
+        self.len = 0;
+        self.total = 0;
+        match state {
+            State::Skipping => {
+                if total > 0 {
+                    let bytes = LineBytes::new(&self.buf[..len], total);
+                    on_event(Event::Fault(Fault {
+                        kind: FaultKind::PartialLine,
+                        bytes,
+                    }));
+                }
+            }
+            State::Discarding => {}
+            State::Line if len == 0 => {}
+            State::Line => {
+                let bytes = LineBytes::new(&self.buf[..len], total);
+                match parse_line(&self.buf[..len]) {
+                    Ok(counts) => self.accept(counts, bytes, on_event),
+                    Err(kind) => on_event(Event::Fault(Fault { kind, bytes })),
+                }
+            }
+        }
+    }
+
+    fn near(&self, a: i16, b: i16) -> bool {
+        b.wrapping_sub(a).unsigned_abs() <= self.config.max_step
+    }
+
+    fn accept(&mut self, counts: [i16; 3], bytes: LineBytes, on_event: &mut impl FnMut(Event)) {
+        if self.config.max_step == 0 {
+            self.last = Some(counts);
+            on_event(Event::Sample(Sample { counts }));
+            return;
+        }
+        if let (Some(h), Some(base)) = (self.held.take(), self.last) {
+            let back = (0..3).all(|c| !h.suspect[c] || self.near(base[c], counts[c]));
+            if back {
+                let channel = (0..3).find(|&c| h.suspect[c]).unwrap_or(0);
+                on_event(Event::Fault(Fault {
+                    kind: FaultKind::TornValue {
+                        channel: channel as u8,
+                        previous: base[channel],
+                        value: h.counts[channel],
+                        next: counts[channel],
+                    },
+                    bytes: h.bytes,
+                }));
+            } else {
+                self.last = Some(h.counts);
+                on_event(Event::Sample(Sample { counts: h.counts }));
+            }
+        }
+        match self.last {
+            Some(base) => {
+                let suspect = [0, 1, 2].map(|c| !self.near(base[c], counts[c]));
+                if suspect.iter().any(|&s| s) {
+                    self.held = Some(Held {
+                        counts,
+                        suspect,
+                        bytes,
+                    });
+                } else {
+                    self.last = Some(counts);
+                    on_event(Event::Sample(Sample { counts }));
+                }
+            }
+            None => {
+                self.last = Some(counts);
+                on_event(Event::Sample(Sample { counts }));
+            }
+        }
+    }
+}
+
+/// Parses the content of one line (terminators removed): exactly three fields, each a
+/// signed decimal as Arduino's `print(int)` writes it (`0`, or an optional `-` and digits
+/// without a leading zero) followed by one space.
+pub fn parse_line(line: &[u8]) -> Result<[i16; 3], FaultKind> {
+    let mut out = [0i32; 3];
+    let mut i = 0;
+    for value in out.iter_mut() {
+        let neg = line.get(i) == Some(&b'-');
+        if neg {
+            i += 1;
+        }
+        let start = i;
+        let mut v: i32 = 0;
+        while let Some(&d) = line.get(i).filter(|d| d.is_ascii_digit()) {
+            // Saturate well above the i16 range: a long run of digits is out of range,
+            // not an overflow.
+            v = (v * 10 + i32::from(d - b'0')).min(1_000_000);
+            i += 1;
+        }
+        let digits = i - start;
+        if digits == 0 || (digits > 1 && line[start] == b'0') || (neg && v == 0) {
+            return Err(FaultKind::Garbage { position: start });
+        }
+        if line.get(i) != Some(&b' ') {
+            return Err(FaultKind::Garbage { position: i });
+        }
+        i += 1;
+        *value = if neg { -v } else { v };
+    }
+    if i != line.len() {
+        return Err(FaultKind::Garbage { position: i });
+    }
+    let mut counts = [0i16; 3];
+    for (f, (&v, c)) in out.iter().zip(counts.iter_mut()).enumerate() {
+        *c = i16::try_from(v).map_err(|_| FaultKind::OutOfRange { field: f as u8 })?;
+    }
+    Ok(counts)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn samples(events: &[Event]) -> Vec<[i16; 3]> {
+        events
+            .iter()
+            .filter_map(|e| match e {
+                Event::Sample(s) => Some(s.counts),
+                Event::Fault(_) => None,
+            })
+            .collect()
+    }
+
+    fn faults(events: &[Event]) -> Vec<FaultKind> {
+        events
+            .iter()
+            .filter_map(|e| match e {
+                Event::Fault(f) => Some(f.kind),
+                Event::Sample(_) => None,
+            })
+            .collect()
+    }
+
+    fn at_line_start() -> Decoder {
+        Decoder::new(DecoderConfig {
+            skip_first_line: false,
+            ..DecoderConfig::default()
+        })
+    }
+
+    #[test]
+    fn command_bytes_round_trip_and_match_the_listing() {
+        let expected = [
+            (b'z', Command::wind(Tendon::T1)),
+            (b'x', Command::wind(Tendon::T2)),
+            (b'c', Command::wind(Tendon::T3)),
+            (b'a', Command::unwind(Tendon::T1)),
+            (b's', Command::unwind(Tendon::T2)),
+            (b'd', Command::unwind(Tendon::T3)),
+            (b'7', Command::Reset),
+        ];
+        for (b, c) in expected {
+            assert_eq!(c.byte(), b);
+            assert_eq!(Command::from_byte(b), Some(c));
+        }
+        let valid: Vec<u8> = expected.iter().map(|e| e.0).collect();
+        for b in 0..=255u8 {
+            assert_eq!(Command::from_byte(b).is_some(), valid.contains(&b), "byte {b}");
+        }
+        assert_eq!(Direction::Wind.sign(), 1);
+        assert_eq!(Direction::Unwind.sign(), -1);
+    }
+
+    #[test]
+    fn parse_commands_rejects_typos() {
+        assert_eq!(
+            Command::parse(b"zz7").unwrap(),
+            vec![
+                Command::wind(Tendon::T1),
+                Command::wind(Tendon::T1),
+                Command::Reset
+            ]
+        );
+        let e = Command::parse(b"zq").unwrap_err();
+        assert_eq!(e, UnknownCommand { byte: b'q', index: 1 });
+        assert!(e.to_string().contains("'q' at position 1"), "{e}");
+        let mut v = Vec::new();
+        Command::unwind(Tendon::T3).write_to(&mut v).unwrap();
+        assert_eq!(v, b"d");
+    }
+
+    #[test]
+    fn encodes_like_arduino_println() {
+        let mut v = Vec::new();
+        Sample {
+            counts: [0, -32768, 32767],
+        }
+        .encode(&mut v);
+        assert_eq!(v, b"0 -32768 32767 \r\n");
+        for counts in [[0, 0, 0], [-1, 10, -32768], [32767, -32768, 9], [123, -45, 6789]] {
+            let s = Sample { counts };
+            let mut v = Vec::new();
+            s.encode(&mut v);
+            assert_eq!(s.line_len(), v.len(), "{counts:?}");
+            assert!(v.len() <= MAX_VALID_LINE_LEN);
+        }
+    }
+
+    #[test]
+    fn parses_valid_lines() {
+        assert_eq!(parse_line(b"0 0 0 "), Ok([0, 0, 0]));
+        assert_eq!(parse_line(b"-32768 32767 -1 "), Ok([-32768, 32767, -1]));
+        assert_eq!(parse_line(b"12 345 6789 "), Ok([12, 345, 6789]));
+    }
+
+    #[test]
+    fn rejects_malformed_lines_with_position() {
+        let g = |p| Err(FaultKind::Garbage { position: p });
+        assert_eq!(parse_line(b"1 2 3"), g(5), "missing trailing space");
+        assert_eq!(parse_line(b"1 2 "), g(4), "two fields");
+        assert_eq!(parse_line(b"1 2 3 4 "), g(6), "four fields");
+        assert_eq!(parse_line(b"1  2 3 "), g(2), "double space");
+        assert_eq!(parse_line(b"01 2 3 "), g(0), "leading zero");
+        assert_eq!(parse_line(b"-0 2 3 "), g(1), "negative zero");
+        assert_eq!(parse_line(b"+1 2 3 "), g(0), "plus sign");
+        assert_eq!(parse_line(b"1 - 3 "), g(3), "lone minus");
+        assert_eq!(parse_line(b"1 2 x "), g(4));
+        assert_eq!(parse_line(b" 1 2 3 "), g(0));
+        assert_eq!(parse_line(b"1\t2 3 "), g(1));
+        assert_eq!(parse_line(b"1 2 3 \xff"), g(6));
+        assert_eq!(parse_line(b""), g(0));
+    }
+
+    #[test]
+    fn rejects_numbers_out_of_range() {
+        assert_eq!(parse_line(b"32768 0 0 "), Err(FaultKind::OutOfRange { field: 0 }));
+        assert_eq!(
+            parse_line(b"0 -32769 0 "),
+            Err(FaultKind::OutOfRange { field: 1 })
+        );
+        assert_eq!(
+            parse_line(b"0 0 99999999999999 "),
+            Err(FaultKind::OutOfRange { field: 2 })
+        );
+    }
+
+    #[test]
+    fn skips_the_partial_first_line() {
+        let mut d = Decoder::default();
+        let ev = d.feed_collect(b"4 56 \r\n1 2 3 \r\n");
+        assert_eq!(samples(&ev), vec![[1, 2, 3]]);
+        match ev[0] {
+            Event::Fault(f) => {
+                assert_eq!(f.kind, FaultKind::PartialLine);
+                assert_eq!(f.bytes.as_bytes(), b"4 56 ");
+            }
+            Event::Sample(_) => panic!("expected the partial line first"),
+        }
+        // A stream that starts at a line end skips nothing.
+        let mut d = Decoder::default();
+        assert_eq!(
+            d.feed_collect(b"\n1 2 3 \r\n"),
+            vec![Event::Sample(Sample { counts: [1, 2, 3] })]
+        );
+    }
+
+    #[test]
+    fn tolerates_crlf_lf_cr_and_empty_lines() {
+        let mut d = at_line_start();
+        let ev = d.feed_collect(b"1 2 3 \r\n4 5 6 \n7 8 9 \r\r\n\n10 11 12 \r");
+        assert_eq!(samples(&ev), vec![[1, 2, 3], [4, 5, 6], [7, 8, 9], [10, 11, 12]]);
+        assert!(faults(&ev).is_empty());
+    }
+
+    #[test]
+    fn every_split_point_gives_the_same_events() {
+        let mut stream = Vec::new();
+        stream.extend_from_slice(b"9 9 ");
+        for counts in [[0, 0, 0], [1, -2, 300], [-32768, 32767, 5]] {
+            Sample { counts }.encode(&mut stream);
+        }
+        stream.extend_from_slice(b"1 2 x \r\n");
+        stream.extend_from_slice(&[b'7'; 40]);
+        stream.extend_from_slice(b"\r\n40000 1 1 \n-32768 32767 6 \r\n");
+        let whole = Decoder::default().feed_collect(&stream);
+        // "9 9 " joins the first line into the skipped partial line.
+        assert_eq!(whole.len(), 7, "{whole:?}");
+        for cut in 0..=stream.len() {
+            let mut d = Decoder::default();
+            let mut ev = d.feed_collect(&stream[..cut]);
+            ev.extend(d.feed_collect(&stream[cut..]));
+            assert_eq!(ev, whole, "cut at {cut}");
+        }
+        // And byte by byte, and in every pair of cuts.
+        let mut d = Decoder::default();
+        let ev: Vec<Event> = stream
+            .iter()
+            .flat_map(|b| d.feed_collect(std::slice::from_ref(b)))
+            .collect();
+        assert_eq!(ev, whole);
+        for a in 0..=stream.len() {
+            for b in a..=stream.len() {
+                let mut d = Decoder::default();
+                let mut ev = d.feed_collect(&stream[..a]);
+                ev.extend(d.feed_collect(&stream[a..b]));
+                ev.extend(d.feed_collect(&stream[b..]));
+                assert_eq!(ev, whole, "cuts at {a}, {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn overlong_lines_are_reported_once_and_skipped() {
+        let mut d = at_line_start();
+        let mut s = vec![b'1'; 1000];
+        s.extend_from_slice(b"\r\n1 2 3 \r\n");
+        let ev = d.feed_collect(&s);
+        assert_eq!(faults(&ev), vec![FaultKind::Overlong]);
+        assert_eq!(samples(&ev), vec![[1, 2, 3]]);
+        if let Event::Fault(f) = ev[0] {
+            assert_eq!(f.bytes.as_bytes().len(), MAX_LINE_LEN);
+            assert!(f.bytes.is_truncated());
+        }
+        // A line of exactly MAX_LINE_LEN bytes is parsed (as garbage), not overlong.
+        let mut d = at_line_start();
+        let mut s = vec![b'1'; MAX_LINE_LEN];
+        s.push(b'\n');
+        assert_eq!(
+            faults(&d.feed_collect(&s)),
+            vec![FaultKind::Garbage {
+                position: MAX_LINE_LEN
+            }]
+        );
+    }
+
+    #[test]
+    fn garbage_resyncs_at_the_next_line_end() {
+        let mut d = at_line_start();
+        let ev = d.feed_collect(b"1 2 3 \r\n\x00\xff\xfe 2 \r\n4 5 6 \r\n");
+        assert_eq!(samples(&ev), vec![[1, 2, 3], [4, 5, 6]]);
+        assert_eq!(faults(&ev), vec![FaultKind::Garbage { position: 0 }]);
+    }
+
+    #[test]
+    fn torn_read_is_dropped() {
+        let mut d = at_line_start();
+        // 255 -> 256 read low byte first: 0x01FF = 511.
+        let ev = d.feed_collect(b"250 0 0 \r\n511 0 0 \r\n257 0 0 \r\n");
+        assert_eq!(samples(&ev), vec![[250, 0, 0], [257, 0, 0]]);
+        assert_eq!(
+            faults(&ev),
+            vec![FaultKind::TornValue {
+                channel: 0,
+                previous: 250,
+                value: 511,
+                next: 257
+            }]
+        );
+    }
+
+    #[test]
+    fn torn_read_across_the_wrap_is_dropped() {
+        let mut d = at_line_start();
+        // 32767 -> -32768 (0x7FFF -> 0x8000), torn: 0x80FF = -32513.
+        let ev = d.feed_collect(b"32766 0 0 \r\n-32513 0 0 \r\n-32767 0 0 \r\n");
+        assert_eq!(samples(&ev), vec![[32766, 0, 0], [-32767, 0, 0]]);
+        assert_eq!(faults(&ev).len(), 1);
+    }
+
+    #[test]
+    fn a_real_jump_is_released_one_line_late() {
+        let mut d = at_line_start();
+        let ev = d.feed_collect(b"500 300 2 \r\n");
+        assert_eq!(samples(&ev), vec![[500, 300, 2]]);
+        // The reset to zero: held, then confirmed by the next line.
+        assert!(d.feed_collect(b"0 0 0 \r\n").is_empty());
+        assert!(d.is_holding());
+        assert_eq!(
+            samples(&d.feed_collect(b"0 0 1 \r\n")),
+            vec![[0, 0, 0], [0, 0, 1]]
+        );
+        // Flush releases a held line when the stream ends.
+        assert!(d.feed_collect(b"900 0 1 \r\n").is_empty());
+        let mut out = Vec::new();
+        d.flush(|e| out.push(e));
+        assert_eq!(samples(&out), vec![[900, 0, 1]]);
+    }
+
+    #[test]
+    fn wrap_is_a_small_step() {
+        let mut d = at_line_start();
+        let ev = d.feed_collect(b"32760 0 0 \r\n-32766 0 0 \r\n");
+        assert_eq!(samples(&ev), vec![[32760, 0, 0], [-32766, 0, 0]]);
+    }
+
+    #[test]
+    fn fault_display_names_the_bytes() {
+        let mut d = at_line_start();
+        let ev = d.feed_collect(b"1 2 q \r\n");
+        let Event::Fault(f) = ev[0] else {
+            panic!("expected a fault")
+        };
+        assert_eq!(f.to_string(), "garbage at byte 4 of line \"1 2 q \"");
+    }
+}
