@@ -17,8 +17,20 @@ fn planar_constants_match_their_printed_rounding() {
         match p.set.as_str() {
             // D.1, D.2, D.3 left: to the printed rounding (m to 4, n to 3 significant digits)
             "distal_left" | "distal_right" | "middle_left" => {
-                assert!(rounds_to(p.m_fit, p.m_printed, 4), "{}: m {} vs {}", p.set, p.m_fit, p.m_printed);
-                assert!(rounds_to(p.n_fit, p.n_printed, 3), "{}: n {} vs {}", p.set, p.n_fit, p.n_printed);
+                assert!(
+                    rounds_to(p.m_fit, p.m_printed, 4),
+                    "{}: m {} vs {}",
+                    p.set,
+                    p.m_fit,
+                    p.m_printed
+                );
+                assert!(
+                    rounds_to(p.n_fit, p.n_printed, 3),
+                    "{}: n {} vs {}",
+                    p.set,
+                    p.n_fit,
+                    p.n_printed
+                );
             }
             // D.3 right: the printed constants do not quite reproduce (traps file): 1.5%
             "middle_right" => {

@@ -1,7 +1,7 @@
 //! The geometry of one section: relaxed length, tendon radius, tendon angles, springs.
 
-use crate::real::math;
 use crate::error::{finite, positive, Error, Quantity};
+use crate::real::math;
 use crate::Real;
 
 /// Relaxed length L0 of the thesis prototype's base section (Table 4.4), metres.

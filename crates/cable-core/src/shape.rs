@@ -6,8 +6,8 @@
 //! shape is stored as curvature kappa = 1/lambda, plane angle theta and arc length s, so
 //! straight is the ordinary value kappa = 0, theta = 0.
 
-use crate::real::math;
 use crate::error::{finite, Error, Quantity};
+use crate::real::math;
 use crate::real::normalize_plane_angle;
 use crate::section::Section;
 use crate::Real;
@@ -127,7 +127,10 @@ impl<T: Real> Arc<T> {
     #[inline]
     pub fn bending_vector(&self) -> [T; 2] {
         let phi = self.bending_angle();
-        [phi * math::cos(self.plane_angle), phi * math::sin(self.plane_angle)]
+        [
+            phi * math::cos(self.plane_angle),
+            phi * math::sin(self.plane_angle),
+        ]
     }
     /// The curvature vector kappa (cos theta, sin theta) (1/m).
     #[inline]
