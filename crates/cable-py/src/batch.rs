@@ -807,9 +807,10 @@ mod tests {
         for i in 0..2 {
             let want = robot.tip(&counts[6 * i..6 * i + 6]).unwrap();
             for k in 0..3 {
-                assert_eq!(tip[3 * i + k], want[k]);
-                assert_eq!(poses[16 * i + 4 * k + 3], want[k]);
-                assert_eq!(sp[32 * i + 16 + 4 * k + 3], want[k]);
+                // the pose path chains frames; `Robot::tip` folds the offsets: equal to rounding
+                assert!((tip[3 * i + k] - want[k]).abs() < 1e-15);
+                assert!((poses[16 * i + 4 * k + 3] - want[k]).abs() < 1e-15);
+                assert!((sp[32 * i + 16 + 4 * k + 3] - want[k]).abs() < 1e-15);
                 assert!((bb[27 * i + 24 + k] - want[k]).abs() < 1e-15);
                 assert_eq!(bb[27 * i + k], 0.0);
             }
