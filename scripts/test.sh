@@ -10,5 +10,5 @@ cargo test --workspace --locked
 echo "== Python: build the package into .venv and run pytest"
 python3 -m venv .venv
 .venv/bin/python -m pip install --quiet --upgrade pip
-.venv/bin/python -m pip install --quiet "./crates/cable-py[test]"
+.venv/bin/python -m pip install --quiet "./crates/cable-py[test,plot]"
 .venv/bin/python -m pytest -q crates/cable-py/tests
