@@ -5,7 +5,7 @@
 use cable_core::{CalibratedSection, CountModel, PlanarArc, PlanarFit, PlanarModel, Poly27Fit, Section};
 use serde::Serialize;
 
-use crate::calibration::{FitSummary, OutputValues, SectionEntry};
+use crate::calibration::{FitSummary, ModelEntry, OutputValues, SectionEntry};
 use crate::dataset::{PlanarData, SpatialData};
 use crate::error::{Error, Result};
 
@@ -171,19 +171,29 @@ impl Poly27Report {
     }
 }
 
-/// A fitted section as a calibration-file entry.
+/// A fitted section as a calibration-file entry, storing the counts of the fitted rows
+/// (`training_counts`, `data.sigma` for [`fit_poly27`]) for the coverage envelope of
+/// inverse kinematics.
 pub fn poly27_entry(
     name: &str,
     section: &Section<f64>,
     fit: &Poly27Fit<f64>,
     report: &Poly27Report,
     data: &str,
+    training_counts: &[[f64; 3]],
 ) -> SectionEntry {
     let cs = CalibratedSection {
         section: *section,
         model: CountModel::Poly27(fit.model),
     };
-    SectionEntry::from_core(name, &cs, false, Some(report.summary(data)))
+    let mut entry = SectionEntry::from_core(name, &cs, false, Some(report.summary(data)));
+    if let ModelEntry::Poly27 {
+        training_counts: t, ..
+    } = &mut entry.model
+    {
+        *t = (!training_counts.is_empty()).then(|| training_counts.to_vec());
+    }
+    entry
 }
 
 /// The fit report of the planar model.

@@ -96,6 +96,11 @@ pub enum ModelEntry {
         /// Summary of the fit that produced the coefficients, when there was one.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         fit: Option<FitSummary>,
+        /// The counts \[sigma1, sigma2, sigma3\] of the rows the model was fitted on, when
+        /// known: inverse kinematics keeps its solutions inside their coverage envelope
+        /// (`cable_core::CoverageEnvelope`).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        training_counts: Option<Vec<[f64; 3]>>,
     },
 }
 
@@ -191,6 +196,7 @@ impl SectionEntry {
                 count_range: p.domain.range,
                 active_channel_sets: patterns_to_sets(p.domain.patterns),
                 fit,
+                training_counts: None,
             },
             CountModel::Planar(p) => ModelEntry::Planar {
                 m_m_per_count: p.m,
@@ -206,6 +212,17 @@ impl SectionEntry {
             springs: cs.section.has_springs(),
             synthetic,
             model,
+        }
+    }
+
+    /// The counts of the rows a 27-term model was fitted on, when the entry stores them.
+    pub fn training_counts(&self) -> Option<&[[f64; 3]]> {
+        match &self.model {
+            ModelEntry::Poly27 {
+                training_counts: Some(rows),
+                ..
+            } => Some(rows),
+            _ => None,
         }
     }
 
@@ -243,6 +260,7 @@ impl SectionEntry {
                 coefficients_m,
                 count_range,
                 active_channel_sets,
+                training_counts,
                 ..
             } => {
                 if coefficients_m.len() != POLY27_TERMS {
@@ -266,6 +284,20 @@ impl SectionEntry {
                         return Err(ctx(
                             "model.count_range",
                             format!("channel {} range is invalid", ch + 1),
+                        ));
+                    }
+                }
+                if let Some(rows) = training_counts {
+                    if rows.is_empty() {
+                        return Err(ctx(
+                            "model.training_counts",
+                            "empty (omit the key instead)".into(),
+                        ));
+                    }
+                    if let Some(k) = rows.iter().position(|r| r.iter().any(|v| !v.is_finite())) {
+                        return Err(ctx(
+                            "model.training_counts",
+                            format!("row {} is not finite", k + 1),
                         ));
                     }
                 }

@@ -10,6 +10,8 @@
 //! * [`calibration`]: the versioned calibration JSON (`docs/calibration-format.md`).
 //! * [`calibrate`]: fitting a section with a report (RMS, rank, conditioning,
 //!   leave-one-out, tip errors).
+//! * [`ik`]: inverse kinematics set up from a calibration file (limits and coverage
+//!   envelopes).
 //! * [`thesis`]: the thesis' data and calibrations, embedded from `data/`.
 //! * [`reproduce`]: the thesis' results recomputed.
 
@@ -17,6 +19,7 @@ pub mod calibrate;
 pub mod calibration;
 pub mod dataset;
 mod error;
+pub mod ik;
 pub mod reproduce;
 pub mod table;
 pub mod thesis;

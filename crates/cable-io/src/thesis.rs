@@ -123,6 +123,7 @@ pub fn distal_entry() -> Result<SectionEntry> {
         &fit,
         &report,
         "data/appendix_a_distal.csv (all 196 rows)",
+        &data.sigma,
     ))
 }
 
@@ -137,6 +138,7 @@ pub fn middle_entry() -> Result<SectionEntry> {
         &fit,
         &report,
         "data/appendix_b_middle.csv (124 rows with in_thesis_fit = true)",
+        &data.sigma,
     ))
 }
 

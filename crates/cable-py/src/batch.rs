@@ -12,7 +12,9 @@
 //! * robot counts: `3 S N`, row i at `[3 S i ..]`, sections base to tip;
 //! * shape columns: `N` (or `N S`, index `i S + j`) each;
 //! * poses: `16 N` (or `16 S N`), each a row-major 4x4 homogeneous matrix;
-//! * backbone: `3 (1 + S k) N`.
+//! * backbone: `3 (1 + S k) N`;
+//! * tip Jacobians: `9 S N`, row i a row-major (3, 3 S) matrix at `[9 S i ..]`;
+//! * IK targets: `3 N`.
 //!
 //! Errors carry the 0-based row (and section) of the *first* failing row; outputs are
 //! then unspecified.
@@ -21,8 +23,8 @@ use core::fmt;
 
 use cable_core::nalgebra::Vector3;
 use cable_core::{
-    chain_backbone, chain_pose, chain_section_poses, Arc, Coverage, Error, FitError, PlanarFit, PlanarModel,
-    Poly27, Poly27Fit, Pose, Quantity, Robot, Section, MAX_SECTIONS,
+    chain_backbone, chain_pose, chain_section_poses, Arc, Coverage, Error, FitError, IkSolver, IkTarget,
+    PlanarFit, PlanarModel, Poly27, Poly27Fit, Pose, Quantity, Robot, Section, MAX_COUNTS, MAX_SECTIONS,
 };
 
 /// Why a batch failed.
@@ -57,6 +59,11 @@ pub enum BatchError {
     },
     /// A fit failed.
     Fit(FitError),
+    /// Target `row` (0-based) of an inverse-kinematics batch is NaN or infinite.
+    NonFiniteTarget {
+        /// Row index.
+        row: usize,
+    },
     /// Slices of inconsistent lengths (a bug in the caller, not in the data).
     Length {
         /// Which slice.
@@ -105,6 +112,9 @@ impl fmt::Display for BatchError {
                 Coverage::Covered => write!(f, "row {row}, section {section}: covered"),
             },
             BatchError::Fit(e) => write!(f, "{e}"),
+            BatchError::NonFiniteTarget { row } => {
+                write!(f, "row {row}: target tip position (m) is not finite")
+            }
             BatchError::Length {
                 what,
                 expected,
@@ -536,11 +546,7 @@ pub fn robot_tip(robot: &Robot<f64>, counts: &[f64], strict: bool, out: &mut [f6
                     let mut one = [0.0; 3];
                     robot_tip_rows(robot, &counts[row * w..(row + 1) * w], row, strict, &mut one)?;
                     // the kernel and the per-row path disagree about this row: report it
-                    Err(BatchError::Row {
-                        row,
-                        section: None,
-                        error: Error::NonPositiveArcLength,
-                    })
+                    Err(BatchError::Row { row, section: None, error: Error::NonPositiveArcLength })
                 }
             };
         }
@@ -549,13 +555,7 @@ pub fn robot_tip(robot: &Robot<f64>, counts: &[f64], strict: bool, out: &mut [f6
 }
 
 /// The per-row path of [`robot_tip`]; `first_row` numbers the rows in errors.
-fn robot_tip_rows(
-    robot: &Robot<f64>,
-    counts: &[f64],
-    first_row: usize,
-    strict: bool,
-    out: &mut [f64],
-) -> Result<()> {
+fn robot_tip_rows(robot: &Robot<f64>, counts: &[f64], first_row: usize, strict: bool, out: &mut [f64]) -> Result<()> {
     let w = robot.count_len();
     let mut arcs = arc_buffer();
     for (i, (c, o)) in counts.chunks_exact(w).zip(out.chunks_exact_mut(3)).enumerate() {
@@ -667,6 +667,146 @@ pub fn robot_coverage(robot: &Robot<f64>, counts: &[f64], out: &mut [u8]) -> Res
         for (j, sec) in robot.sections().enumerate() {
             o[j] = coverage_code(sec.coverage([c[3 * j], c[3 * j + 1], c[3 * j + 2]]));
         }
+    }
+    Ok(())
+}
+
+/// Tip Jacobians d(tip position)/d(counts) (m per count, base frame; [`Robot::tip_jacobian`])
+/// for configurations (`3 S N` counts) into `out` (`9 S N`, each a row-major (3, 3 S)
+/// matrix: entry (a, k) = d tip_a / d sigma_k, columns 3 j .. 3 j + 3 for section j).
+pub fn robot_jacobian(robot: &Robot<f64>, counts: &[f64], out: &mut [f64]) -> Result<()> {
+    let n = robot_rows(robot, counts)?;
+    let w = robot.count_len();
+    check_len("out", out.len(), 3 * w * n)?;
+    let mut arcs = arc_buffer();
+    for (i, (c, o)) in counts
+        .chunks_exact(w)
+        .zip(out.chunks_exact_mut(3 * w))
+        .enumerate()
+    {
+        let j = match robot.tip_jacobian(c) {
+            Ok(j) => j,
+            Err(e) => {
+                // the per-row path fails at the same section and says which
+                row_arcs(robot, i, c, false, &mut arcs)?;
+                return Err(row_err(i, e));
+            }
+        };
+        for a in 0..3 {
+            for k in 0..w {
+                o[a * w + k] = j.position[(a, k)];
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Output columns of a batch of inverse kinematics, `N` rows.
+#[derive(Debug)]
+pub struct IkColumns<'a> {
+    /// Counts (`3 S N`), 3 per section, base to tip.
+    pub counts: &'a mut [f64],
+    /// Distance from the achieved tip to the target (m), `N`.
+    pub residual: &'a mut [f64],
+    /// Whether the target was reached to the solver's tolerance, `N`.
+    pub converged: &'a mut [bool],
+}
+
+/// Below this many rows per thread, batch IK uses fewer threads.
+const IK_MIN_ROWS_PER_THREAD: usize = 4;
+
+/// The default number of threads: the cores available to this process.
+pub fn default_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Inverse kinematics ([`IkSolver::solve`], position targets) for every row of `targets`
+/// (`3 N`, m, base frame), each row warm-started from (and regularised towards) its row of
+/// `initial` (`3 S N` counts; all zeros when `None`). Rows are independent, so they are
+/// split into contiguous blocks over `threads` scoped threads (0: [`default_threads`];
+/// fewer for small batches) sharing the solver; the results do not depend on the number
+/// of threads. An unreachable target is not an error: its row gets the closest
+/// configuration and `converged = false`. Errors: non-finite targets or initial counts,
+/// first failing row.
+pub fn robot_ik(
+    solver: &IkSolver<f64>,
+    targets: &[f64],
+    initial: Option<&[f64]>,
+    threads: usize,
+    out: IkColumns<'_>,
+) -> Result<()> {
+    let w = solver.robot().count_len();
+    let n = targets.len() / 3;
+    check_len("targets", targets.len(), 3 * n)?;
+    if let Some(init) = initial {
+        check_len("initial", init.len(), w * n)?;
+    }
+    check_len("counts", out.counts.len(), w * n)?;
+    check_len("residual", out.residual.len(), n)?;
+    check_len("converged", out.converged.len(), n)?;
+    let threads = if threads == 0 { default_threads() } else { threads };
+    let threads = threads.min(n.div_ceil(IK_MIN_ROWS_PER_THREAD)).max(1);
+    if threads == 1 {
+        return ik_rows(solver, 0, targets, initial, out);
+    }
+    let block = n.div_ceil(threads);
+    let IkColumns {
+        counts,
+        residual,
+        converged,
+    } = out;
+    std::thread::scope(|scope| {
+        let workers: Vec<_> = targets
+            .chunks(3 * block)
+            .zip(counts.chunks_mut(w * block))
+            .zip(residual.chunks_mut(block).zip(converged.chunks_mut(block)))
+            .enumerate()
+            .map(|(b, ((t, c), (r, v)))| {
+                let init = initial.map(|i| &i[b * block * w..(b * block * w + c.len())]);
+                let cols = IkColumns {
+                    counts: c,
+                    residual: r,
+                    converged: v,
+                };
+                scope.spawn(move || ik_rows(solver, b * block, t, init, cols))
+            })
+            .collect();
+        // blocks in row order: the first error found is the first failing row
+        let mut result = Ok(());
+        for h in workers {
+            let r = h.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
+            if result.is_ok() {
+                result = r;
+            }
+        }
+        result
+    })
+}
+
+/// The rows of one block of [`robot_ik`]; `first_row` numbers them in errors.
+fn ik_rows(
+    solver: &IkSolver<f64>,
+    first_row: usize,
+    targets: &[f64],
+    initial: Option<&[f64]>,
+    out: IkColumns<'_>,
+) -> Result<()> {
+    let w = solver.robot().count_len();
+    let zeros = [0.0; MAX_COUNTS];
+    for (i, t) in targets.chunks_exact(3).enumerate() {
+        let row = first_row + i;
+        if !t.iter().all(|v| v.is_finite()) {
+            return Err(BatchError::NonFiniteTarget { row });
+        }
+        let current = match initial {
+            Some(init) => &init[i * w..(i + 1) * w],
+            None => &zeros[..w],
+        };
+        let target = IkTarget::position(Vector3::new(t[0], t[1], t[2]));
+        let sol = solver.solve(&target, current).map_err(|e| row_err(row, e))?;
+        out.counts[i * w..(i + 1) * w].copy_from_slice(sol.counts());
+        out.residual[i] = sol.residual;
+        out.converged[i] = sol.converged;
     }
     Ok(())
 }
@@ -807,8 +947,8 @@ mod tests {
         for i in 0..2 {
             let want = robot.tip(&counts[6 * i..6 * i + 6]).unwrap();
             for k in 0..3 {
-                // the pose path chains frames; `Robot::tip` folds the offsets: equal to rounding
                 assert!((tip[3 * i + k] - want[k]).abs() < 1e-15);
+                // the pose path chains frames; `Robot::tip` folds the offsets: equal to rounding
                 assert!((poses[16 * i + 4 * k + 3] - want[k]).abs() < 1e-15);
                 assert!((sp[32 * i + 16 + 4 * k + 3] - want[k]).abs() < 1e-15);
                 assert!((bb[27 * i + 24 + k] - want[k]).abs() < 1e-15);
@@ -907,5 +1047,86 @@ mod tests {
             fit_planar(&sec, &[], &[], &[]),
             Err(BatchError::Fit(FitError::NoRows))
         ));
+    }
+
+    #[test]
+    fn jacobian_rows_match_core_and_name_bad_rows() {
+        let robot = planar_robot();
+        let counts = [10.0, 0.0, 3.0, 0.0, 20.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let mut out = [0.0; 36];
+        robot_jacobian(&robot, &counts, &mut out).unwrap();
+        for i in 0..2 {
+            let j = robot.tip_jacobian(&counts[6 * i..6 * i + 6]).unwrap();
+            for a in 0..3 {
+                for k in 0..6 {
+                    assert_eq!(out[18 * i + 6 * a + k], j.position[(a, k)]);
+                }
+            }
+        }
+        let mut bad = counts;
+        bad[10] = f64::NAN;
+        let e = robot_jacobian(&robot, &bad, &mut out).unwrap_err();
+        assert_eq!(e.to_string(), "row 1, section 1: encoder count is not finite");
+    }
+
+    #[test]
+    fn batch_ik_is_the_same_on_any_number_of_threads() {
+        let file = cable_io::thesis::robot().unwrap();
+        let solver = cable_io::ik::solver(&file, "thesis").unwrap();
+        let robot = *solver.robot();
+        let n = 23;
+        let mut targets = vec![0.0; 3 * n];
+        for i in 0..n {
+            let c = [
+                i as f64,
+                40.0 - i as f64,
+                0.0,
+                2.0 * i as f64,
+                0.0,
+                30.0 - i as f64,
+            ];
+            let t = robot.tip(&c).unwrap();
+            targets[3 * i..3 * i + 3].copy_from_slice(&[t.x, t.y, t.z]);
+        }
+        targets[3 * 5] = 1.0; // unreachable
+        let solve = |threads: usize| {
+            let (mut c, mut r, mut v) = (vec![0.0; 6 * n], vec![0.0; n], vec![false; n]);
+            robot_ik(
+                &solver,
+                &targets,
+                None,
+                threads,
+                IkColumns {
+                    counts: &mut c,
+                    residual: &mut r,
+                    converged: &mut v,
+                },
+            )
+            .unwrap();
+            (c, r, v)
+        };
+        let one = solve(1);
+        assert_eq!(one.2.iter().filter(|&&v| !v).count(), 1);
+        assert!(!one.2[5] && one.1[5] > 0.1);
+        for threads in [2, 3, 8, 0] {
+            assert_eq!(solve(threads), one, "{threads} threads");
+        }
+        // errors name the first failing row, whichever block it is in
+        targets[3 * 17 + 1] = f64::INFINITY;
+        targets[3 * 20] = f64::NAN;
+        let (mut c, mut r, mut v) = (vec![0.0; 6 * n], vec![0.0; n], vec![false; n]);
+        let e = robot_ik(
+            &solver,
+            &targets,
+            None,
+            2,
+            IkColumns {
+                counts: &mut c,
+                residual: &mut r,
+                converged: &mut v,
+            },
+        )
+        .unwrap_err();
+        assert_eq!(e, BatchError::NonFiniteTarget { row: 17 });
     }
 }

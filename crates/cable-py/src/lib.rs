@@ -11,10 +11,11 @@
 
 use std::borrow::Cow;
 use std::path::PathBuf;
+use std::sync::OnceLock;
 use std::time::Instant;
 
 use cable_core::{
-    Error, FitError as CoreFitError, PlanarModel, Poly27, Poly27Fit, Robot, Section,
+    Error, FitError as CoreFitError, IkSolver, PlanarModel, Poly27, Poly27Fit, Robot, Section,
     DEFAULT_TENDON_ANGLES_RAD, POLY27_TERMS, THESIS_BASE_LENGTH_M, THESIS_DISTAL_LENGTH_M,
     THESIS_MIDDLE_LENGTH_M, THESIS_SECTION_OFFSET_RAD, THESIS_TENDON_RADIUS_M,
 };
@@ -28,7 +29,7 @@ use pyo3::types::PyDict;
 
 pub mod batch;
 
-use batch::{BatchError, ShapeColumns};
+use batch::{BatchError, IkColumns, ShapeColumns};
 
 // The exception classes live in Python (`cable/errors.py`) so that they can inherit
 // from both `CableError` and `ValueError` / `TypeError`; they are imported on first use.
@@ -62,6 +63,7 @@ fn batch_error(e: BatchError) -> PyErr {
     match e {
         BatchError::Row { row, section, error } => core_error(error, message, Some(row), section),
         BatchError::Argument(error) => core_error(error, message, None, None),
+        BatchError::NonFiniteTarget { row } => NonFiniteError::new_err((message, Some(row), None::<usize>)),
         BatchError::Coverage { row, section, .. } => {
             CoverageError::new_err((message, Some(row), Some(section)))
         }
@@ -392,6 +394,8 @@ struct PolyCore {
     model: Poly27<f64>,
     fit: Option<Box<Poly27Fit<f64>>>,
     summary: Option<Summary>,
+    /// The counts of the fitted rows (the file's `training_counts`), when known.
+    training_counts: Option<Vec<[f64; 3]>>,
 }
 
 impl PolyCore {
@@ -423,11 +427,18 @@ impl PolyCore {
                 tip_rms_m: s.tip_rms,
                 tip_cv_rms_m: s.tip_cv_rms,
             }),
+            training_counts: self.training_counts.clone(),
         }
     }
 }
 
 fn u8_array<'py>(py: Python<'py>, v: Vec<u8>, shape: &[usize]) -> Bound<'py, PyArrayDyn<u8>> {
+    ArrayD::from_shape_vec(IxDyn(shape), v)
+        .unwrap_or_else(|_| unreachable!("kernels fill exactly the requested shape"))
+        .into_pyarray(py)
+}
+
+fn bool_array<'py>(py: Python<'py>, v: Vec<bool>, shape: &[usize]) -> Bound<'py, PyArrayDyn<bool>> {
     ArrayD::from_shape_vec(IxDyn(shape), v)
         .unwrap_or_else(|_| unreachable!("kernels fill exactly the requested shape"))
         .into_pyarray(py)
@@ -457,8 +468,15 @@ impl PolyCore {
             )));
         }
         let (cv, tv) = (counts.as_array(), targets.as_array());
-        let out = py
-            .detach(|| batch::fit_poly(&c_order(&cv), &c_order(&tv)))
+        let (out, training_counts) = py
+            .detach(|| {
+                let c = c_order(&cv);
+                let out = batch::fit_poly(&c, &c_order(&tv))?;
+                Ok((
+                    out,
+                    c.chunks_exact(3).map(|r| [r[0], r[1], r[2]]).collect::<Vec<_>>(),
+                ))
+            })
             .map_err(batch_error)?;
         let f = &out.fit;
         let summary = Summary {
@@ -476,6 +494,7 @@ impl PolyCore {
             model: f.model,
             fit: Some(Box::new(out.fit)),
             summary: Some(summary),
+            training_counts: Some(training_counts),
         })
     }
 
@@ -487,8 +506,10 @@ impl PolyCore {
     fn from_entry_json(text: &str) -> PyResult<Self> {
         let entry: ModelEntry = serde_json::from_str(text)
             .map_err(|e| CalibrationError::new_err((format!("model: {e}"), None::<usize>, None::<usize>)))?;
-        let summary = match &entry {
-            ModelEntry::Poly27 { fit, .. } => fit.as_ref().map(Summary::from),
+        let (summary, training_counts) = match &entry {
+            ModelEntry::Poly27 {
+                fit, training_counts, ..
+            } => (fit.as_ref().map(Summary::from), training_counts.clone()),
             _ => {
                 return Err(CalibrationError::new_err((
                     "model: expected family `poly27`".to_string(),
@@ -514,6 +535,7 @@ impl PolyCore {
                 model,
                 fit: None,
                 summary,
+                training_counts,
             }),
             _ => unreachable!("family checked above"),
         }
@@ -704,12 +726,32 @@ fn fit_planar(
 struct RobotCore {
     file: CalibrationFile,
     robot: Robot<f64>,
+    /// Names the file in errors.
+    source: String,
+    /// The inverse-kinematics solver (`cable_io::ik::solver`), built on first use; boxed,
+    /// it is about 125 KB.
+    solver: OnceLock<Box<IkSolver<f64>>>,
 }
 
 impl RobotCore {
     fn from_file(file: CalibrationFile, source: &str) -> PyResult<Self> {
         let robot = file.to_robot(source).map_err(io_error)?;
-        Ok(Self { file, robot })
+        Ok(Self {
+            file,
+            robot,
+            source: source.to_string(),
+            solver: OnceLock::new(),
+        })
+    }
+
+    fn solver(&self, py: Python<'_>) -> PyResult<&IkSolver<f64>> {
+        if let Some(s) = self.solver.get() {
+            return Ok(s);
+        }
+        let built = py
+            .detach(|| cable_io::ik::solver(&self.file, &self.source))
+            .map_err(io_error)?;
+        Ok(self.solver.get_or_init(|| built))
     }
 
     fn counts_rows(&self, counts: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<usize> {
@@ -863,6 +905,77 @@ impl RobotCore {
         py.detach(|| batch::robot_shapes(&self.robot, &c_order(&cv), strict, out.columns()))
             .map_err(batch_error)?;
         Ok(out.into_arrays(py, &[n, s]))
+    }
+
+    /// jacobian(counts)
+    /// --
+    ///
+    /// (N, 3, 3 S) tip Jacobians d(tip)/d(counts) (m per count) for counts (N, 3 S).
+    fn jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        counts: PyReadonlyArrayDyn<'py, f64>,
+    ) -> PyResult<F64Array<'py>> {
+        let n = self.counts_rows(&counts)?;
+        let w = self.robot.count_len();
+        let cv = counts.as_array();
+        let mut out = vec![0.0; 3 * w * n];
+        py.detach(|| batch::robot_jacobian(&self.robot, &c_order(&cv), &mut out))
+            .map_err(batch_error)?;
+        Ok(new_array(py, out, &[n, 3, w]))
+    }
+
+    /// ik(targets, initial=None, threads=0)
+    /// --
+    ///
+    /// Inverse kinematics of (N, 3) target tip positions (m), each row started from its row
+    /// of `initial` (N, 3 S) (zeros when None), on `threads` threads (0: all cores):
+    /// (counts (N, 3 S), residual (N,) in m, converged (N,) bool).
+    #[pyo3(signature = (targets, initial=None, threads=0))]
+    fn ik<'py>(
+        &self,
+        py: Python<'py>,
+        targets: PyReadonlyArrayDyn<'py, f64>,
+        initial: Option<PyReadonlyArrayDyn<'py, f64>>,
+        threads: usize,
+    ) -> PyResult<(F64Array<'py>, F64Array<'py>, Bound<'py, PyArrayDyn<bool>>)> {
+        let n = rows_of(&targets, "targets", 3)?;
+        let w = self.robot.count_len();
+        if let Some(i) = &initial {
+            let m = rows_of(i, "initial", w)?;
+            if m != n {
+                return Err(ShapeError::new_err((
+                    format!("initial: expected shape ({n}, {w}) to match targets, got shape ({m}, {w})"),
+                    None::<usize>,
+                    None::<usize>,
+                )));
+            }
+        }
+        let solver = self.solver(py)?;
+        let tv = targets.as_array();
+        let iv = initial.as_ref().map(|i| i.as_array());
+        let (mut counts, mut residual, mut converged) = (vec![0.0; w * n], vec![0.0; n], vec![false; n]);
+        py.detach(|| {
+            let t = c_order(&tv);
+            let i = iv.as_ref().map(c_order);
+            batch::robot_ik(
+                solver,
+                &t,
+                i.as_deref(),
+                threads,
+                IkColumns {
+                    counts: &mut counts,
+                    residual: &mut residual,
+                    converged: &mut converged,
+                },
+            )
+        })
+        .map_err(batch_error)?;
+        Ok((
+            new_array(py, counts, &[n, w]),
+            new_array(py, residual, &[n]),
+            bool_array(py, converged, &[n]),
+        ))
     }
 
     /// coverage(counts)

@@ -95,7 +95,14 @@ fn fit_27(
     } else {
         format!("all {} rows", report.rows)
     };
-    let entry = poly27_entry(name, section, &fit, &report, &format!("{label} ({rows_note})"));
+    let entry = poly27_entry(
+        name,
+        section,
+        &fit,
+        &report,
+        &format!("{label} ({rows_note})"),
+        &data.sigma,
+    );
     save(
         args,
         entry,

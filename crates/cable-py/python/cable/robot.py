@@ -19,8 +19,8 @@ import os
 import numpy as np
 
 from cable import _cable
-from cable._arrays import angles, rows, scalar
-from cable.errors import CalibrationError, DomainError
+from cable._arrays import angles, as_f64, rows, scalar
+from cable.errors import CalibrationError, DomainError, ShapeError
 from cable.fit import PlanarModel, PolyModel
 from cable.shape import Shapes
 
@@ -340,3 +340,92 @@ class Robot:
         c, single = self._counts(counts)
         out = self._core.coverage(c)
         return out[0] if single else out
+
+    # -- differential and inverse kinematics -------------------------------------------
+
+    def jacobian(self, counts):
+        """The analytic tip Jacobian d(tip position)/d(counts), through each section's count
+        model, its tendon layout and the chain of eq. 5.46; smooth through straight
+        sections (no finite differences, no singularity at zero curvature).
+
+        Args:
+            counts: (N, 3 S) encoder counts, sections base to tip; or (3 S,).
+
+        Returns:
+            (N, 3, 3 S) float64 in m per count: ``J[i, a, k]`` = d tip_a / d sigma_k of
+            configuration i (tip in the base frame, as :meth:`tip`); columns 3 j .. 3 j + 2
+            belong to section j. (3, 3 S) for one configuration.
+
+        Raises:
+            ShapeError: counts not (N, 3 S).
+            NonFiniteError: NaN/inf counts (``row``, ``section`` say where).
+            DomainError: a model gives no physical shape (arc length <= 0).
+        """
+        c, single = self._counts(counts)
+        out = self._core.jacobian(c)
+        return out[0] if single else out
+
+    def ik(self, targets, initial=None, *, threads=None):
+        """Inverse kinematics: the encoder counts that put the tip at each target position.
+
+        Damped least squares (Levenberg-Marquardt) on the analytic Jacobian, with
+        deterministic restarts. Solutions always lie in each section's supported region:
+        counts >= 0, inside a 27-term model's fitted count range and tendon combinations
+        and, when the calibration stores the model's ``training_counts``, inside the
+        coverage envelope of the fitted data (where the fit is trustworthy). Where the
+        target leaves freedom (6 or 9 counts for 3 coordinates), the solution stays close
+        to the initial counts. Rows are independent (each starts from its own ``initial``
+        row, so results do not depend on batching or threads) and are solved on all cores
+        with the GIL released. To follow a path, pass the previous solution as
+        ``initial``.
+
+        Args:
+            targets: (N, 3) target tip positions x, y, z (m) in the base frame; or (3,).
+            initial: counts to start from and stay close to, (N, 3 S), or (3 S,) for every
+                row; default all zeros (the straight, slack configuration).
+            threads: worker threads (>= 1); default all available cores.
+
+        Returns:
+            ``(counts, residual, converged)``: counts (N, 3 S) float64, sections base to
+            tip; residual (N,) float64, the distance from the achieved tip to the target
+            (m); converged (N,) bool, True when the target was reached (residual below
+            1e-6 m). An unreachable target is not an error: its row holds the closest
+            supported configuration (finite, within the limits) with ``converged`` False.
+            For one target of shape (3,): counts (3 S,) and 0-d residual and converged
+            arrays.
+
+        Raises:
+            ShapeError: targets not (N, 3), or initial not (N, 3 S) / (3 S,).
+            NonFiniteError: NaN/inf in a target or initial row (``row`` says which).
+            DomainError: threads < 1.
+            CalibrationError: the calibration's stored training counts are unusable.
+        """
+        t, single = rows(targets, "targets", 3, single=True)
+        n = t.shape[0]
+        if initial is not None:
+            init = as_f64(initial, "initial")
+            if init.ndim == 1 and init.shape[0] == self.count_len:
+                init = np.broadcast_to(init, (n, self.count_len))
+            elif init.ndim != 2 or init.shape[1] != self.count_len:
+                raise ShapeError(
+                    f"initial: expected an array of shape (N, {self.count_len}) or ({self.count_len},), "
+                    f"got shape {init.shape}"
+                )
+            elif init.shape[0] != n:
+                raise ShapeError(
+                    f"initial: expected shape ({n}, {self.count_len}) to match targets, got shape {init.shape}"
+                )
+        else:
+            init = None
+        if threads is None:
+            nthreads = 0
+        else:
+            nthreads = int(threads)
+            if nthreads != threads:
+                raise TypeError("threads: expected an integer")
+            if nthreads < 1:
+                raise DomainError(f"threads: expected >= 1, got {nthreads}")
+        counts, residual, converged = self._core.ik(t, init, nthreads)
+        if single:
+            return counts[0], residual[0, ...], converged[0, ...]
+        return counts, residual, converged
