@@ -12,7 +12,11 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 /// Units are SI throughout: metres, radians (degrees are printed beside them where a
 /// person reads them); encoder counts are pulses, positive while a tendon shortens.
 /// Exit status: 0 on success, 2 on bad input (the message names the file, line, column
-/// or flag), 1 when writing the output fails.
+/// or flag), 1 when writing the output fails or the robot does not do what was asked.
+///
+/// The live commands (ports, sim, monitor, send, goto, record, teleop, demo) talk to the
+/// thesis robot's boards (firmware listing D.9, one board per section) or, without
+/// --port, to built-in simulated boards.
 #[derive(Debug, Parser)]
 #[command(name = "cable-cli", version, propagate_version = true, max_term_width = 100)]
 pub struct Cli {
@@ -28,6 +32,9 @@ pub enum Command {
     Shape(ShapeArgs),
     /// Forward kinematics: a CSV of encoder counts -> tip positions (and poses), metres.
     Fk(FkArgs),
+    /// Inverse kinematics: target tip positions (m) -> encoder counts inside the
+    /// calibrated region.
+    Ik(IkArgs),
     /// Fit one section's count model to calibration data and write a calibration file.
     Fit(FitArgs),
     /// Recompute the thesis results from the shipped data (planar constants, Appendix C,
@@ -35,6 +42,23 @@ pub enum Command {
     Reproduce(ReproduceArgs),
     /// Write the calibration files shipped in data/calibration/.
     Calibrations(CalibrationsArgs),
+    /// List this machine's serial ports (a board shows up as a USB serial port).
+    Ports,
+    /// Start simulated boards (the D.9 firmware on an Uno, each on a pseudo-terminal):
+    /// prints `board <i> <path>` per board, then runs until Ctrl-C or --duration.
+    Sim(SimArgs),
+    /// Live counts, signed positions and tip pose, as a terminal view or JSON lines.
+    Monitor(MonitorArgs),
+    /// Send raw firmware commands to one board, e.g. `zz7`.
+    Send(SendArgs),
+    /// Move one board's tendons to target positions (counts) by single moves.
+    Goto(GotoArgs),
+    /// Record timestamped samples (counts, positions, tip) to CSV, flushed line by line.
+    Record(RecordArgs),
+    /// Keyboard control of every section, with the live pose.
+    Teleop(TeleopArgs),
+    /// The demo: simulated boards, the cable moved through a few poses, true vs tracked tip.
+    Demo(DemoArgs),
 }
 
 /// Output format of commands that print a report.
@@ -144,6 +168,57 @@ pub struct FkArgs {
     pub out: Option<PathBuf>,
 }
 
+/// Output format of `ik`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum IkFormat {
+    /// Readable text with units.
+    Text,
+    /// One JSON object per target (a list of them for --targets): `counts`,
+    /// `residual_m`, `converged`, `status`, `iterations`, `target_m`, `tip_m`.
+    Json,
+    /// CSV with header `sigma1..sigmaK,residual_m,converged` (K = 3 per section, base to
+    /// tip), one row per target; `fk` reads it back.
+    Csv,
+}
+
+/// Arguments of `ik`.
+#[derive(Debug, Clone, Args)]
+#[command(
+    group(clap::ArgGroup::new("goal").required(true).args(["target", "targets"])),
+    after_help = "\
+TARGETS.csv has a header row with columns x_m,y_m,z_m (any order, other columns ignored; \
+x_mm or x_cm are converted) and one target per row; each target is warm-started from the \
+previous solution. Solutions stay inside each section's count limits (counts >= 0, the \
+fitted count range and tendon combinations) and, for models whose calibration stores \
+training_counts, inside the coverage envelope of the fitted data. A target outside that \
+region is not an error: the closest configuration is reported with converged = false (and \
+a warning on stderr). Exit status 2 on bad input, naming the file and line or the flag.",
+    after_long_help = None::<&str>
+)]
+pub struct IkArgs {
+    #[command(flatten)]
+    pub calibration: CalibrationArgs,
+    /// One target tip position x,y,z (m, base frame).
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true, value_parser = parse_triple)]
+    pub target: Option<[f64; 3]>,
+    /// A CSV of target tip positions (columns x_m,y_m,z_m).
+    #[arg(long, value_name = "TARGETS.csv")]
+    pub targets: Option<PathBuf>,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = IkFormat::Text)]
+    pub format: IkFormat,
+    /// Counts to start from (and stay close to, where the target leaves freedom), 3 per
+    /// section, base to tip [default: all 0].
+    #[arg(
+        long,
+        value_name = "C1,...",
+        allow_hyphen_values = true,
+        value_delimiter = ',',
+        value_parser = parse_finite
+    )]
+    pub initial: Option<Vec<f64>>,
+}
+
 /// The model family `fit` fits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum ModelFamily {
@@ -210,6 +285,207 @@ pub struct CalibrationsArgs {
     /// three_section_synthetic_base.json and synthetic_base.json to (created if missing).
     #[arg(long, value_name = "DIR")]
     pub out_dir: PathBuf,
+}
+
+/// `--port PATH ...`: the boards of the robot, shared by every live command.
+#[derive(Debug, Clone, Args)]
+pub struct PortArgs {
+    /// Serial port of a board running the thesis firmware (listing D.9); repeat it once
+    /// per board, in section order base to tip (one --port: a one-section robot). Without
+    /// it, built-in simulated boards are used.
+    #[arg(long = "port", value_name = "PATH", env = "CABLE_PORT")]
+    pub ports: Vec<String>,
+    /// Without --port: how many built-in simulated boards to start, 1 to 3 [default: one
+    /// per section of --calib, else 1].
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=3))]
+    pub sim_boards: Option<u8>,
+}
+
+/// `--calib FILE` of the live commands: optional.
+#[derive(Debug, Clone, Args)]
+pub struct LiveCalibrationArgs {
+    /// Calibration file (JSON, docs/calibration-format.md), one section per board, base to
+    /// tip: gives the tip pose and the count limits that goto and moves respect. Built-in
+    /// simulated boards follow it too [default for them: a synthetic calibration with
+    /// counts 0..100, not a fit].
+    #[arg(long, value_name = "FILE.json")]
+    pub calib: Option<PathBuf>,
+}
+
+/// `--board I`: which board to command.
+#[derive(Debug, Clone, Args)]
+pub struct BoardArgs {
+    /// The board to command, numbered from 0 at the base; required when there are several.
+    #[arg(long, value_name = "I")]
+    pub board: Option<usize>,
+}
+
+/// Output format of `monitor`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum LiveFormat {
+    /// A view with one line per board (and the tip), rewritten in place on a terminal;
+    /// plain lines, ten a second, otherwise.
+    Text,
+    /// One JSON object per line received: `t` (s since start), `board`, `counts` (as
+    /// received), `position` (signed, counts) and, with a calibration, `tip` [x, y, z] (m).
+    Jsonl,
+}
+
+/// Arguments of `sim`.
+#[derive(Debug, Clone, Args)]
+#[command(after_help = "\
+Each board emulates the D.9 firmware on an Arduino Uno: one-byte commands, 200 ms moves of \
+about 20 counts, CRLF count lines at 9600 baud, int16 wrap, the 64-byte receive buffer, and \
+the reset when a host opens the port. Point the other commands at it with --port PATH.")]
+pub struct SimArgs {
+    /// Number of boards (sections), 1 to 3.
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=3))]
+    pub boards: u8,
+    #[command(flatten)]
+    pub calibration: LiveCalibrationArgs,
+    /// Stop after this many seconds [default: run until Ctrl-C].
+    #[arg(long, value_name = "S", value_parser = parse_seconds)]
+    pub duration: Option<f64>,
+}
+
+/// Arguments of `monitor`.
+#[derive(Debug, Clone, Args)]
+pub struct MonitorArgs {
+    #[command(flatten)]
+    pub ports: PortArgs,
+    #[command(flatten)]
+    pub calibration: LiveCalibrationArgs,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = LiveFormat::Text)]
+    pub format: LiveFormat,
+    /// Stop after this many seconds [default: run until Ctrl-C].
+    #[arg(long, value_name = "S", value_parser = parse_seconds)]
+    pub duration: Option<f64>,
+}
+
+/// Arguments of `send`.
+#[derive(Debug, Clone, Args)]
+#[command(after_help = "\
+Commands: z x c wind (shorten) tendons 1 2 3 for one 200 ms move, a s d unwind them, 7 stops \
+the servos and zeroes the counters (and the signed positions). They are sent one at a time, \
+each after the previous ended; every byte is checked before anything is sent.")]
+pub struct SendArgs {
+    #[command(flatten)]
+    pub ports: PortArgs,
+    #[command(flatten)]
+    pub calibration: LiveCalibrationArgs,
+    #[command(flatten)]
+    pub board: BoardArgs,
+    /// Move past the calibration's count range.
+    #[arg(long)]
+    pub force: bool,
+    /// The command bytes, e.g. `zz7`.
+    #[arg(value_name = "BYTES")]
+    pub bytes: String,
+}
+
+/// Arguments of `goto`.
+#[derive(Debug, Clone, Args)]
+#[command(after_help = "\
+Exit status 0 when every tendon ends within the tolerance, 1 when the goto timed out, was \
+cancelled or a tendon stalled, 2 when the target is refused (beyond the calibration's count \
+range without --force). With --format json: {\"reached\": bool, \"position\": [p1, p2, p3], \
+\"target\", \"board\", \"outcome\", \"tolerance\", \"moves\", \"elapsed_s\", \"tip\"?}.")]
+pub struct GotoArgs {
+    #[command(flatten)]
+    pub ports: PortArgs,
+    #[command(flatten)]
+    pub calibration: LiveCalibrationArgs,
+    #[command(flatten)]
+    pub board: BoardArgs,
+    /// Target signed positions of tendons 1, 2, 3 (counts, wind positive).
+    #[arg(long, value_name = "P1,P2,P3", allow_hyphen_values = true, value_parser = parse_counts)]
+    pub target: [i64; 3],
+    /// Reached when every tendon is within N counts [default: what one 200 ms move can
+    /// achieve, half the largest step a move of that tendon has made, 10 before any].
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(i64).range(0..))]
+    pub tolerance: Option<i64>,
+    /// Give up after this many seconds.
+    #[arg(long, value_name = "S", default_value_t = 30.0, value_parser = parse_seconds)]
+    pub timeout: f64,
+    /// Go past the calibration's count range.
+    #[arg(long)]
+    pub force: bool,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+/// Arguments of `record`.
+#[derive(Debug, Clone, Args)]
+#[command(after_help = "\
+Columns: t_s,board,c1,c2,c3,p1,p2,p3 (counters as received, signed positions), then \
+x_m,y_m,z_m with a calibration. Every line is flushed as it is written: the file is complete \
+up to the last sample when the device vanishes or on Ctrl-C.")]
+pub struct RecordArgs {
+    #[command(flatten)]
+    pub ports: PortArgs,
+    #[command(flatten)]
+    pub calibration: LiveCalibrationArgs,
+    /// The CSV file to write (truncated when it exists).
+    #[arg(long, value_name = "FILE.csv")]
+    pub out: PathBuf,
+    /// Stop after this many seconds [default: run until Ctrl-C].
+    #[arg(long, value_name = "S", value_parser = parse_seconds)]
+    pub duration: Option<f64>,
+}
+
+/// Arguments of `teleop`.
+#[derive(Debug, Clone, Args)]
+#[command(after_help = "\
+Keys (as the thesis' keyboard control, for the selected board): z x c wind tendons 1 2 3, \
+a s d unwind them, 7 resets the board (counters and positions to zero); 0 1 2 or Tab select \
+the board; q or Esc quits. Needs a terminal.")]
+pub struct TeleopArgs {
+    #[command(flatten)]
+    pub ports: PortArgs,
+    #[command(flatten)]
+    pub calibration: LiveCalibrationArgs,
+    /// Move past the calibration's count range.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Arguments of `demo`.
+#[derive(Debug, Clone, Args)]
+pub struct DemoArgs {
+    /// Number of sections of the simulated cable: 2 (the thesis' fitted middle and distal
+    /// sections) or 3 (with the synthetic base).
+    #[arg(long, value_name = "N", default_value_t = 2, value_parser = clap::value_parser!(u8).range(2..=3))]
+    pub sections: u8,
+}
+
+/// A positive, finite number of seconds.
+pub fn parse_seconds(s: &str) -> Result<f64, String> {
+    let v = parse_finite(s)?;
+    if v > 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("`{s}` is not a positive number of seconds"))
+    }
+}
+
+/// Three integer counts separated by commas.
+pub fn parse_counts(s: &str) -> Result<[i64; 3], String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    if parts.len() != 3 {
+        return Err(format!(
+            "expected three comma-separated counts P1,P2,P3, found {}",
+            parts.len()
+        ));
+    }
+    let mut out = [0; 3];
+    for (o, p) in out.iter_mut().zip(parts) {
+        *o = p
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{}` is not a whole number of counts", p.trim()))?;
+    }
+    Ok(out)
 }
 
 /// A finite number.
@@ -295,5 +571,50 @@ mod tests {
         assert_eq!(a.format.format, ReportFormat::Text);
         let e = Cli::try_parse_from(["cable-cli", "fit", "d.csv", "--out", "s.json"]).unwrap_err();
         assert_eq!(e.exit_code(), 2);
+    }
+
+    #[test]
+    fn live_flags() {
+        let cli = Cli::try_parse_from([
+            "cable-cli",
+            "goto",
+            "--port",
+            "/dev/a",
+            "--port",
+            "/dev/b",
+            "--board",
+            "1",
+            "--target",
+            "40,-5,0",
+        ])
+        .unwrap();
+        let Command::Goto(a) = cli.command else {
+            panic!("parsed {cli:?}")
+        };
+        assert_eq!(a.ports.ports, ["/dev/a", "/dev/b"]);
+        assert_eq!(
+            (a.board.board, a.target, a.tolerance),
+            (Some(1), [40, -5, 0], None)
+        );
+        assert_eq!(
+            (a.timeout, a.force, a.format.format),
+            (30.0, false, ReportFormat::Text)
+        );
+        assert!(parse_counts("1,2").is_err());
+        assert!(parse_counts("1,2.5,3").unwrap_err().contains("`2.5`"));
+        assert!(parse_seconds("0").is_err());
+        let cli = Cli::try_parse_from(["cable-cli", "sim"]).unwrap();
+        let Command::Sim(a) = cli.command else {
+            panic!("parsed {cli:?}")
+        };
+        assert_eq!((a.boards, a.duration), (1, None));
+        for bad in [
+            &["sim", "--boards", "4"][..],
+            &["demo", "--sections", "1"],
+            &["goto"],
+        ] {
+            let args = std::iter::once("cable-cli").chain(bad.iter().copied());
+            assert_eq!(Cli::try_parse_from(args).unwrap_err().exit_code(), 2, "{bad:?}");
+        }
     }
 }

@@ -1,4 +1,4 @@
-//! The error of the offline commands, and its exit status.
+//! The error of the commands, and its exit status.
 
 use std::io;
 
@@ -12,6 +12,19 @@ pub enum CliError {
     /// A flag value or an input row is invalid. Exit status 2.
     #[error("{0}")]
     Input(String),
+    /// The robot refused or failed (driver error): exit status 2 when the input was at
+    /// fault (unknown command bytes, a target beyond the limits, no such board, a
+    /// calibration that does not match the boards), else 1 (a port missing or busy, a
+    /// device that vanished or fell silent).
+    #[error(transparent)]
+    Robot(#[from] cable_serial::Error),
+    /// The simulated boards could not start. Exit status 1.
+    #[error(transparent)]
+    Sim(#[from] cable_serial::sim::SimError),
+    /// The command ran but did not do what was asked (goto did not reach its target).
+    /// Exit status 1.
+    #[error("{0}")]
+    Failed(String),
     /// Writing the output failed. Exit status 1 (a closed pipe is not reported).
     #[error("{target}: {source}")]
     Output {
@@ -33,7 +46,17 @@ impl CliError {
     pub fn exit_code(&self) -> u8 {
         match self {
             CliError::File(_) | CliError::Input(_) => EXIT_BAD_INPUT,
-            CliError::Output { .. } => EXIT_FAILURE,
+            CliError::Robot(e) => match e {
+                cable_serial::Error::UnknownCommand(_)
+                | cable_serial::Error::BeyondLimits { .. }
+                | cable_serial::Error::NoSuchBoard { .. }
+                | cable_serial::Error::NoBoards
+                | cable_serial::Error::TooManyBoards { .. }
+                | cable_serial::Error::TargetCount { .. }
+                | cable_serial::Error::CalibrationMismatch { .. } => EXIT_BAD_INPUT,
+                _ => EXIT_FAILURE,
+            },
+            CliError::Sim(_) | CliError::Failed(_) | CliError::Output { .. } => EXIT_FAILURE,
         }
     }
 

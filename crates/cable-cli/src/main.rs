@@ -2,14 +2,16 @@
 //!
 //! `main` parses the command line, dispatches to one module of [`commands`] per
 //! subcommand and turns an error into one line on stderr and an exit status: 0 success,
-//! 2 bad input (clap's usage errors too), 1 output failure. A closed output pipe ends
-//! the command quietly.
+//! 2 bad input (clap's usage errors too), 1 output failure or a robot that did not do
+//! what was asked. A closed output pipe ends the command quietly.
 
 mod cli;
 mod commands;
 mod error;
+mod live;
 mod output;
 mod progress;
+mod view;
 
 use std::process::ExitCode;
 
@@ -24,9 +26,18 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Shape(a) => commands::shape::run(&a)?,
         Command::Fk(a) => commands::fk::run(&a)?,
+        Command::Ik(a) => commands::ik::run(&a)?,
         Command::Fit(a) => commands::fit::run(&a)?,
         Command::Reproduce(a) => commands::reproduce::run(&a)?,
         Command::Calibrations(a) => commands::calibrations::run(&a)?,
+        Command::Ports => commands::ports::run()?,
+        Command::Sim(a) => commands::sim::run(&a)?,
+        Command::Monitor(a) => commands::monitor::run(&a)?,
+        Command::Send(a) => commands::send::run(&a)?,
+        Command::Goto(a) => commands::goto::run(&a)?,
+        Command::Record(a) => commands::record::run(&a)?,
+        Command::Teleop(a) => commands::teleop::run(&a)?,
+        Command::Demo(a) => commands::demo::run(&a)?,
     }
     Ok(())
 }

@@ -2,10 +2,19 @@
 //! returns a [`crate::error::CliResult`]; printing goes through [`crate::output`].
 
 pub mod calibrations;
+pub mod demo;
 pub mod fit;
 pub mod fk;
+pub mod goto;
+pub mod ik;
+pub mod monitor;
+pub mod ports;
+pub mod record;
 pub mod reproduce;
+pub mod send;
 pub mod shape;
+pub mod sim;
+pub mod teleop;
 
 use cable_core::Section;
 

@@ -1,0 +1,190 @@
+//! The robot of the live commands: the boards named by `--port` (or built-in simulated
+//! ones), the session that carries positions between invocations, and Ctrl-C.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
+use std::time::Instant;
+
+use cable_io::CalibrationFile;
+use cable_serial::driver::{Options, Robot, Update};
+use cable_serial::protocol::FaultKind;
+use cable_serial::session::SessionStore;
+use cable_serial::sim::{self, SimConfig, SimRobot};
+use cable_serial::tracker::{Resumed, TrackEvent};
+
+use crate::cli::{BoardArgs, LiveCalibrationArgs, PortArgs};
+use crate::error::{CliError, CliResult};
+
+/// The flag that Ctrl-C sets (the handler is installed on first use): blocking calls of
+/// the driver then send nothing more and wait for the move in flight to end, and the
+/// loops of the live commands stop. A second Ctrl-C ends the process at once (status
+/// 130); recordings are complete up to their last line even then, since every line is
+/// flushed as it is written.
+pub fn cancel_flag() -> Arc<AtomicBool> {
+    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    FLAG.get_or_init(|| {
+        let flag = Arc::new(AtomicBool::new(false));
+        let f = Arc::clone(&flag);
+        // This fails only when a handler is already installed; Ctrl-C then keeps the
+        // default action, which is still safe for every file this tool writes.
+        let _ = ctrlc::set_handler(move || {
+            if f.swap(true, Ordering::AcqRel) {
+                std::process::exit(130);
+            }
+        });
+        flag
+    })
+    .clone()
+}
+
+/// Whether Ctrl-C was pressed.
+pub fn cancelled(flag: &AtomicBool) -> bool {
+    flag.load(Ordering::Acquire)
+}
+
+/// The calibration of `--calib`, if given.
+pub fn calibration(args: &LiveCalibrationArgs) -> CliResult<Option<cable_core::Robot<f64>>> {
+    let Some(path) = &args.calib else {
+        return Ok(None);
+    };
+    let file = CalibrationFile::load(path)?;
+    Ok(Some(file.to_robot(&path.display().to_string())?))
+}
+
+/// A robot and, without `--port`, the simulated boards it talks to (they stop when
+/// dropped, after the robot: fields drop in order).
+#[derive(Debug)]
+pub struct Live {
+    /// The driver.
+    pub robot: Robot,
+    /// The built-in simulated boards, when no port was given: held only to keep them
+    /// running.
+    _sims: Option<SimRobot>,
+}
+
+/// Opens the boards of `--port` (positions continue through the session store,
+/// `CABLE_STATE_DIR`), or starts built-in simulated boards when there is none (saying so
+/// on stderr; their positions start at zero and are not saved).
+pub fn open(ports: &PortArgs, calib: &LiveCalibrationArgs, cancel: Arc<AtomicBool>) -> CliResult<Live> {
+    let calibration = calibration(calib)?;
+    if ports.ports.is_empty() {
+        let n = match (ports.sim_boards.map(usize::from), &calibration) {
+            (Some(n), Some(c)) if n != c.len() => {
+                return Err(CliError::Input(format!(
+                    "--sim-boards {n}: the calibration has {} section(s), one per board",
+                    c.len()
+                )))
+            }
+            (Some(n), _) => n,
+            (None, Some(c)) => c.len(),
+            (None, None) => 1,
+        };
+        let (calibration, which) = match calibration {
+            Some(c) => (c, "following the calibration given"),
+            None => (
+                sim::demo_robot(n).map_err(|e| CliError::Input(format!("--sim-boards {n}: {e}")))?,
+                "with a synthetic calibration: counts 0..100, not a fit",
+            ),
+        };
+        let sims = sim::spawn_boards(n, Some(calibration), &SimConfig::default())?;
+        eprintln!(
+            "note: no --port: running on {n} built-in simulated board{} ({which}); positions start at zero",
+            if n == 1 { "" } else { "s" }
+        );
+        let options = Options {
+            cancel,
+            session: None,
+            ..Options::default()
+        };
+        let robot = Robot::open(&sims.paths(), Some(calibration), options)?;
+        return Ok(Live {
+            robot,
+            _sims: Some(sims),
+        });
+    }
+    if ports.sim_boards.is_some() {
+        return Err(CliError::Input(
+            "--sim-boards is for the built-in simulated boards: with --port (or CABLE_PORT) the boards \
+             are the ports"
+                .into(),
+        ));
+    }
+    let options = Options {
+        cancel,
+        session: Some(SessionStore::from_env()),
+        ..Options::default()
+    };
+    let robot = Robot::open(&ports.ports, calibration, options)?;
+    Ok(Live { robot, _sims: None })
+}
+
+/// The board of `--board`: required when the robot has several.
+pub fn board(args: &BoardArgs, robot: &Robot) -> CliResult<usize> {
+    let n = robot.len();
+    match args.board {
+        Some(b) if b < n => Ok(b),
+        Some(b) => Err(CliError::Input(format!(
+            "--board {b}: the robot has {n} board{} (numbered from 0)",
+            if n == 1 { "" } else { "s" }
+        ))),
+        None if n == 1 => Ok(0),
+        None => Err(CliError::Input(format!(
+            "--board is required: the robot has {n} boards (0 at the base to {} at the tip)",
+            n - 1
+        ))),
+    }
+}
+
+/// What a person should hear about an update that is not a sample, if anything. The
+/// partial first line that every open yields (the tail of a line sent before the port
+/// opened) is expected and hidden.
+pub fn describe(update: &Update) -> Option<String> {
+    match *update {
+        Update::Fault { board, fault, .. } => match fault.kind {
+            FaultKind::PartialLine => None,
+            _ => Some(format!("warning: board {board}: {fault}")),
+        },
+        Update::Tracking { board, event, .. } => {
+            let what = match event {
+                TrackEvent::Started(Resumed::CarriedAsOffsets {
+                    saved_counts,
+                    first_counts,
+                }) => format!(
+                    "note: board {board} reset when its port was opened (counters {first_counts:?}, saved \
+                     {saved_counts:?}): the saved positions are carried across as offsets"
+                ),
+                TrackEvent::Started(Resumed::Continued) => {
+                    format!("note: board {board}: positions continue from the saved session")
+                }
+                TrackEvent::Started(_) | TrackEvent::ResetObserved(_) => return None,
+                TrackEvent::Unattributed { channel, pulses } => format!(
+                    "warning: board {board}: {pulses} pulse(s) on tendon {} with no move in flight \
+                     (moved by hand?): not added to the position",
+                    channel + 1
+                ),
+                TrackEvent::ResetNotObserved => format!(
+                    "warning: board {board}: the reset did not show in the stream (were the counters \
+                     already near zero?)"
+                ),
+                TrackEvent::UnexpectedDecrease { channel, from, to } => format!(
+                    "warning: board {board}: tendon {} counter went down from {from} to {to}, neither an \
+                     int16 wrap nor an expected reset (did the board reset?): not mixed into the position",
+                    channel + 1
+                ),
+                TrackEvent::UnexpectedJump { channel, from, to } => format!(
+                    "warning: board {board}: tendon {} counter jumped from {from} to {to}, more than a \
+                     servo moves in one line: not added to the position",
+                    channel + 1
+                ),
+                other => format!("note: board {board}: {other:?}"),
+            };
+            Some(what)
+        }
+        _ => None,
+    }
+}
+
+/// `--duration`: whether it has passed since `start` (never without one).
+pub fn expired(start: Instant, duration: Option<f64>) -> bool {
+    duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d)
+}
