@@ -546,7 +546,11 @@ pub fn robot_tip(robot: &Robot<f64>, counts: &[f64], strict: bool, out: &mut [f6
                     let mut one = [0.0; 3];
                     robot_tip_rows(robot, &counts[row * w..(row + 1) * w], row, strict, &mut one)?;
                     // the kernel and the per-row path disagree about this row: report it
-                    Err(BatchError::Row { row, section: None, error: Error::NonPositiveArcLength })
+                    Err(BatchError::Row {
+                        row,
+                        section: None,
+                        error: Error::NonPositiveArcLength,
+                    })
                 }
             };
         }
@@ -555,7 +559,13 @@ pub fn robot_tip(robot: &Robot<f64>, counts: &[f64], strict: bool, out: &mut [f6
 }
 
 /// The per-row path of [`robot_tip`]; `first_row` numbers the rows in errors.
-fn robot_tip_rows(robot: &Robot<f64>, counts: &[f64], first_row: usize, strict: bool, out: &mut [f64]) -> Result<()> {
+fn robot_tip_rows(
+    robot: &Robot<f64>,
+    counts: &[f64],
+    first_row: usize,
+    strict: bool,
+    out: &mut [f64],
+) -> Result<()> {
     let w = robot.count_len();
     let mut arcs = arc_buffer();
     for (i, (c, o)) in counts.chunks_exact(w).zip(out.chunks_exact_mut(3)).enumerate() {
