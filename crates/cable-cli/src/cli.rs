@@ -399,8 +399,20 @@ pub struct GotoArgs {
     #[command(flatten)]
     pub board: BoardArgs,
     /// Target signed positions of tendons 1, 2, 3 (counts, wind positive).
-    #[arg(long, value_name = "P1,P2,P3", allow_hyphen_values = true, value_parser = parse_counts)]
-    pub target: [i64; 3],
+    #[arg(
+        long,
+        value_name = "P1,P2,P3",
+        allow_hyphen_values = true,
+        value_parser = parse_counts,
+        required_unless_present = "xyz",
+        conflicts_with = "xyz"
+    )]
+    pub target: Option<[i64; 3]>,
+    /// Target tip position x,y,z (m, base frame) for the whole robot: solved by inverse
+    /// kinematics (within the calibration's limits and coverage), then every board moves
+    /// to the solution rounded to whole counts; reports the achieved tip.
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true, value_parser = parse_triple)]
+    pub xyz: Option<[f64; 3]>,
     /// Reached when every tendon is within N counts [default: what one 200 ms move can
     /// achieve, half the largest step a move of that tendon has made, 10 before any].
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(i64).range(0..))]

@@ -344,3 +344,46 @@ fn record_ends_with_a_complete_file_on_ctrl_c() {
     assert!(csv.ends_with('\n'));
     assert!(csv.lines().skip(1).all(|r| r.split(',').count() == 11), "{csv}");
 }
+
+/// A Cartesian goto end to end: IK on the shipped calibration, then the simulated boards
+/// move to the rounded solution. The achieved tip is the model's tip at the tracked
+/// positions; with 200 ms moves of about 20 counts it lands within the move resolution.
+#[test]
+fn goto_xyz_solves_and_moves_the_simulated_cable() {
+    let dir = scratch("goto_xyz");
+    let calib = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/calibration/thesis_robot.json");
+    let calib = calib.to_str().unwrap();
+    let out = ok(
+        &dir,
+        &[
+            "goto",
+            "--xyz",
+            "0.05,0.02,0.75",
+            "--calib",
+            calib,
+            "--format",
+            "json",
+        ],
+    );
+    let v = json(out.lines().last().unwrap());
+    assert_eq!(v["reached"], true, "{v}");
+    assert_eq!(v["ik_converged"], true, "{v}");
+    assert!(v["ik_residual_m"].as_f64().unwrap() < 1e-4, "{v}");
+    // the plan (IK rounded to whole counts) is close to the target
+    let planned: Vec<f64> = v["planned_tip_m"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let d = ((planned[0] - 0.05).powi(2) + (planned[1] - 0.02).powi(2) + (planned[2] - 0.75).powi(2)).sqrt();
+    assert!(d < 0.01, "{d}");
+    // counts stay inside the limits: non-negative
+    for board in v["target_counts"].as_array().unwrap() {
+        for c in board.as_array().unwrap() {
+            assert!(c.as_i64().unwrap() >= 0);
+        }
+    }
+    let e = v["tip_error_m"].as_f64().unwrap();
+    assert!(e.is_finite() && e < 0.1, "{e}");
+}

@@ -12,6 +12,14 @@ use crate::view::fmt_mm;
 pub fn run(args: &GotoArgs) -> CliResult {
     let cancel = live::cancel_flag();
     let mut live = live::open(&args.ports, &args.calibration, cancel)?;
+    if let Some(xyz) = args.xyz {
+        return run_xyz(args, live, xyz);
+    }
+    let Some(target) = args.target else {
+        return Err(CliError::Input(
+            "goto: give --target P1,P2,P3 or --xyz X,Y,Z".into(),
+        ));
+    };
     let board = live::board(&args.board, &live.robot)?;
     let options = GotoOptions {
         tolerance: args.tolerance,
@@ -24,7 +32,7 @@ pub fn run(args: &GotoArgs) -> CliResult {
             eprintln!("{msg}");
         }
     };
-    let r = live.robot.goto(board, args.target, &options, &mut report)?;
+    let r = live.robot.goto(board, target, &options, &mut report)?;
     let position = r.positions[board];
     let tolerance = r.tolerance[board];
     let tip = live.robot.tip().and_then(Result::ok).map(|v| [v.x, v.y, v.z]);
@@ -43,7 +51,7 @@ pub fn run(args: &GotoArgs) -> CliResult {
             let mut v = serde_json::json!({
                 "reached": r.reached,
                 "position": position,
-                "target": args.target,
+                "target": target,
                 "board": board,
                 "outcome": r.outcome,
                 "tolerance": tolerance,
@@ -59,7 +67,7 @@ pub fn run(args: &GotoArgs) -> CliResult {
             println!(
                 "{outcome}: board {board} at {position:?} counts (target {:?}, tolerance {tolerance:?}), {} \
                  moves in {:.1} s",
-                args.target, r.moves, r.elapsed_s
+                target, r.moves, r.elapsed_s
             );
             if let Some(tip) = tip {
                 println!("tip  {}", fmt_mm(tip));
@@ -71,8 +79,115 @@ pub fn run(args: &GotoArgs) -> CliResult {
         Ok(())
     } else {
         Err(CliError::Failed(format!(
-            "goto did not reach {:?} on board {board}: {outcome}, at {position:?}",
-            args.target
+            "goto did not reach {target:?} on board {board}: {outcome}, at {position:?}"
+        )))
+    }
+}
+
+/// `goto --xyz`: inverse kinematics for the tip target, then a goto of every board to
+/// the solution rounded to whole counts inside the limits; reports the achieved tip.
+fn run_xyz(args: &GotoArgs, mut live: live::Live, xyz: [f64; 3]) -> CliResult {
+    let robot = *live
+        .robot
+        .calibration()
+        .ok_or_else(|| CliError::Input("goto --xyz needs a calibration (--calib FILE)".into()))?;
+    // the calibration file's envelope when it stores training counts; else limits only
+    let solver = match &args.calibration.calib {
+        Some(path) => {
+            let file = cable_io::CalibrationFile::load(path)?;
+            cable_io::ik::solver(&file, &path.display().to_string())?
+        }
+        None => Box::new(cable_core::IkSolver::new(&robot)),
+    };
+    let current: Vec<f64> = live
+        .robot
+        .positions()
+        .iter()
+        .flatten()
+        .map(|&p| p as f64)
+        .collect();
+    let target = cable_core::IkTarget::position(cable_core::nalgebra::Vector3::from(xyz));
+    let solution = solver
+        .solve(&target, &current)
+        .map_err(|e| CliError::Input(format!("--xyz: {e}")))?;
+    // whole counts, kept inside each section's count range
+    let mut targets = Vec::with_capacity(robot.len());
+    for (j, sec) in robot.sections().enumerate() {
+        let mut t = [0i64; 3];
+        for ch in 0..3 {
+            let mut v = solution.counts()[3 * j + ch].round();
+            if let cable_core::CountModel::Poly27(p) = sec.model {
+                let [lo, hi] = p.domain.range[ch];
+                v = v.clamp(lo.ceil(), hi.floor());
+            }
+            t[ch] = v.max(0.0) as i64;
+        }
+        targets.push(Some(t));
+    }
+    let planned: Vec<f64> = targets.iter().flatten().flatten().map(|&c| c as f64).collect();
+    let planned_tip = robot
+        .tip(&planned)
+        .map_err(|e| CliError::Input(format!("--xyz: {e}")))?;
+    if !solution.converged {
+        eprintln!(
+            "warning: --xyz {xyz:?} is not reachable within the calibration's limits and coverage; moving \
+             to the closest configuration ({:.1} mm away)",
+            solution.residual * 1e3
+        );
+    }
+    let options = GotoOptions {
+        tolerance: args.tolerance,
+        timeout_s: args.timeout,
+        force: args.force,
+        ..GotoOptions::default()
+    };
+    let mut report = |u: &Update| {
+        if let Some(msg) = live::describe(u) {
+            eprintln!("{msg}");
+        }
+    };
+    let r = live.robot.goto_all(&targets, &options, &mut report)?;
+    let tip = live.robot.tip().and_then(Result::ok).map(|v| [v.x, v.y, v.z]);
+    let error_m =
+        tip.map(|t| ((t[0] - xyz[0]).powi(2) + (t[1] - xyz[1]).powi(2) + (t[2] - xyz[2]).powi(2)).sqrt());
+    let targets_plain: Vec<[i64; 3]> = targets.iter().flatten().copied().collect();
+    match args.format.format {
+        ReportFormat::Json => {
+            let v = serde_json::json!({
+                "reached": r.reached,
+                "position": r.positions,
+                "target_counts": targets_plain,
+                "target_m": xyz,
+                "ik_converged": solution.converged,
+                "ik_residual_m": solution.residual,
+                "planned_tip_m": [planned_tip.x, planned_tip.y, planned_tip.z],
+                "tip_m": tip,
+                "tip_error_m": error_m,
+                "moves": r.moves,
+                "elapsed_s": r.elapsed_s,
+            });
+            println!("{v}");
+        }
+        ReportFormat::Text => {
+            println!(
+                "{}: positions {:?} (IK solution rounded: {targets_plain:?}), {} moves in {:.1} s",
+                if r.reached { "reached" } else { "not reached" },
+                r.positions,
+                r.moves,
+                r.elapsed_s
+            );
+            println!("target {}", fmt_mm(xyz));
+            if let (Some(tip), Some(e)) = (tip, error_m) {
+                println!("tip    {}  ({:.2} mm from the target)", fmt_mm(tip), e * 1e3);
+            }
+        }
+    }
+    live.robot.close()?;
+    if r.reached {
+        Ok(())
+    } else {
+        Err(CliError::Failed(format!(
+            "goto --xyz {xyz:?}: the tendons did not reach the IK solution {targets_plain:?}"
         )))
     }
 }
