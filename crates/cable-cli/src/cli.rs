@@ -606,7 +606,7 @@ mod tests {
         assert_eq!(a.ports.ports, ["/dev/a", "/dev/b"]);
         assert_eq!(
             (a.board.board, a.target, a.tolerance),
-            (Some(1), [40, -5, 0], None)
+            (Some(1), Some([40, -5, 0]), None)
         );
         assert_eq!(
             (a.timeout, a.force, a.format.format),
