@@ -1,0 +1,307 @@
+//! The kernel family: a Gaussian process with an ARD squared-exponential kernel, a flat
+//! linear trend and one kernel shared by the three outputs (their covariance Sigma is
+//! profiled out, so the fit does not depend on how the outputs are parameterised),
+//! hyperparameters by maximum marginal likelihood with a broad log-normal hyperprior;
+//! then stored in the fixed-capacity "subset of regressors" form of
+//! [`crate::family::KernelBasis`].
+//!
+//! Model: Y = H B + F, vec F ~ N(0, Sigma (x) (K + I)), K_ij = s2 exp(-|(z_i - z_j)/ell|²/2),
+//! flat prior on the trend B, H = (1, z1, z2, z3). With Sigma profiled out the restricted
+//! negative log likelihood is
+//! (n - q)/2 log det(Y^T P Y / (n - q)) + m/2 (log det(K + I) + log det(H^T (K + I)^-1 H)),
+//! P = (K + I)^-1 - (K + I)^-1 H (H^T (K + I)^-1 H)^-1 H^T (K + I)^-1.
+
+use std::f64::consts::LN_2;
+
+use super::linalg::Mat;
+
+/// Centre of the log-normal hyperprior: log length scales (z units, z in \[0, 1\]) and log
+/// signal standard deviation (relative to the noise).
+pub const PRIOR_MEAN: [f64; 4] = [-LN_2, -LN_2, -LN_2, LN_2];
+/// Standard deviation of the hyperprior on each log-hyperparameter.
+pub const PRIOR_SD: f64 = 2.5;
+
+/// Fitted kernel hyperparameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KernelHyper {
+    /// Length scales in z units.
+    pub length_scales: [f64; 3],
+    /// Signal variance relative to the noise variance.
+    pub signal_variance: f64,
+    /// The objective at the optimum (negative log restricted likelihood plus hyperprior).
+    pub objective: f64,
+    /// Optimiser iterations.
+    pub iterations: usize,
+    /// Log-parameters (log ell1..3, log signal sd), for warm starts.
+    pub theta: [f64; 4],
+}
+
+/// The kernel matrix without noise.
+fn kernel(z: &[[f64; 3]], theta: &[f64; 4]) -> Mat {
+    let n = z.len();
+    let inv: [f64; 3] = std::array::from_fn(|d| (-theta[d]).exp());
+    let s2 = (2.0 * theta[3]).exp();
+    let mut k = Mat::zeros(n, n);
+    for i in 0..n {
+        for j in 0..=i {
+            let mut acc = 0.0;
+            for d in 0..3 {
+                let t = (z[i][d] - z[j][d]) * inv[d];
+                acc += t * t;
+            }
+            let v = s2 * (-0.5 * acc).exp();
+            k[(i, j)] = v;
+            k[(j, i)] = v;
+        }
+    }
+    k
+}
+
+/// The trend design: 1 and the channels listed in `trend`.
+pub fn trend_design(z: &[[f64; 3]], trend: &[bool; 3]) -> Mat {
+    let cols: Vec<usize> = (0..3).filter(|&d| trend[d]).collect();
+    Mat::from_fn(z.len(), 1 + cols.len(), |i, c| {
+        if c == 0 {
+            1.0
+        } else {
+            z[i][cols[c - 1]]
+        }
+    })
+}
+
+/// Objective and gradient with respect to theta.
+pub fn objective(
+    z: &[[f64; 3]],
+    y: &[[f64; 3]],
+    trend: &[bool; 3],
+    theta: &[f64; 4],
+) -> Option<(f64, [f64; 4])> {
+    let n = z.len();
+    let m = 3.0;
+    let kse = kernel(z, theta);
+    let mut k = kse.clone();
+    for i in 0..n {
+        k[(i, i)] += 1.0;
+    }
+    let l = k.cholesky()?;
+    let ki = l.chol_inverse();
+    let h = trend_design(z, trend);
+    let q = h.cols;
+    if n <= q + 1 {
+        return None;
+    }
+    let kih = ki.mul(&h);
+    let ah = h.tmul(&kih);
+    let lah = ah.cholesky()?;
+    // P = Ki - KiH Ah^-1 KiH^T
+    let t = lah.chol_solve(&kih.t()); // q x n
+    let mut p = ki;
+    let corr = kih.mul(&t);
+    for (a, b) in p.data.iter_mut().zip(&corr.data) {
+        *a -= b;
+    }
+    let ym = Mat::from_fn(n, 3, |i, j| y[i][j]);
+    let py = p.mul(&ym);
+    let g = ym.tmul(&py);
+    let neff = (n - q) as f64;
+    let s = Mat::from_fn(3, 3, |i, j| 0.5 * (g[(i, j)] + g[(j, i)]) / neff);
+    let ls = s.cholesky()?;
+    let si = ls.chol_inverse();
+    let mut f = 0.5 * neff * ls.chol_logdet() + 0.5 * m * (l.chol_logdet() + lah.chol_logdet());
+    // W = m/2 P - 1/2 PY S^-1 PY^T ; grad_k = sum(W .* dK_k)
+    let pys = py.mul(&si);
+    let mut w = p;
+    for i in 0..n {
+        for j in 0..n {
+            let mut acc = 0.0;
+            for c in 0..3 {
+                acc += pys[(i, c)] * py[(j, c)];
+            }
+            w[(i, j)] = 0.5 * m * w[(i, j)] - 0.5 * acc;
+        }
+    }
+    let inv: [f64; 3] = std::array::from_fn(|d| (-theta[d]).exp());
+    let mut grad = [0.0; 4];
+    for i in 0..n {
+        for j in 0..=i {
+            // symmetric: off-diagonal pairs count twice
+            let wk = w.data[i * n + j] * kse.data[i * n + j] * if i == j { 1.0 } else { 2.0 };
+            if wk == 0.0 {
+                continue;
+            }
+            for d in 0..3 {
+                let t = (z[i][d] - z[j][d]) * inv[d];
+                grad[d] += wk * t * t;
+            }
+            grad[3] += 2.0 * wk;
+        }
+    }
+    for d in 0..4 {
+        let u = theta[d] - PRIOR_MEAN[d];
+        f += 0.5 * u * u / (PRIOR_SD * PRIOR_SD);
+        grad[d] += u / (PRIOR_SD * PRIOR_SD);
+    }
+    if !f.is_finite() || grad.iter().any(|g| !g.is_finite()) {
+        return None;
+    }
+    Some((f, grad))
+}
+
+/// Minimises `f` by BFGS with a backtracking line search. Returns (x, f(x), iterations).
+pub fn bfgs(
+    mut f: impl FnMut(&[f64; 4]) -> Option<(f64, [f64; 4])>,
+    x0: [f64; 4],
+    max_iter: usize,
+) -> Option<([f64; 4], f64, usize)> {
+    let (mut fx, mut g) = f(&x0)?;
+    let mut x = x0;
+    let mut hinv = [[0.0; 4]; 4];
+    for (i, r) in hinv.iter_mut().enumerate() {
+        r[i] = 1.0;
+    }
+    let mut first = true;
+    for it in 0..max_iter {
+        let gmax = g.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+        if gmax < 1e-6 * (1.0 + fx.abs()) {
+            return Some((x, fx, it));
+        }
+        let mut dir = [0.0; 4];
+        for i in 0..4 {
+            for j in 0..4 {
+                dir[i] -= hinv[i][j] * g[j];
+            }
+        }
+        let mut slope: f64 = (0..4).map(|i| dir[i] * g[i]).sum();
+        if slope >= 0.0 {
+            // not a descent direction: restart from steepest descent
+            hinv = [[0.0; 4]; 4];
+            for (i, r) in hinv.iter_mut().enumerate() {
+                r[i] = 1.0;
+            }
+            dir = g.map(|v| -v);
+            slope = -(0..4).map(|i| g[i] * g[i]).sum::<f64>();
+        }
+        // cap the step at 2 units of log-parameter
+        let dnorm = dir.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+        let mut step = if dnorm > 2.0 { 2.0 / dnorm } else { 1.0 };
+        let mut accepted = None;
+        for _ in 0..40 {
+            let xn: [f64; 4] = std::array::from_fn(|i| x[i] + step * dir[i]);
+            if let Some((fnew, gnew)) = f(&xn) {
+                if fnew <= fx + 1e-4 * step * slope {
+                    accepted = Some((xn, fnew, gnew));
+                    break;
+                }
+            }
+            step *= 0.5;
+        }
+        let Some((xn, fnew, gnew)) = accepted else {
+            return Some((x, fx, it));
+        };
+        let s: [f64; 4] = std::array::from_fn(|i| xn[i] - x[i]);
+        let yv: [f64; 4] = std::array::from_fn(|i| gnew[i] - g[i]);
+        let sy: f64 = (0..4).map(|i| s[i] * yv[i]).sum();
+        let converged = (fx - fnew).abs() < 1e-12 * (1.0 + fx.abs());
+        x = xn;
+        let fold = fx;
+        fx = fnew;
+        g = gnew;
+        if sy > 1e-12 {
+            if first {
+                let yy: f64 = yv.iter().map(|v| v * v).sum();
+                let scale = sy / yy;
+                for (i, r) in hinv.iter_mut().enumerate() {
+                    *r = [0.0; 4];
+                    r[i] = scale;
+                }
+                first = false;
+            }
+            let rho = 1.0 / sy;
+            let mut hy = [0.0; 4];
+            for i in 0..4 {
+                for j in 0..4 {
+                    hy[i] += hinv[i][j] * yv[j];
+                }
+            }
+            let yhy: f64 = (0..4).map(|i| yv[i] * hy[i]).sum();
+            for i in 0..4 {
+                for j in 0..4 {
+                    hinv[i][j] +=
+                        -rho * (hy[i] * s[j] + s[i] * hy[j]) + (rho * rho * yhy + rho) * s[i] * s[j];
+                }
+            }
+        }
+        if converged && (fold - fx).abs() < 1e-12 * (1.0 + fx.abs()) && it > 0 {
+            return Some((x, fx, it + 1));
+        }
+    }
+    Some((x, fx, max_iter))
+}
+
+/// Fits the hyperparameters. Without a warm start, two data-independent starting points
+/// are tried and the better optimum kept.
+pub fn fit_hyper(
+    z: &[[f64; 3]],
+    y: &[[f64; 3]],
+    trend: &[bool; 3],
+    warm: Option<[f64; 4]>,
+) -> Option<KernelHyper> {
+    let starts: Vec<[f64; 4]> = match warm {
+        Some(w) => vec![w],
+        None => vec![PRIOR_MEAN, [-1.6, -1.6, -1.6, 0.0]],
+    };
+    let mut best: Option<([f64; 4], f64, usize)> = None;
+    for s in starts {
+        if let Some(r) = bfgs(|t| objective(z, y, trend, t), s, 200) {
+            if best.as_ref().map_or(true, |b| r.1 < b.1) {
+                best = Some(r);
+            }
+        }
+    }
+    let (theta, fx, it) = best?;
+    Some(KernelHyper {
+        length_scales: std::array::from_fn(|d| theta[d].exp()),
+        signal_variance: (2.0 * theta[3]).exp(),
+        objective: fx,
+        iterations: it,
+        theta,
+    })
+}
+
+/// Greedy pivoted Cholesky of the kernel matrix: indices of up to `max` training inputs
+/// that span it best; stops early once the largest residual variance is below
+/// 1e-8 of the signal variance.
+pub fn select_centres(z: &[[f64; 3]], hyper: &KernelHyper, max: usize) -> Vec<usize> {
+    let n = z.len();
+    let k = kernel(z, &hyper.theta);
+    let mut d: Vec<f64> = (0..n).map(|i| k[(i, i)]).collect();
+    let mut l: Vec<Vec<f64>> = Vec::new();
+    let mut piv = Vec::new();
+    let tol = 1e-8 * hyper.signal_variance;
+    while piv.len() < max.min(n) {
+        let (i, &di) = d
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| !piv.contains(i))
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .expect("candidates remain");
+        if di <= tol {
+            break;
+        }
+        let col: Vec<f64> = (0..n)
+            .map(|r| {
+                let mut v = k[(r, i)];
+                for c in &l {
+                    v -= c[r] * c[i];
+                }
+                v / di.sqrt()
+            })
+            .collect();
+        for r in 0..n {
+            d[r] = (d[r] - col[r] * col[r]).max(0.0);
+        }
+        piv.push(i);
+        l.push(col);
+    }
+    piv
+}
