@@ -361,6 +361,7 @@ impl<T: Real> CountModel<T> {
         Ok(match self {
             CountModel::Planar(m) => m.evaluate_with_jacobian(counts),
             CountModel::Poly27(m) => m.evaluate_with_jacobian(counts),
+            CountModel::Basis(m) => m.evaluate_with_jacobian(counts),
         })
     }
 }

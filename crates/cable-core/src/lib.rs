@@ -26,6 +26,7 @@
 pub mod actuation;
 pub mod chain;
 pub mod error;
+pub mod family;
 pub mod fit;
 pub mod ik;
 pub mod jacobian;
@@ -40,6 +41,10 @@ pub mod transform;
 pub use actuation::Actuation;
 pub use chain::{chain_backbone, chain_pose, chain_section_poses, chain_tip, planar_chain_pose};
 pub use error::{Error, Quantity};
+pub use family::{
+    chain_tip_prediction, section_tip_prediction, Assessment, Basis, BasisModel, ObservedPrediction,
+    SectionPrediction, TipPrediction, UncertaintyStatus,
+};
 pub use fit::{FitError, PlanarFit, Poly27Fit};
 pub use ik::{CoverageEnvelope, IkOptions, IkSolution, IkSolver, IkStatus, IkTarget, SectionLimits};
 pub use jacobian::{arc_jacobian, ActuationJacobian, ArcJacobian, SectionJacobian, TipJacobian, MAX_COUNTS};

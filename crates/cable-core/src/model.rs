@@ -178,6 +178,9 @@ pub enum CountModel<T: Real> {
     Planar(PlanarModel<T>),
     /// The 27-coefficient quadratic (eq. 5.38).
     Poly27(Poly27<T>),
+    /// A model linear in its parameters with predictive uncertainty: polynomial bases,
+    /// ridge, polar outputs, the kernel model ([`crate::family`]).
+    Basis(crate::family::BasisModel<T>),
 }
 
 impl<T: Real> CountModel<T> {
@@ -190,6 +193,7 @@ impl<T: Real> CountModel<T> {
         Ok(match self {
             CountModel::Planar(m) => m.evaluate(counts),
             CountModel::Poly27(m) => m.evaluate(counts),
+            CountModel::Basis(m) => m.evaluate(counts),
         })
     }
 
@@ -199,7 +203,29 @@ impl<T: Real> CountModel<T> {
         match self {
             CountModel::Planar(_) => Coverage::Covered,
             CountModel::Poly27(m) => m.domain.classify(counts),
+            CountModel::Basis(m) => m.coverage(counts),
         }
+    }
+
+    /// The training domain, when the model has one.
+    pub fn domain(&self) -> Option<&CountDomain<T>> {
+        match self {
+            CountModel::Planar(_) => None,
+            CountModel::Poly27(m) => Some(&m.domain),
+            CountModel::Basis(m) => Some(&m.domain),
+        }
+    }
+
+    /// Observed length changes with their covariance; `None` for the families without
+    /// uncertainty (planar, Poly27). Counts must be finite.
+    pub fn predict(&self, counts: [T; 3]) -> Result<Option<crate::family::ObservedPrediction<T>>, Error> {
+        for c in counts {
+            finite(c, Quantity::Count)?;
+        }
+        Ok(match self {
+            CountModel::Basis(m) => Some(m.predict(counts)),
+            _ => None,
+        })
     }
 }
 

@@ -5,6 +5,7 @@ use nalgebra::Vector3;
 use crate::actuation::Actuation;
 use crate::chain::{chain_backbone, chain_pose, chain_section_poses};
 use crate::error::{finite, Error, Quantity};
+use crate::family::{chain_tip_prediction, SectionPrediction, TipPrediction};
 use crate::model::{CountModel, Coverage};
 use crate::real::{math, sinc};
 use crate::section::Section;
@@ -46,6 +47,28 @@ impl<T: Real> CalibratedSection<T> {
     /// Where `counts` lie relative to the model's training data.
     pub fn coverage(&self, counts: [T; 3]) -> Coverage {
         self.model.coverage(counts)
+    }
+
+    /// The predicted observed length changes with their covariance
+    /// ([`crate::family::UncertaintyStatus::Unavailable`] for models without one).
+    pub fn prediction(&self, counts: [T; 3]) -> Result<SectionPrediction<T>, Error> {
+        Ok(match self.model.predict(counts)? {
+            Some(p) => SectionPrediction {
+                section: self.section,
+                observed: p.observed,
+                covariance: p.covariance,
+                mean_covariance: p.mean_covariance,
+                status: p.status,
+            },
+            None => {
+                let a = self.model.evaluate(counts)?;
+                let c = a.compression;
+                SectionPrediction::without_uncertainty(
+                    &self.section,
+                    [a.modeled[0] + c, a.modeled[1] + c, a.modeled[2] + c],
+                )
+            }
+        })
     }
 }
 
@@ -146,6 +169,23 @@ impl<T: Real> Robot<T> {
     pub fn pose(&self, counts: &[T]) -> Result<Pose<T>, Error> {
         let arcs = self.arc_buffer(counts)?;
         Ok(chain_pose(&arcs[..self.len], self.section_offset))
+    }
+
+    /// The tip position with its covariance ([`crate::family::chain_tip_prediction`]):
+    /// bounded when every section's model carries uncertainty and no undetermined
+    /// direction is excited.
+    pub fn tip_with_covariance(&self, counts: &[T]) -> Result<TipPrediction<T>, Error> {
+        if counts.len() != self.count_len() {
+            return Err(Error::CountsLength);
+        }
+        let at = |j: usize| [counts[3 * j], counts[3 * j + 1], counts[3 * j + 2]];
+        let mut secs = self.sections();
+        let first = secs.next().ok_or(Error::SectionCount)?.prediction(at(0))?;
+        let mut buf = [first; MAX_SECTIONS];
+        for (j, s) in secs.enumerate() {
+            buf[j + 1] = s.prediction(at(j + 1))?;
+        }
+        chain_tip_prediction(&buf[..self.len], self.section_offset)
     }
 
     /// The tip position (m) for one configuration: the translation of [`Robot::pose`],

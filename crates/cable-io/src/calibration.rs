@@ -102,6 +102,10 @@ pub enum ModelEntry {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         training_counts: Option<Vec<[f64; 3]>>,
     },
+    /// A polynomial model with uncertainty (`thesis27`, `poly3`, `ridge27`, `polar3`, ...).
+    Polynomial(crate::selection::entry::PolynomialEntry),
+    /// The kernel model with uncertainty (`kernel`, `kernel_sqrt`).
+    Kernel(crate::selection::entry::KernelEntry),
 }
 
 /// How a model was fitted.
@@ -202,6 +206,15 @@ impl SectionEntry {
                 m_m_per_count: p.m,
                 n_m_per_count: p.n,
             },
+            CountModel::Basis(m) => {
+                match crate::selection::entry::PolynomialEntry::from_model(&m, "polynomial", None) {
+                    Some(e) => ModelEntry::Polynomial(e),
+                    None => ModelEntry::Kernel(
+                        crate::selection::entry::KernelEntry::from_model(&m, "kernel", None)
+                            .unwrap_or_else(|| unreachable!("a basis is monomial or kernel")),
+                    ),
+                }
+            }
             _ => unreachable!("every CountModel family has a file form"),
         };
         Self {
@@ -310,6 +323,10 @@ impl SectionEntry {
                     },
                 })
             }
+            ModelEntry::Polynomial(e) => {
+                CountModel::Basis(e.to_model(&section).map_err(|m| ctx("model", m))?)
+            }
+            ModelEntry::Kernel(e) => CountModel::Basis(e.to_model(&section).map_err(|m| ctx("model", m))?),
         };
         Ok(CalibratedSection { section, model })
     }

@@ -21,8 +21,10 @@ pub mod dataset;
 mod error;
 pub mod ik;
 pub mod reproduce;
+pub mod selection;
 pub mod table;
 pub mod thesis;
 
+pub use cable_core::family;
 pub use calibration::CalibrationFile;
 pub use error::{Error, Result};

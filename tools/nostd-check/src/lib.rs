@@ -58,3 +58,63 @@ pub extern "C" fn cable_fit_rank_f64() -> i32 {
     }
     fit.rank as i32
 }
+
+/// A kernel-family section (`cable_core::family`) in f32: tip and its 3x3 covariance
+/// through `Robot::tip_with_covariance`; writes 3 + 9 floats, returns 0 (1 on error).
+#[no_mangle]
+pub extern "C" fn cable_basis_tip_cov_f32(counts: *const f32, out: *mut f32) -> i32 {
+    use cable_core::family::{
+        packed_index, Basis, BasisModel, InputMap, KernelBasis, Output, Warp, MAX_CENTRES, MAX_TERMS, OUTPUTS,
+        PACKED_LEN,
+    };
+    if counts.is_null() || out.is_null() {
+        return 1;
+    }
+    // SAFETY: the caller passes 3 readable and 12 writable floats.
+    let (c, o) = unsafe { (core::slice::from_raw_parts(counts, 3), core::slice::from_raw_parts_mut(out, 12)) };
+    let mut centres = [[0.0f32; 3]; MAX_CENTRES];
+    for (i, ctr) in centres.iter_mut().enumerate().take(8) {
+        *ctr = [i as f32 / 8.0, 0.5, 1.0 - i as f32 / 8.0];
+    }
+    let mut weights = [[0.0f32; OUTPUTS]; MAX_TERMS];
+    weights[1] = [-2e-3, 1e-3, 1e-3, 0.0];
+    weights[2] = [1e-3, -2e-3, 1e-3, 0.0];
+    weights[3] = [1e-3, 1e-3, -2e-3, 0.0];
+    weights[5] = [-1e-4, 0.0, 1e-4, 0.0];
+    let mut factor = [0.0f32; PACKED_LEN];
+    for i in 0..12 {
+        factor[packed_index(i, i)] = 10.0;
+    }
+    let model = BasisModel {
+        input: InputMap { warp: Warp::Sqrt, scale: [7.0; 3] },
+        basis: Basis::Kernel(KernelBasis {
+            centres,
+            len: 8,
+            length_scales: [0.3; 3],
+            signal_variance: 2.0,
+            max_training_distance: 1.0,
+        }),
+        output: Output::Observed,
+        weights,
+        precision_factor: factor,
+        noise: [[1e-8, 0.0, 0.0, 0.0], [0.0, 1e-8, 0.0, 0.0], [0.0, 0.0, 1e-8, 0.0], [0.0; 4]],
+        undetermined: 0,
+        compresses: true,
+        domain: CountDomain::unbounded(),
+        max_training_leverage: 1.0,
+        clamp: true,
+    };
+    if model.validate().is_err() {
+        return 1;
+    }
+    let sec = CalibratedSection { section: Section::thesis_distal(), model: CountModel::Basis(model) };
+    let Ok(robot) = Robot::new(&[sec], 0.0) else { return 1 };
+    match robot.tip_with_covariance(c) {
+        Ok(t) => {
+            o[..3].copy_from_slice(t.tip.as_slice());
+            o[3..].copy_from_slice(t.covariance.as_slice());
+            0
+        }
+        Err(_) => 1,
+    }
+}

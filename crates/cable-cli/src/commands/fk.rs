@@ -6,7 +6,7 @@ use std::fs::File;
 use std::io::{self, BufRead, BufReader, Write};
 use std::path::Path;
 
-use cable_core::{chain_pose, Arc, CountModel, Coverage, Pose, Robot, MAX_SECTIONS};
+use cable_core::{chain_pose, Arc, Coverage, Pose, Robot, MAX_SECTIONS};
 use cable_io::table::{split_fields, Table};
 use cable_io::CalibrationFile;
 
@@ -151,11 +151,9 @@ fn coverage_note(robot: &Robot<f64>, names: &[String], counts: &[f64]) -> Option
             Coverage::Covered => {}
             Coverage::OutsideRange { channel } => {
                 let ch = channel as usize;
-                let range = match sec.model {
-                    CountModel::Poly27(p) => {
-                        format!(" [{}, {}]", p.domain.range[ch][0], p.domain.range[ch][1])
-                    }
-                    _ => String::new(),
+                let range = match sec.model.domain() {
+                    Some(d) => format!(" [{}, {}]", d.range[ch][0], d.range[ch][1]),
+                    None => String::new(),
                 };
                 return Some(format!(
                     "section `{}`: sigma{} = {} outside the fitted range{range}",

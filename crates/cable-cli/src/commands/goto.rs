@@ -116,8 +116,8 @@ fn run_xyz(args: &GotoArgs, mut live: live::Live, xyz: [f64; 3]) -> CliResult {
         let mut t = [0i64; 3];
         for ch in 0..3 {
             let mut v = solution.counts()[3 * j + ch].round();
-            if let cable_core::CountModel::Poly27(p) = sec.model {
-                let [lo, hi] = p.domain.range[ch];
+            if let Some(d) = sec.model.domain() {
+                let [lo, hi] = d.range[ch];
                 v = v.clamp(lo.ceil(), hi.floor());
             }
             t[ch] = v.max(0.0) as i64;

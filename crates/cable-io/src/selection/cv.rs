@@ -166,6 +166,9 @@ pub struct HeldOut {
     /// Tip error predicted - measured (m); `None` when the prediction has no shape or the
     /// fold's fit failed.
     pub error: Option<Vector3<f64>>,
+    /// The predicted observed length changes l1, l2, l3 (m), when the fold's fit
+    /// succeeded.
+    pub observed: Option<[f64; 3]>,
     /// Predicted tip covariance (m²) when bounded.
     pub covariance: Option<[[f64; 3]; 3]>,
     /// Status of the covariance.
@@ -320,6 +323,7 @@ pub fn cross_validate(
         .map(|index| HeldOut {
             index,
             error: None,
+            observed: None,
             covariance: None,
             status: None,
             extrapolated: false,
@@ -345,6 +349,7 @@ pub fn cross_validate(
         for &i in fold {
             let h = &mut held_out[i];
             h.extrapolated = fitted.model.assess(problem.counts[i]).extrapolates();
+            h.observed = Some(fitted.model.observed(problem.counts[i]));
             if let Ok(t) = section_tip_prediction(&problem.section, &fitted.model, problem.counts[i]) {
                 h.error = Some(t.tip - problem.tips[i]);
                 h.status = Some(t.status);

@@ -239,20 +239,18 @@ impl Default for Auto {
 impl<L: Learner> Auto<L> {
     /// Scores every candidate on `problem` and picks one.
     pub fn select(&self, problem: &Problem, warm: &WarmStart) -> Selection {
-        let n = problem.len();
         let per_row: Vec<Vec<f64>> = self
             .candidates
             .iter()
-            .map(|c| {
-                let mut acc = vec![0.0; n];
-                for r in repeated_kfold(c, problem, self.k, &self.seeds, warm) {
-                    for (a, e) in acc.iter_mut().zip(r.squared_errors()) {
-                        *a += e / self.seeds.len() as f64;
-                    }
-                }
-                acc
-            })
+            .map(|c| mean_squared_errors(&repeated_kfold(c, problem, self.k, &self.seeds, warm)))
             .collect();
+        self.choose(&per_row)
+    }
+
+    /// Picks among the candidates given, per candidate, the held-out squared tip error of
+    /// every row (m², [`mean_squared_errors`]), by [`Auto::rule`].
+    pub fn choose(&self, per_row: &[Vec<f64>]) -> Selection {
+        let n = per_row.first().map_or(0, Vec::len).max(1);
         let mse: Vec<f64> = per_row.iter().map(|v| v.iter().sum::<f64>() / n as f64).collect();
         let best = (0..mse.len())
             .min_by(|&a, &b| {
@@ -305,6 +303,20 @@ impl<L: Learner> Auto<L> {
             chosen,
         }
     }
+}
+
+/// Per row, the squared held-out tip error (m²) averaged over cross-validation runs
+/// ([`CvResult::squared_errors`]: a row without a prediction is charged
+/// [`cv::MISSING_PENALTY_M2`]).
+pub fn mean_squared_errors(runs: &[CvResult]) -> Vec<f64> {
+    let n = runs.first().map_or(0, |r| r.held_out.len());
+    let mut acc = vec![0.0; n];
+    for r in runs {
+        for (a, e) in acc.iter_mut().zip(r.squared_errors()) {
+            *a += e / runs.len() as f64;
+        }
+    }
+    acc
 }
 
 impl<L: Learner> Learner for Auto<L> {
@@ -381,6 +393,12 @@ pub struct FamilyReport {
     pub loo: Option<CvSummary>,
     /// Repeated k-fold, one summary per seed.
     pub kfold: Vec<CvSummary>,
+    /// Per row, the k-fold squared tip error averaged over seeds (m²,
+    /// [`mean_squared_errors`]): what [`Auto::choose`] compares.
+    pub kfold_squared_errors: Vec<f64>,
+    /// Leave-one-out RMS per thesis output (c, l1, l2, l3; m, eqs. 5.23-5.25) over the
+    /// rows with a prediction, when leave-one-out was run.
+    pub loo_output_rms: Option<[f64; 4]>,
     /// Rows with the largest share of the leave-one-out (else first k-fold) squared
     /// error, largest first.
     pub dominant_rows: Vec<DominantRow>,
@@ -469,6 +487,30 @@ fn cooks(fit: &Fitted) -> Vec<f64> {
         .collect()
 }
 
+/// RMS per thesis output (c, l1, l2, l3; m) of held-out predictions against the
+/// measured shapes' outputs (eqs. 5.23-5.25), over the rows with a prediction.
+pub fn output_rms(problem: &Problem, cv: &CvResult) -> Option<[f64; 4]> {
+    let split = |o: [f64; 3]| {
+        problem
+            .section
+            .split_compression(o)
+            .ok()
+            .map(|a| [a.compression, a.modeled[0], a.modeled[1], a.modeled[2]])
+    };
+    let mut ss = [0.0; 4];
+    let mut n = 0usize;
+    for h in &cv.held_out {
+        let (Some(p), Some(m)) = (h.observed.and_then(split), split(problem.observed[h.index])) else {
+            continue;
+        };
+        for k in 0..4 {
+            ss[k] += (p[k] - m[k]).powi(2);
+        }
+        n += 1;
+    }
+    (n > 0).then(|| ss.map(|v| (v / n as f64).sqrt()))
+}
+
 /// The figures of `learner` on `problem`: fit on all rows, leave-one-out and repeated
 /// k-fold cross-validation (each fold refitted, hyperparameters included).
 pub fn evaluate(
@@ -514,8 +556,10 @@ pub fn evaluate(
         family: learner.name(),
         fit,
         train_rms,
-        loo: loo_result.map(|r| r.summary()),
+        loo: loo_result.as_ref().map(CvResult::summary),
         kfold: kf.iter().map(CvResult::summary).collect(),
+        kfold_squared_errors: mean_squared_errors(&kf),
+        loo_output_rms: loo_result.as_ref().and_then(|r| output_rms(problem, r)),
         dominant_rows,
         cooks_distance,
     }

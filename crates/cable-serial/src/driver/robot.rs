@@ -5,7 +5,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use cable_core::nalgebra::Vector3;
-use cable_core::{CountModel, Coverage, Pose, MAX_SECTIONS};
+use cable_core::{Coverage, Pose, MAX_SECTIONS};
 
 use crate::clock::Clock;
 use crate::protocol::{Command, Direction, Tendon};
@@ -78,9 +78,10 @@ fn check_sections(boards: usize, calibration: Option<&cable_core::Robot<f64>>) -
 fn calibration_limits(c: Option<&cable_core::Robot<f64>>, boards: usize) -> Vec<[[f64; 2]; 3]> {
     let open = [[f64::NEG_INFINITY, f64::INFINITY]; 3];
     (0..boards)
-        .map(|j| match c.and_then(|c| c.section(j)).map(|s| s.model) {
-            Some(CountModel::Poly27(p)) => p.domain.range,
-            _ => open,
+        .map(|j| {
+            c.and_then(|c| c.section(j))
+                .and_then(|s| s.model.domain().map(|d| d.range))
+                .unwrap_or(open)
         })
         .collect()
 }
