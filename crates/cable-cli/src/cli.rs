@@ -5,6 +5,7 @@
 
 use std::path::PathBuf;
 
+use cable_io::selection::Family;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
 /// Kinematics of tendon-driven robotic cables with compressible sections.
@@ -220,13 +221,55 @@ pub struct IkArgs {
 }
 
 /// The model family `fit` fits.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ModelFamily {
-    /// The 27-coefficient quadratic of eq. 5.38; data with sigma1, sigma2, sigma3,
-    /// phi_*, theta_* and lambda_* or s_*.
+    /// The 27-coefficient quadratic of eq. 5.38 (file family `poly27`, closed-form
+    /// leave-one-out); data with sigma1, sigma2, sigma3, phi_*, theta_* and lambda_* or s_*.
     Poly27,
     /// The planar linear model of eqs. 5.11, 5.13; data with sigma, phi_*, s_*.
     Planar,
+    /// Every family of `--families`, cross-validated; the best by repeated k-fold tip
+    /// error is written.
+    Auto,
+    /// One family with predictive uncertainty (`thesis27`, `poly1`..`poly4`, `ridge27`,
+    /// `ridge1`..`ridge4`, `polar1`..`polar4`, `kernel`, `kernel_sqrt`).
+    Family(Family),
+}
+
+impl std::fmt::Display for ModelFamily {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ModelFamily::Poly27 => f.write_str("poly27"),
+            ModelFamily::Planar => f.write_str("planar"),
+            ModelFamily::Auto => f.write_str("auto"),
+            ModelFamily::Family(x) => f.write_str(&x.name()),
+        }
+    }
+}
+
+/// `--model NAME`.
+pub fn parse_model(s: &str) -> Result<ModelFamily, String> {
+    match s {
+        "poly27" => Ok(ModelFamily::Poly27),
+        "planar" => Ok(ModelFamily::Planar),
+        "auto" => Ok(ModelFamily::Auto),
+        _ => Family::parse(s).map(ModelFamily::Family).ok_or_else(|| {
+            format!(
+                "unknown model `{s}`: expected poly27, planar, auto or a family (thesis27, poly1..poly4, \
+                 ridge27, ridge1..ridge4, polar1..polar4, kernel, kernel_sqrt)"
+            )
+        }),
+    }
+}
+
+/// `--families a,b,...`: one family name.
+fn parse_family(s: &str) -> Result<Family, String> {
+    Family::parse(s).ok_or_else(|| {
+        format!(
+            "unknown family `{s}`: expected thesis27, poly1..poly4, ridge27, ridge1..ridge4, polar1..polar4, \
+             kernel or kernel_sqrt"
+        )
+    })
 }
 
 /// Arguments of `fit`.
@@ -247,9 +290,25 @@ pub struct FitArgs {
     /// Tendon radius r (m).
     #[arg(long, value_name = "R_M", allow_negative_numbers = true, value_parser = parse_finite)]
     pub tendon_radius: f64,
-    /// Model family to fit.
-    #[arg(long, value_enum, default_value_t = ModelFamily::Poly27)]
+    /// Model family to fit: poly27, planar, auto (cross-validate every family of
+    /// --families and write the one with the best repeated k-fold tip error) or one family
+    /// by name (thesis27, poly1..poly4, ridge27, ridge1..ridge4, polar1..polar4, kernel,
+    /// kernel_sqrt).
+    #[arg(long, value_name = "MODEL", default_value = "poly27", value_parser = parse_model)]
     pub model: ModelFamily,
+    /// With --model auto: the candidate families [default: thesis27, poly1, poly2, poly3,
+    /// ridge27, ridge3, polar3, kernel, kernel_sqrt].
+    #[arg(long, value_name = "LIST", value_delimiter = ',', value_parser = parse_family)]
+    pub families: Option<Vec<Family>>,
+    /// Folds of the repeated k-fold cross-validation (auto and named families).
+    #[arg(long, value_name = "K", default_value_t = 5, value_parser = clap::value_parser!(u8).range(2..))]
+    pub folds: u8,
+    /// Repeats (seeds 1..N) of the k-fold cross-validation (auto and named families).
+    #[arg(long, value_name = "N", default_value_t = 5, value_parser = clap::value_parser!(u8).range(1..))]
+    pub repeats: u8,
+    /// Skip leave-one-out (auto and named families; it refits every family once per row).
+    #[arg(long)]
+    pub no_loo: bool,
     /// Whether the section has springs (compresses); false for a base section.
     #[arg(long, value_name = "BOOL", default_value_t = true, action = clap::ArgAction::Set)]
     pub springs: bool,

@@ -34,6 +34,10 @@ pub fn run(args: &FitArgs) -> CliResult {
     let report = match args.model {
         ModelFamily::Poly27 => fit_27(args, &section, &name, &label, &table)?,
         ModelFamily::Planar => fit_linear(args, &section, &name, &label, &table)?,
+        ModelFamily::Auto | ModelFamily::Family(_) => {
+            let (data, rows_note) = spatial_data(args, &label, &table)?;
+            super::fit_family::run(args, &section, &name, &label, &data, &rows_note)?
+        }
     };
     let mut out = Output::stdout();
     out.text(&report)?;
@@ -75,26 +79,8 @@ fn fit_27(
     label: &str,
     table: &Table,
 ) -> CliResult<String> {
-    if is_planar(table) {
-        return Err(CliError::Input(format!(
-            "{label}: has a `sigma` column but no `sigma1`: this is planar data (use --model planar)"
-        )));
-    }
-    let mut data = SpatialData::from_table(table)?;
-    if args.thesis_rows {
-        if data.in_thesis_fit.is_none() {
-            return Err(CliError::Input(format!(
-                "{label}: --thesis-rows needs an `in_thesis_fit` column"
-            )));
-        }
-        data = data.thesis_fit_rows();
-    }
+    let (data, rows_note) = spatial_data(args, label, table)?;
     let (fit, report) = fit_poly27(section, &data)?;
-    let rows_note = if args.thesis_rows {
-        format!("{} rows with in_thesis_fit = true", report.rows)
-    } else {
-        format!("all {} rows", report.rows)
-    };
     let entry = poly27_entry(
         name,
         section,
@@ -121,6 +107,31 @@ fn fit_27(
     })
 }
 
+/// The spatial data set of `fit` (only the thesis' rows with `--thesis-rows`) and a note
+/// saying which rows.
+fn spatial_data(args: &FitArgs, label: &str, table: &Table) -> CliResult<(SpatialData, String)> {
+    if is_planar(table) {
+        return Err(CliError::Input(format!(
+            "{label}: has a `sigma` column but no `sigma1`: this is planar data (use --model planar)"
+        )));
+    }
+    let mut data = SpatialData::from_table(table)?;
+    if args.thesis_rows {
+        if data.in_thesis_fit.is_none() {
+            return Err(CliError::Input(format!(
+                "{label}: --thesis-rows needs an `in_thesis_fit` column"
+            )));
+        }
+        data = data.thesis_fit_rows();
+    }
+    let note = if args.thesis_rows {
+        format!("{} rows with in_thesis_fit = true", data.len())
+    } else {
+        format!("all {} rows", data.len())
+    };
+    Ok((data, note))
+}
+
 fn fit_linear(
     args: &FitArgs,
     section: &Section<f64>,
@@ -135,7 +146,7 @@ fn fit_linear(
     }
     if args.thesis_rows {
         return Err(CliError::Input(
-            "--thesis-rows applies to the poly27 model only".into(),
+            "--thesis-rows applies to spatial data only".into(),
         ));
     }
     let data = PlanarData::from_table(table)?;

@@ -4,6 +4,7 @@
 pub mod calibrations;
 pub mod demo;
 pub mod fit;
+pub mod fit_family;
 pub mod fk;
 pub mod goto;
 pub mod ik;
