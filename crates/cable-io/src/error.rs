@@ -45,6 +45,14 @@ pub enum Error {
         #[source]
         source: cable_core::Error,
     },
+    /// Model selection could not proceed (too few rows, no family could be fitted).
+    #[error("{context}: {message}")]
+    Selection {
+        /// The data being fitted.
+        context: String,
+        /// What is wrong.
+        message: String,
+    },
     /// A fit failed.
     #[error("{context}: {source}")]
     Fit {

@@ -31,6 +31,7 @@ pub mod entry;
 pub mod fit;
 pub mod gp;
 pub mod linalg;
+pub mod report;
 
 #[cfg(test)]
 mod tests;
@@ -42,6 +43,7 @@ pub use cv::{
     Problem, SplitMix, WarmStart, CHI2_3_68,
 };
 pub use fit::{fit_kernel, fit_monomials, tip_of, FamilyFitError, FitInfo, Fitted, MonomialSpec};
+pub use report::{select_section, Scored, SectionSelection, SelectionOptions};
 
 use crate::dataset::SpatialData;
 use crate::family::{MonomialBasis, Warp};
