@@ -340,7 +340,7 @@ pub struct ReproduceArgs {
 /// Arguments of `calibrations`.
 #[derive(Debug, Clone, Args)]
 pub struct CalibrationsArgs {
-    /// Directory to write thesis_robot.json, thesis_planar.json,
+    /// Directory to write thesis_robot.json, thesis_robot_selected.json, thesis_planar.json,
     /// three_section_synthetic_base.json and synthetic_base.json to (created if missing).
     #[arg(long, value_name = "DIR")]
     pub out_dir: PathBuf,

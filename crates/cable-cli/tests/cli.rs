@@ -886,6 +886,7 @@ fn shipped_calibration_files_are_what_the_code_generates() {
     let shipped = data("calibration");
     let names = [
         "thesis_robot.json",
+        "thesis_robot_selected.json",
         "thesis_planar.json",
         "three_section_synthetic_base.json",
         "synthetic_base.json",
@@ -926,4 +927,197 @@ fn shipped_calibration_files_are_what_the_code_generates() {
     let base = json(&std::fs::read_to_string(shipped.join("synthetic_base.json")).unwrap());
     assert_eq!(base["sections"][0]["synthetic"], true);
     assert!(base["description"].as_str().unwrap().contains("SYNTHETIC"));
+}
+
+// fit --model auto | FAMILY
+
+#[test]
+fn fit_auto_middle_chooses_by_kfold_tip_error_and_reports_every_family() {
+    let d = scratch("fit-auto-middle");
+    let out = d.join("middle.json");
+    let data = data("appendix_b_middle.csv");
+    let args = [
+        "fit",
+        p(&data),
+        "--length",
+        "0.45",
+        "--tendon-radius",
+        "0.00213",
+        "--thesis-rows",
+        "--model",
+        "auto",
+        "--no-loo",
+        "--out",
+        p(&out),
+        "--format",
+        "json",
+    ];
+    let r = json(&ok(&args));
+    // the fit contract's keys are all present
+    for k in [
+        "model",
+        "rows",
+        "rank",
+        "condition_number",
+        "undetermined",
+        "rms",
+        "cv_rms",
+        "tip_rms",
+        "tip_cv_rms",
+        "models",
+    ] {
+        assert!(r.get(k).is_some(), "key {k} missing: {r}");
+    }
+    assert_eq!(r["rows"], 124);
+    assert_eq!(r["selection"], "auto");
+    let models = r["models"].as_array().unwrap();
+    let names: Vec<&str> = models.iter().map(|m| m["family"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        ["thesis27", "poly1", "poly2", "poly3", "ridge27", "ridge3", "polar3", "kernel", "kernel_sqrt"]
+    );
+    let chosen: Vec<&Value> = models.iter().filter(|m| m["chosen"] == true).collect();
+    assert_eq!(chosen.len(), 1);
+    assert_eq!(chosen[0]["family"], r["model"]);
+    // polar3 (issue 6 research figures: 5-fold 15.5 +- 0.7 mm; thesis27 18.2 +- 3.4)
+    assert_eq!(r["model"], "polar3");
+    let kf = |name: &str| {
+        let m = models.iter().find(|m| m["family"] == name).unwrap();
+        m["tip_kfold_rms_m"].as_f64().unwrap() * 1e3
+    };
+    assert!((kf("polar3") - 15.5).abs() < 0.5, "{}", kf("polar3"));
+    assert!((kf("thesis27") - 18.2).abs() < 0.5, "{}", kf("thesis27"));
+    // the chosen one is within 1% of the best of all
+    let best = names.iter().map(|n| kf(n)).fold(f64::INFINITY, f64::min);
+    assert!(kf("polar3") <= 1.01 * best + 1e-9);
+    // the s1 s2 s3 monomial is never excited by Appendix B (19 of 20 determined)
+    assert_eq!(r["rank"], 19);
+    assert_eq!(r["undetermined"], serde_json::json!([[1, 1, 1]]));
+    // no leave-one-out requested: null, not a made-up value
+    assert!(r["cv_rms"].is_null() && r["tip_cv_rms"].is_null());
+    for k in ["c", "l1", "l2", "l3"] {
+        assert!(r["rms"][k].as_f64().unwrap() > 0.0);
+    }
+    let train = r["tip_rms"].as_f64().unwrap() * 1e3;
+    assert!((train - 12.83).abs() < 0.1, "{train}");
+    // chi-squared coverage of the held-out covariances is near 68%
+    for m in models {
+        let c = m["chi2_68"].as_f64().unwrap();
+        assert!((0.55..0.8).contains(&c), "{}: {c}", m["family"]);
+    }
+    // the written file is a polynomial entry that fk evaluates, and the same in text
+    let file = json(&std::fs::read_to_string(&out).unwrap());
+    let model = &file["sections"][0]["model"];
+    assert_eq!(model["family"], "polynomial");
+    assert_eq!(model["name"], "polar3");
+    assert_eq!(model["output"], "polar");
+    let text = ok(&args[..args.len() - 2]);
+    assert!(text.contains("* polar3"), "{text}");
+    assert!(text.contains("undetermined monomials"), "{text}");
+}
+
+#[test]
+fn fit_named_family_with_leave_one_out_fills_cv_rms() {
+    let d = scratch("fit-family-loo");
+    let out = d.join("middle.json");
+    let data = data("appendix_b_middle.csv");
+    let r = json(&ok(&[
+        "fit",
+        p(&data),
+        "--length",
+        "0.45",
+        "--tendon-radius",
+        "0.00213",
+        "--thesis-rows",
+        "--model",
+        "poly2",
+        "--repeats",
+        "2",
+        "--out",
+        p(&out),
+        "--format",
+        "json",
+    ]));
+    assert_eq!(r["model"], "poly2");
+    assert_eq!(r["models"].as_array().unwrap().len(), 1);
+    assert_eq!(r["rank"], 10);
+    assert_eq!(r["undetermined"], serde_json::json!([]));
+    // research figure: poly2 leave-one-out 16.4 mm on the 124 rows
+    let loo = r["tip_cv_rms"].as_f64().unwrap() * 1e3;
+    assert!((loo - 16.43).abs() < 0.1, "{loo}");
+    assert!(r["tip_cv_median"].as_f64().unwrap() * 1e3 < loo);
+    // held-out residuals per output exceed the training ones
+    for k in ["c", "l1", "l2", "l3"] {
+        let (cv, tr) = (r["cv_rms"][k].as_f64().unwrap(), r["rms"][k].as_f64().unwrap());
+        assert!(cv > tr && cv < 2.0 * tr, "{k}: {cv} vs {tr}");
+    }
+}
+
+#[test]
+fn fit_kernel_reports_null_undetermined() {
+    let d = scratch("fit-kernel");
+    let out = d.join("distal.json");
+    let data = data("appendix_a_distal.csv");
+    let r = json(&ok(&[
+        "fit",
+        p(&data),
+        "--length",
+        "0.34",
+        "--tendon-radius",
+        "0.00213",
+        "--model",
+        "kernel_sqrt",
+        "--no-loo",
+        "--repeats",
+        "1",
+        "--out",
+        p(&out),
+        "--format",
+        "json",
+    ]));
+    assert_eq!(r["model"], "kernel_sqrt");
+    assert!(r["undetermined"].is_null(), "{}", r["undetermined"]);
+    let train = r["tip_rms"].as_f64().unwrap() * 1e3;
+    assert!((train - 19.99).abs() < 0.1, "{train}");
+    let file = json(&std::fs::read_to_string(&out).unwrap());
+    assert_eq!(file["sections"][0]["model"]["family"], "kernel");
+    assert_eq!(file["sections"][0]["model"]["warp"], "sqrt");
+}
+
+#[test]
+fn fit_auto_bad_inputs_exit_2() {
+    let d = scratch("fit-auto-bad");
+    let out = d.join("o.json");
+    let data = data("appendix_b_middle.csv");
+    let base = ["fit", p(&data), "--length", "0.45", "--tendon-radius", "0.00213", "--out", p(&out)];
+    // clap's own usage errors: exit 2, the message names the flag and the value
+    let with = |extra: &[&str]| {
+        let mut v: Vec<&str> = base.to_vec();
+        v.extend_from_slice(extra);
+        let o = run(&v);
+        assert_eq!(o.status.code(), Some(2), "{v:?}");
+        stderr(&o)
+    };
+    assert!(with(&["--model", "poly9"]).contains("unknown model `poly9`"));
+    assert!(with(&["--model", "auto", "--families", "poly3,nope"]).contains("unknown family `nope`"));
+    assert!(with(&["--model", "auto", "--folds", "1"]).contains("--folds"));
+    let tiny = write(
+        &d,
+        "tiny.csv",
+        "sigma1,sigma2,sigma3,phi_deg,theta_deg,lambda_cm\n10,0,0,10,0,44\n0,10,0,10,120,44\n0,0,10,10,240,44\n",
+    );
+    let e = bad(&[
+        "fit",
+        p(&tiny),
+        "--length",
+        "0.45",
+        "--tendon-radius",
+        "0.00213",
+        "--model",
+        "auto",
+        "--out",
+        p(&out),
+    ]);
+    assert!(e.contains("tiny.csv") && e.contains("3 rows, fewer than the 5 folds"), "{e}");
+    assert!(!out.exists());
 }

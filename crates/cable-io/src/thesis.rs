@@ -7,9 +7,10 @@ use cable_core::{
 };
 
 use crate::calibrate::{fit_poly27, poly27_entry};
-use crate::calibration::{CalibrationFile, SectionEntry, FORMAT, VERSION};
+use crate::calibration::{CalibrationFile, ModelEntry, SectionEntry, FORMAT, VERSION};
 use crate::dataset::{PlanarData, SpatialData};
 use crate::error::Result;
+use crate::selection::{select_section, SelectionOptions};
 use crate::table::Table;
 
 /// Appendix A as shipped (`data/appendix_a_distal.csv`).
@@ -194,6 +195,50 @@ pub fn robot() -> Result<CalibrationFile> {
         "Middle and distal sections of the thesis prototype, 27-term models fitted by least squares \
          to Appendix B (124 rows, as the thesis) and Appendix A (196 rows). Sections base to tip.",
         vec![middle_entry()?, distal_entry()?],
+    ))
+}
+
+/// The two-section cable with, per section, the family that model selection picks
+/// ([`crate::selection::select_section`] with its default candidates, repeated 5-fold
+/// cross-validation over 5 seeds; leave-one-out skipped to keep generation quick): the
+/// models with the smallest held-out tip error, each prediction with a covariance.
+pub fn selected_robot() -> Result<CalibrationFile> {
+    let options = SelectionOptions {
+        loo: false,
+        ..SelectionOptions::default()
+    };
+    let entry = |name: &str, section: Section<f64>, data: &SpatialData, note: &str| -> Result<SectionEntry> {
+        let sel = select_section(&section, data, note, &options, &mut |_| {})?;
+        Ok(sel.section_entry(name, note))
+    };
+    let middle = entry(
+        "middle",
+        Section::thesis_middle(),
+        &appendix_b().thesis_fit_rows(),
+        "data/appendix_b_middle.csv (124 rows with in_thesis_fit = true)",
+    )?;
+    let distal = entry(
+        "distal",
+        Section::thesis_distal(),
+        &appendix_a(),
+        "data/appendix_a_distal.csv (all 196 rows)",
+    )?;
+    let family = |e: &SectionEntry| match &e.model {
+        ModelEntry::Polynomial(p) => p.name.clone(),
+        ModelEntry::Kernel(k) => k.name.clone(),
+        _ => unreachable!("selection writes polynomial or kernel entries"),
+    };
+    Ok(file(
+        "thesis-two-section-selected",
+        &format!(
+            "Middle and distal sections of the thesis prototype, each with the model family chosen by \
+             cross-validated tip error (cable-io selection, repeated 5-fold over 5 seeds): middle {}, \
+             distal {}; fitted to Appendix B (124 rows, as the thesis) and Appendix A (196 rows). \
+             Every prediction carries a covariance. Sections base to tip.",
+            family(&middle),
+            family(&distal)
+        ),
+        vec![middle, distal],
     ))
 }
 

@@ -25,6 +25,7 @@ pub fn files() -> CliResult<Vec<(&'static str, CalibrationFile)>> {
     };
     Ok(vec![
         ("thesis_robot.json", thesis::robot()?),
+        ("thesis_robot_selected.json", thesis::selected_robot()?),
         ("thesis_planar.json", thesis::planar_robot()),
         (
             "three_section_synthetic_base.json",
