@@ -974,7 +974,17 @@ fn fit_auto_middle_chooses_by_kfold_tip_error_and_reports_every_family() {
     let names: Vec<&str> = models.iter().map(|m| m["family"].as_str().unwrap()).collect();
     assert_eq!(
         names,
-        ["thesis27", "poly1", "poly2", "poly3", "ridge27", "ridge3", "polar3", "kernel", "kernel_sqrt"]
+        [
+            "thesis27",
+            "poly1",
+            "poly2",
+            "poly3",
+            "ridge27",
+            "ridge3",
+            "polar3",
+            "kernel",
+            "kernel_sqrt"
+        ]
     );
     let chosen: Vec<&Value> = models.iter().filter(|m| m["chosen"] == true).collect();
     assert_eq!(chosen.len(), 1);
@@ -1089,7 +1099,16 @@ fn fit_auto_bad_inputs_exit_2() {
     let d = scratch("fit-auto-bad");
     let out = d.join("o.json");
     let data = data("appendix_b_middle.csv");
-    let base = ["fit", p(&data), "--length", "0.45", "--tendon-radius", "0.00213", "--out", p(&out)];
+    let base = [
+        "fit",
+        p(&data),
+        "--length",
+        "0.45",
+        "--tendon-radius",
+        "0.00213",
+        "--out",
+        p(&out),
+    ];
     // clap's own usage errors: exit 2, the message names the flag and the value
     let with = |extra: &[&str]| {
         let mut v: Vec<&str> = base.to_vec();
@@ -1118,6 +1137,9 @@ fn fit_auto_bad_inputs_exit_2() {
         "--out",
         p(&out),
     ]);
-    assert!(e.contains("tiny.csv") && e.contains("3 rows, fewer than the 5 folds"), "{e}");
+    assert!(
+        e.contains("tiny.csv") && e.contains("3 rows, fewer than the 5 folds"),
+        "{e}"
+    );
     assert!(!out.exists());
 }
