@@ -161,6 +161,14 @@ pub struct FkArgs {
     /// Also print the tip rotation r11..r33 (row-major, base frame).
     #[arg(long)]
     pub pose: bool,
+    /// Also print the covariance of the tip (m²) that the calibration's models predict
+    /// for a new measurement: CSV columns cov_xx_m2, cov_xy_m2, cov_xz_m2, cov_yy_m2,
+    /// cov_yz_m2, cov_zz_m2 and `uncertainty` (bounded; unbounded, entries `inf`, where
+    /// the data leave an excited direction undetermined; unavailable, entries empty, for
+    /// models without uncertainty: poly27, planar); JSON keys `tip_cov_m2` (3 x 3, null
+    /// unless bounded) and `uncertainty`.
+    #[arg(long)]
+    pub cov: bool,
     /// Output format.
     #[arg(long, value_enum, default_value_t = TableFormat::Csv)]
     pub format: TableFormat,

@@ -1143,3 +1143,63 @@ fn fit_auto_bad_inputs_exit_2() {
     );
     assert!(!out.exists());
 }
+
+#[test]
+fn fk_cov_gives_the_tip_covariance_of_the_selected_models() {
+    let d = scratch("fk-cov");
+    let cal = data("calibration/thesis_robot_selected.json");
+    // inside the data; then all three middle tendons at once (polar3 leaves s1 s2 s3
+    // undetermined: unbounded)
+    let counts = write(
+        &d,
+        "c.csv",
+        "sigma1,sigma2,sigma3,sigma4,sigma5,sigma6\n20,0,0,0,30,0\n0,30,10,12,0,20\n10,10,10,0,0,0\n",
+    );
+    let plain = parse_fk_csv(&ok(&["fk", "--calib", p(&cal), p(&counts)]), false);
+    let text = ok(&["fk", "--calib", p(&cal), p(&counts), "--cov"]);
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "x_m,y_m,z_m,cov_xx_m2,cov_xy_m2,cov_xz_m2,cov_yy_m2,cov_yz_m2,cov_zz_m2,uncertainty"
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 3);
+    for (r, tip) in rows.iter().zip(&plain) {
+        let xyz: Vec<f64> = r[..3].iter().map(|v| v.parse().unwrap()).collect();
+        assert_eq!(&xyz, tip, "--cov changes no tip");
+    }
+    for r in &rows[..2] {
+        assert_eq!(r[9], "bounded");
+        let c: Vec<f64> = r[3..9].iter().map(|v| v.parse().unwrap()).collect();
+        let m = cable_core::nalgebra::Matrix3::new(c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5]);
+        let eig = m.symmetric_eigenvalues();
+        assert!(eig.iter().all(|&e| e > 0.0), "positive definite: {eig}");
+        // an error bar of the size of the held-out errors (tens of mm), not 0 or metres
+        let sd = m.trace().sqrt();
+        assert!((0.005..0.1).contains(&sd), "{sd}");
+    }
+    assert_eq!(rows[2][9], "unbounded");
+    assert!(rows[2][3..9].iter().all(|v| *v == "inf"));
+    // JSON: the same matrix, null where unbounded
+    let j = json(&ok(&[
+        "fk",
+        "--calib",
+        p(&cal),
+        p(&counts),
+        "--cov",
+        "--format",
+        "json",
+    ]));
+    let c00 = j[0]["tip_cov_m2"][0][0].as_f64().unwrap();
+    assert_eq!(c00, rows[0][3].parse::<f64>().unwrap());
+    assert_eq!(j[0]["tip_cov_m2"][1][0], j[0]["tip_cov_m2"][0][1]);
+    assert!(j[2]["tip_cov_m2"].is_null());
+    assert_eq!(j[2]["uncertainty"], "unbounded");
+    // the 27-term models carry no uncertainty
+    let thesis = data("calibration/thesis_robot.json");
+    let t = ok(&["fk", "--calib", p(&thesis), p(&counts), "--cov"]);
+    assert!(
+        t.lines().skip(1).all(|l| l.ends_with(",,,,,,,unavailable")),
+        "{t}"
+    );
+}

@@ -6,7 +6,7 @@ use std::fs::File;
 use std::io::{self, BufRead, BufReader, Write};
 use std::path::Path;
 
-use cable_core::{chain_pose, Arc, Coverage, Pose, Robot, MAX_SECTIONS};
+use cable_core::{chain_pose, Arc, Coverage, Pose, Robot, TipPrediction, UncertaintyStatus, MAX_SECTIONS};
 use cable_io::table::{split_fields, Table};
 use cable_io::CalibrationFile;
 
@@ -16,11 +16,38 @@ use crate::output::{write_num, Output};
 use crate::progress;
 
 /// The CSV header of the output.
-pub fn csv_header(pose: bool) -> &'static str {
+pub fn csv_header(pose: bool, cov: bool) -> String {
+    let mut h = String::from("x_m,y_m,z_m");
     if pose {
-        "x_m,y_m,z_m,r11,r12,r13,r21,r22,r23,r31,r32,r33\n"
-    } else {
-        "x_m,y_m,z_m\n"
+        h.push_str(",r11,r12,r13,r21,r22,r23,r31,r32,r33");
+    }
+    if cov {
+        h.push_str(",");
+        h.push_str(&COV_COLUMNS.join(","));
+        h.push_str(",uncertainty");
+    }
+    h.push('\n');
+    h
+}
+
+/// The covariance columns of `--cov` (m², the upper triangle of the 3 x 3 tip
+/// covariance).
+pub const COV_COLUMNS: [&str; 6] = [
+    "cov_xx_m2",
+    "cov_xy_m2",
+    "cov_xz_m2",
+    "cov_yy_m2",
+    "cov_yz_m2",
+    "cov_zz_m2",
+];
+/// (row, column) of each [`COV_COLUMNS`] entry.
+const COV_ENTRIES: [(usize, usize); 6] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
+
+fn status_name(s: UncertaintyStatus) -> &'static str {
+    match s {
+        UncertaintyStatus::Bounded => "bounded",
+        UncertaintyStatus::Unbounded => "unbounded",
+        UncertaintyStatus::Unavailable => "unavailable",
     }
 }
 
@@ -88,12 +115,15 @@ pub fn select_columns(headers: &[String], count_len: usize) -> Result<Vec<usize>
 }
 
 /// Writes one output row (CSV) or one element of the JSON list (with its leading comma
-/// unless `first`).
+/// unless `first`); with `cov`, the tip covariance of a new measurement and its status
+/// (CSV: `inf` entries when unbounded, empty when the model has no uncertainty; JSON:
+/// `tip_cov_m2` null unless bounded).
 pub fn write_row(
     w: &mut impl Write,
     format: TableFormat,
     pose: bool,
     p: &Pose<f64>,
+    cov: Option<&TipPrediction<f64>>,
     first: bool,
 ) -> io::Result<()> {
     let t = &p.translation;
@@ -112,6 +142,18 @@ pub fn write_row(
                         write_num(w, r[(i, j)])?;
                     }
                 }
+            }
+            if let Some(c) = cov {
+                for (i, j) in COV_ENTRIES {
+                    w.write_all(b",")?;
+                    match c.status {
+                        UncertaintyStatus::Bounded => write_num(w, c.covariance[(i, j)])?,
+                        UncertaintyStatus::Unbounded => w.write_all(b"inf")?,
+                        UncertaintyStatus::Unavailable => {}
+                    }
+                }
+                w.write_all(b",")?;
+                w.write_all(status_name(c.status).as_bytes())?;
             }
             w.write_all(b"\n")
         }
@@ -137,6 +179,26 @@ pub fn write_row(
                     w.write_all(b"]")?;
                 }
                 w.write_all(b"]")?;
+            }
+            if let Some(c) = cov {
+                w.write_all(b", \"tip_cov_m2\": ")?;
+                if c.status == UncertaintyStatus::Bounded {
+                    w.write_all(b"[")?;
+                    for i in 0..3 {
+                        w.write_all(if i == 0 { b"[" } else { b", [" })?;
+                        for j in 0..3 {
+                            if j > 0 {
+                                w.write_all(b", ")?;
+                            }
+                            write_num(w, c.covariance[(i, j)])?;
+                        }
+                        w.write_all(b"]")?;
+                    }
+                    w.write_all(b"]")?;
+                } else {
+                    w.write_all(b"null")?;
+                }
+                write!(w, ", \"uncertainty\": \"{}\"", status_name(c.status))?;
             }
             w.write_all(b"}")
         }
@@ -255,7 +317,7 @@ fn stream(args: &FkArgs, robot: &Robot<f64>, names: &[String], out: &mut Output)
                 select_columns(&headers, count_len).map_err(|m| csv_error(&file_name, line_no, None, m))?;
             let e = out.error();
             match args.format {
-                TableFormat::Csv => out.writer().write_all(csv_header(args.pose).as_bytes()),
+                TableFormat::Csv => out.writer().write_all(csv_header(args.pose, args.cov).as_bytes()),
                 TableFormat::Json => out.writer().write_all(b"[\n"),
             }
             .map_err(e)?;
@@ -315,8 +377,29 @@ fn stream(args: &FkArgs, robot: &Robot<f64>, names: &[String], out: &mut Output)
                 "{file_name}:{line_no}: the model gives a non-finite pose"
             )));
         }
+        let cov = if args.cov {
+            let c = robot
+                .tip_with_covariance(counts)
+                .map_err(|e| CliError::Input(format!("{file_name}:{line_no}: {e}")))?;
+            if c.status == UncertaintyStatus::Bounded && !c.covariance.iter().all(|v| v.is_finite()) {
+                return Err(CliError::Input(format!(
+                    "{file_name}:{line_no}: the model gives a non-finite covariance"
+                )));
+            }
+            Some(c)
+        } else {
+            None
+        };
         let e = out.error();
-        write_row(out.writer(), args.format, args.pose, &pose, rows == 0).map_err(e)?;
+        write_row(
+            out.writer(),
+            args.format,
+            args.pose,
+            &pose,
+            cov.as_ref(),
+            rows == 0,
+        )
+        .map_err(e)?;
         rows += 1;
         if let Some(b) = &bar {
             if rows % PROGRESS_EVERY == 0 {
@@ -400,21 +483,76 @@ mod tests {
             translation: cable_core::nalgebra::Vector3::new(0.0, -0.0, 0.79),
         };
         let mut v = Vec::new();
-        write_row(&mut v, TableFormat::Csv, false, &p, true).unwrap();
-        write_row(&mut v, TableFormat::Csv, true, &p, false).unwrap();
+        write_row(&mut v, TableFormat::Csv, false, &p, None, true).unwrap();
+        write_row(&mut v, TableFormat::Csv, true, &p, None, false).unwrap();
         assert_eq!(
             String::from_utf8(v).unwrap(),
             "0.0,0.0,0.79\n0.0,0.0,0.79,1.0,0.0,0.0,0.0,0.0,-1.0,0.0,1.0,0.0\n"
         );
         let mut v = b"[\n".to_vec();
-        write_row(&mut v, TableFormat::Json, true, &p, true).unwrap();
-        write_row(&mut v, TableFormat::Json, false, &p, false).unwrap();
+        write_row(&mut v, TableFormat::Json, true, &p, None, true).unwrap();
+        write_row(&mut v, TableFormat::Json, false, &p, None, false).unwrap();
         v.extend_from_slice(b"\n]\n");
         let parsed: serde_json::Value = serde_json::from_slice(&v).unwrap();
         assert_eq!(parsed[0]["tip_m"], serde_json::json!([0.0, 0.0, 0.79]));
         assert_eq!(parsed[0]["rotation"][1], serde_json::json!([0.0, 0.0, -1.0]));
         assert!(parsed[1].get("rotation").is_none());
-        assert_eq!(csv_header(false), "x_m,y_m,z_m\n");
-        assert_eq!(csv_header(true).trim_end().split(',').count(), 12);
+        assert_eq!(csv_header(false, false), "x_m,y_m,z_m\n");
+        assert_eq!(csv_header(true, false).trim_end().split(',').count(), 12);
+        assert_eq!(csv_header(false, true).trim_end().split(',').count(), 10);
+    }
+
+    #[test]
+    fn covariances_are_formatted_by_status() {
+        let p = Pose {
+            rotation: cable_core::nalgebra::Matrix3::identity(),
+            translation: cable_core::nalgebra::Vector3::new(0.1, 0.0, 0.3),
+        };
+        let m = cable_core::nalgebra::Matrix3::new(4.0, 1.0, 0.5, 1.0, 3.0, 0.25, 0.5, 0.25, 2.0);
+        let pred = |status| TipPrediction {
+            tip: p.translation,
+            covariance: m,
+            mean_covariance: m,
+            status,
+        };
+        let mut v = Vec::new();
+        for s in [
+            UncertaintyStatus::Bounded,
+            UncertaintyStatus::Unbounded,
+            UncertaintyStatus::Unavailable,
+        ] {
+            write_row(&mut v, TableFormat::Csv, false, &p, Some(&pred(s)), true).unwrap();
+        }
+        assert_eq!(
+            String::from_utf8(v).unwrap(),
+            "0.1,0.0,0.3,4.0,1.0,0.5,3.0,0.25,2.0,bounded\n\
+             0.1,0.0,0.3,inf,inf,inf,inf,inf,inf,unbounded\n\
+             0.1,0.0,0.3,,,,,,,unavailable\n"
+        );
+        let mut v = b"[\n".to_vec();
+        write_row(
+            &mut v,
+            TableFormat::Json,
+            false,
+            &p,
+            Some(&pred(UncertaintyStatus::Bounded)),
+            true,
+        )
+        .unwrap();
+        write_row(
+            &mut v,
+            TableFormat::Json,
+            false,
+            &p,
+            Some(&pred(UncertaintyStatus::Unbounded)),
+            false,
+        )
+        .unwrap();
+        v.extend_from_slice(b"\n]\n");
+        let parsed: serde_json::Value = serde_json::from_slice(&v).unwrap();
+        assert_eq!(parsed[0]["tip_cov_m2"][0], serde_json::json!([4.0, 1.0, 0.5]));
+        assert_eq!(parsed[0]["uncertainty"], "bounded");
+        assert!(parsed[1]["tip_cov_m2"].is_null());
+        assert_eq!(parsed[1]["uncertainty"], "unbounded");
     }
 }
