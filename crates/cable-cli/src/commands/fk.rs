@@ -22,7 +22,7 @@ pub fn csv_header(pose: bool, cov: bool) -> String {
         h.push_str(",r11,r12,r13,r21,r22,r23,r31,r32,r33");
     }
     if cov {
-        h.push_str(",");
+        h.push(',');
         h.push_str(&COV_COLUMNS.join(","));
         h.push_str(",uncertainty");
     }
