@@ -228,14 +228,13 @@ impl SectionEntry {
         }
     }
 
-    /// The counts of the rows a 27-term model was fitted on, when the entry stores them.
+    /// The counts of the rows the model was fitted on, when the entry stores them.
     pub fn training_counts(&self) -> Option<&[[f64; 3]]> {
         match &self.model {
-            ModelEntry::Poly27 {
-                training_counts: Some(rows),
-                ..
-            } => Some(rows),
-            _ => None,
+            ModelEntry::Poly27 { training_counts, .. } => training_counts.as_deref(),
+            ModelEntry::Polynomial(e) => e.training_counts.as_deref(),
+            ModelEntry::Kernel(e) => e.training_counts.as_deref(),
+            ModelEntry::Planar { .. } => None,
         }
     }
 
@@ -244,6 +243,20 @@ impl SectionEntry {
         let ctx = |field: &str, msg: String| {
             Error::calibration(file, format!("section `{}`: {field}: {msg}", self.name))
         };
+        if let Some(rows) = self.training_counts() {
+            if rows.is_empty() {
+                return Err(ctx(
+                    "model.training_counts",
+                    "empty (omit the key instead)".into(),
+                ));
+            }
+            if let Some(k) = rows.iter().position(|r| r.iter().any(|v| !v.is_finite())) {
+                return Err(ctx(
+                    "model.training_counts",
+                    format!("row {} is not finite", k + 1),
+                ));
+            }
+        }
         let section = Section::with_tendon_angles(
             self.length_m,
             self.tendon_radius_m,
@@ -273,7 +286,6 @@ impl SectionEntry {
                 coefficients_m,
                 count_range,
                 active_channel_sets,
-                training_counts,
                 ..
             } => {
                 if coefficients_m.len() != POLY27_TERMS {
@@ -297,20 +309,6 @@ impl SectionEntry {
                         return Err(ctx(
                             "model.count_range",
                             format!("channel {} range is invalid", ch + 1),
-                        ));
-                    }
-                }
-                if let Some(rows) = training_counts {
-                    if rows.is_empty() {
-                        return Err(ctx(
-                            "model.training_counts",
-                            "empty (omit the key instead)".into(),
-                        ));
-                    }
-                    if let Some(k) = rows.iter().position(|r| r.iter().any(|v| !v.is_finite())) {
-                        return Err(ctx(
-                            "model.training_counts",
-                            format!("row {} is not finite", k + 1),
                         ));
                     }
                 }

@@ -1,7 +1,7 @@
 //! Inverse kinematics set up from a calibration file: a [`cable_core::IkSolver`] for the
 //! file's robot, with each section's count limits from its model
 //! ([`cable_core::SectionLimits::from_model`]: counts >= 0, inside a 27-term model's
-//! `count_range`, on the `active_channel_sets`) and, for every 27-term model that stores
+//! `count_range`, on the `active_channel_sets`) and, for every model that stores
 //! the `training_counts` of its fit, the coverage envelope of those rows
 //! ([`cable_core::CoverageEnvelope`]), so solutions stay where the data supports the model.
 
@@ -79,6 +79,22 @@ mod tests {
         let far = far.unwrap();
         assert!(!far.converged && far.residual > 0.5);
         assert!(s.is_supported(far.counts()));
+    }
+
+    #[test]
+    fn selected_families_get_envelopes_too() {
+        let text = include_str!("../../../data/calibration/thesis_robot_selected.json");
+        let file = CalibrationFile::parse(text, "selected").unwrap();
+        let s = solver(&file, "selected").unwrap();
+        assert_eq!(enveloped_sections(&file, &s), vec!["middle", "distal"]);
+        // a measured configuration of each section is reached inside the envelope
+        let m = file.sections[0].training_counts().unwrap()[40];
+        let d = file.sections[1].training_counts().unwrap()[100];
+        let counts = [m[0], m[1], m[2], d[0], d[1], d[2]];
+        let tip = s.robot().tip(&counts).unwrap();
+        let sol = s.solve(&IkTarget::position(tip), &[0.0; 6]).unwrap();
+        assert!(sol.converged && sol.residual < 1e-6, "{sol:?}");
+        assert!(s.is_supported(sol.counts()));
     }
 
     #[test]

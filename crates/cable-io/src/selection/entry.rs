@@ -150,6 +150,11 @@ macro_rules! common_fields {
             /// How the model was fitted.
             #[serde(default, skip_serializing_if = "Option::is_none")]
             pub fit: Option<FamilySummary>,
+            /// The counts of the rows the model was fitted on, in data order: inverse
+            /// kinematics keeps solutions inside their coverage envelope (as for
+            /// `poly27`).
+            #[serde(default, skip_serializing_if = "Option::is_none")]
+            pub training_counts: Option<Vec<[f64; 3]>>,
         }
 
         impl $name {
@@ -353,6 +358,7 @@ impl PolynomialEntry {
             active_channel_sets: c.active_channel_sets,
             max_training_leverage: c.max_training_leverage,
             fit: c.fit,
+            training_counts: None,
         })
     }
 
@@ -393,6 +399,7 @@ impl KernelEntry {
             active_channel_sets: c.active_channel_sets,
             max_training_leverage: c.max_training_leverage,
             fit: c.fit,
+            training_counts: None,
         })
     }
 

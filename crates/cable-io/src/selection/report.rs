@@ -254,17 +254,26 @@ impl SectionSelection {
         }
     }
 
-    /// The chosen model's calibration-file entry; `data` says what it was fitted to.
+    /// The chosen model's calibration-file entry, with the training counts; `data` says
+    /// what it was fitted to.
     pub fn model_entry(&self, data: &str) -> ModelEntry {
         let best = self.best();
         let model = &self.fitted().model;
         let summary = best.summary(data);
+        let rows = Some(self.problem.counts.clone());
         match PolynomialEntry::from_model(model, &best.report.family, Some(summary.clone())) {
-            Some(e) => ModelEntry::Polynomial(e),
-            None => ModelEntry::Kernel(
-                KernelEntry::from_model(model, &best.report.family, Some(summary))
-                    .unwrap_or_else(|| unreachable!("a basis is monomial or kernel")),
-            ),
+            Some(e) => ModelEntry::Polynomial(PolynomialEntry {
+                training_counts: rows,
+                ..e
+            }),
+            None => {
+                let e = KernelEntry::from_model(model, &best.report.family, Some(summary))
+                    .unwrap_or_else(|| unreachable!("a basis is monomial or kernel"));
+                ModelEntry::Kernel(KernelEntry {
+                    training_counts: rows,
+                    ..e
+                })
+            }
         }
     }
 
