@@ -168,6 +168,11 @@ pub enum Coverage {
     /// Inside the ranges, but this combination of active channels never occurred in
     /// training (e.g. all three tendons pulled at once for the thesis' middle section).
     UnseenPattern,
+    /// Inside the ranges, on a seen pattern, but farther from the training rows than
+    /// any of them: a leverage above every training row's, or (kernel models) farther
+    /// from every centre than any training row. Only models that know their training
+    /// design report it ([`crate::family::Assessment::extrapolates`]).
+    BeyondData,
 }
 
 /// A section's count model: the families a calibration file can hold.
@@ -203,7 +208,13 @@ impl<T: Real> CountModel<T> {
         match self {
             CountModel::Planar(_) => Coverage::Covered,
             CountModel::Poly27(m) => m.domain.classify(counts),
-            CountModel::Basis(m) => m.coverage(counts),
+            CountModel::Basis(m) => {
+                let a = m.assess(counts);
+                match a.coverage {
+                    Coverage::Covered if a.extrapolates() => Coverage::BeyondData,
+                    c => c,
+                }
+            }
         }
     }
 

@@ -444,6 +444,7 @@ impl CalibrationFile {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cable_core::Coverage;
 
     #[test]
     fn pattern_sets_round_trip() {
@@ -482,5 +483,29 @@ mod tests {
             .replace("\"springs\"", "\"sprngs\"");
         let e = CalibrationFile::parse(&text2, "x.json").unwrap_err().to_string();
         assert!(e.contains("sprngs"), "{e}");
+    }
+
+    /// Every fitted row of the selected models is covered; a corner of the count box on
+    /// a pattern the data has is beyond the data (a leverage no fitted row reaches), which
+    /// the per-channel range and the patterns alone would call covered.
+    #[test]
+    fn selected_models_flag_counts_beyond_their_data() {
+        let text = include_str!("../../../data/calibration/thesis_robot_selected.json");
+        let file = CalibrationFile::parse(text, "selected").unwrap();
+        let robot = file.to_robot("selected").unwrap();
+        for (j, sec) in robot.sections().enumerate() {
+            let rows = file.sections[j].training_counts().unwrap();
+            for r in rows {
+                assert_eq!(sec.coverage(*r), Coverage::Covered, "section {j} row {r:?}");
+            }
+            let d = sec.model.domain().unwrap();
+            let corner = [d.range[0][1], d.range[1][1], 0.0];
+            assert_eq!(
+                d.classify(corner),
+                Coverage::Covered,
+                "inside the box, seen pattern"
+            );
+            assert_eq!(sec.coverage(corner), Coverage::BeyondData, "section {j}");
+        }
     }
 }

@@ -109,6 +109,11 @@ impl fmt::Display for BatchError {
                     "row {row}, section {section}: counts ({}, {}, {}) pull a combination of tendons the model never saw in its fit data",
                     counts[0], counts[1], counts[2]
                 ),
+                Coverage::BeyondData => write!(
+                    f,
+                    "row {row}, section {section}: counts ({}, {}, {}) lie farther from the model's fit data than any fitted row",
+                    counts[0], counts[1], counts[2]
+                ),
                 Coverage::Covered => write!(f, "row {row}, section {section}: covered"),
             },
             BatchError::Fit(e) => write!(f, "{e}"),
@@ -364,12 +369,14 @@ pub fn poly_loo(fit: &Poly27Fit<f64>, counts: &[f64], targets: &[f64], out: &mut
 }
 
 /// The coverage code of [`Coverage`]: 0 covered, 1 outside the fitted range of a
-/// channel, 2 an activity pattern not seen in the fit data.
+/// channel, 2 an activity pattern not seen in the fit data, 3 inside both but farther
+/// from the fit data than any fitted row.
 pub fn coverage_code(c: Coverage) -> u8 {
     match c {
         Coverage::Covered => 0,
         Coverage::OutsideRange { .. } => 1,
         Coverage::UnseenPattern => 2,
+        Coverage::BeyondData => 3,
     }
 }
 
@@ -475,10 +482,8 @@ fn row_arcs(
         if strict {
             let cov = sec.coverage(c);
             if cov != Coverage::Covered {
-                let range = match (cov, sec.model) {
-                    (Coverage::OutsideRange { channel }, cable_core::CountModel::Poly27(p)) => {
-                        p.domain.range[channel as usize]
-                    }
+                let range = match (cov, sec.model.domain()) {
+                    (Coverage::OutsideRange { channel }, Some(d)) => d.range[channel as usize],
                     _ => [f64::NAN, f64::NAN],
                 };
                 // NaN counts are "outside the range"; report them as non-finite instead.

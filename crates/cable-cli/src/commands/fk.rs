@@ -230,6 +230,12 @@ fn coverage_note(robot: &Robot<f64>, names: &[String], counts: &[f64]) -> Option
                     names[j]
                 ))
             }
+            Coverage::BeyondData => {
+                return Some(format!(
+                    "section `{}`: farther from the fitted data than any fitted row (leverage)",
+                    names[j]
+                ))
+            }
         }
     }
     None

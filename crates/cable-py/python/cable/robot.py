@@ -334,8 +334,10 @@ class Robot:
 
         Returns:
             (N, S) uint8 codes: 0 covered, 1 outside a channel's fitted range, 2 a
-            combination of active tendons never seen in the fit data (planar models
-            cover everything); (S,) for one configuration.
+            combination of active tendons never seen in the fit data, 3 inside both but
+            farther from the fit data than any fitted row (models with uncertainty: a
+            leverage above every training row's); planar models cover everything; (S,)
+            for one configuration.
         """
         c, single = self._counts(counts)
         out = self._core.coverage(c)
