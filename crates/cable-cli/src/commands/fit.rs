@@ -44,7 +44,8 @@ pub fn run(args: &FitArgs) -> CliResult {
     out.finish()
 }
 
-fn section_json(name: &str, section: &Section<f64>) -> Value {
+/// The `section` object of the JSON reports.
+pub(crate) fn section_json(name: &str, section: &Section<f64>) -> Value {
     json!({
         "name": name,
         "length_m": section.length(),
@@ -187,7 +188,8 @@ fn rows(n: usize) -> String {
     }
 }
 
-fn geometry_line(name: &str, section: &Section<f64>) -> String {
+/// The geometry line of the text reports.
+pub(crate) fn geometry_line(name: &str, section: &Section<f64>) -> String {
     format!(
         "section `{name}`: L0 = {} m, r = {} m, {}\n",
         section.length(),

@@ -56,15 +56,7 @@ pub fn run(
                 map.insert("selection".into(), json!(args.model.to_string()));
                 map.insert("data".into(), json!(label));
                 map.insert("out".into(), json!(args.out.display().to_string()));
-                map.insert(
-                    "section".into(),
-                    json!({
-                        "name": name,
-                        "length_m": section.length(),
-                        "tendon_radius_m": section.tendon_radius(),
-                        "springs": section.has_springs(),
-                    }),
-                );
+                map.insert("section".into(), super::fit::section_json(name, section));
             }
             let mut s =
                 serde_json::to_string_pretty(&v).unwrap_or_else(|_| unreachable!("plain data serializes"));
@@ -85,19 +77,8 @@ fn text_report(
     let mut s = String::new();
     let best = sel.best();
     let fit = sel.fitted();
-    let _ = writeln!(
-        s,
-        "fit --model {}: {} rows of {label}; section `{name}`: L0 = {} m, r = {} m, {}",
-        args.model,
-        fit.info.rows,
-        section.length(),
-        section.tendon_radius(),
-        if section.has_springs() {
-            "springs"
-        } else {
-            "no springs"
-        }
-    );
+    let _ = writeln!(s, "fit --model {}: {} rows of {label}", args.model, fit.info.rows);
+    s.push_str(&super::fit::geometry_line(name, section));
     let _ = writeln!(
         s,
         "held-out tip error against the measured shapes (mm); every fold refits the family, \
