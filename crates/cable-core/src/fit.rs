@@ -55,6 +55,12 @@ pub enum FitError {
         /// Row index, or `usize::MAX` when the data as a whole is degenerate.
         row: usize,
     },
+    /// The rows determine none of the model's monomials (too few rows, or counts that do
+    /// not vary): there is no model to report.
+    NothingDetermined {
+        /// Rows given.
+        rows: usize,
+    },
 }
 
 impl fmt::Display for FitError {
@@ -76,6 +82,11 @@ impl fmt::Display for FitError {
                 f.write_str("planar data has no non-zero counts")
             }
             FitError::DegeneratePlanarData { row } => write!(f, "row {row}: invalid planar data"),
+            FitError::NothingDetermined { rows } => write!(
+                f,
+                "the {rows} row(s) determine none of the 27 monomials of eq. 5.38 (too few rows, or \
+                 counts that do not vary)"
+            ),
         }
     }
 }
@@ -269,6 +280,9 @@ impl<T: Real> Poly27Fit<T> {
                 undetermined |= 1 << k;
                 retained[k] = false;
             }
+        }
+        if !retained.contains(&true) {
+            return Err(FitError::NothingDetermined { rows: counts.len() });
         }
 
         // Least squares restricted to the determined monomials.
@@ -495,6 +509,18 @@ mod tests {
         assert_eq!(
             Poly27Fit::fit(&[[1.0, 1.0, 1.0]], &t2).unwrap_err(),
             FitError::NonFiniteTarget { row: 0, output: 1 }
+        );
+        // one row, or many rows of the same counts, determine no single monomial
+        let one = [[10.0, 0.0, 0.0]];
+        let t1 = [[0.0, -1e-3, 0.0, 0.0]];
+        assert_eq!(
+            Poly27Fit::fit(&one, &t1).unwrap_err(),
+            FitError::NothingDetermined { rows: 1 }
+        );
+        let same = [[10.0, 5.0, 0.0]; 30];
+        assert_eq!(
+            Poly27Fit::fit(&same, &[[0.0; 4]; 30]).unwrap_err(),
+            FitError::NothingDetermined { rows: 30 }
         );
     }
 }
