@@ -1,11 +1,12 @@
 //! Batch tip positions: the plain scalar loop (one configuration at a time through
 //! `Robot::tip`, libm, the formulas as written) against the batch kernel on the portable
-//! baseline, with AVX2/FMA or AVX-512 chosen at run time, and on all cores; and the
+//! baseline, with AVX2/FMA or AVX-512 chosen at run time, and on two threads; full
+//! frames; small batches on one thread, two threads and the automatic choice; and the
 //! single-configuration latency. One run, so the ratios compare like with like.
 
 use std::hint::black_box;
 
-use cable_batch::{tip_positions, BatchRobot, Isa};
+use cable_batch::{poses, tip_positions, BatchRobot, Frames, Isa};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 
 fn setup(n: usize) -> (cable_core::Robot<f64>, Vec<f64>) {
@@ -36,7 +37,8 @@ fn setup(n: usize) -> (cable_core::Robot<f64>, Vec<f64>) {
 fn bench(c: &mut Criterion) {
     let n = 1_000_000;
     let (robot, counts) = setup(n);
-    let batch = BatchRobot::new(&robot).expect("poly27 robot");
+    let batch = BatchRobot::new(&robot);
+    assert!(batch.is_vectorised());
     let mut tips = vec![0.0; n * 3];
     let mut g = c.benchmark_group("tip_1e6");
     g.throughput(Throughput::Elements(n as u64));
@@ -70,8 +72,49 @@ fn bench(c: &mut Criterion) {
             |b, &isa| b.iter(|| tip_positions(&batch, black_box(&counts), &mut tips, isa, Some(1)).unwrap()),
         );
     }
-    g.bench_function("batch_all_cores_detected_isa", |b| {
-        b.iter(|| tip_positions(&batch, black_box(&counts), &mut tips, Isa::detect(), None).unwrap())
+    g.bench_function("batch_2_threads_detected_isa", |b| {
+        b.iter(|| tip_positions(&batch, black_box(&counts), &mut tips, Isa::detect(), Some(2)).unwrap())
+    });
+    // full 4x4 frames of every section (48 values per row) and of the tip only
+    let mut frames = vec![0.0; n * 48];
+    g.bench_function("batch_section_frames_1_thread_detected_isa", |b| {
+        b.iter(|| {
+            poses(
+                &batch,
+                black_box(&counts),
+                Frames::Sections,
+                &mut frames,
+                Isa::detect(),
+                Some(1),
+            )
+            .unwrap()
+        })
+    });
+    g.bench_function("batch_tip_frames_1_thread_detected_isa", |b| {
+        b.iter(|| {
+            poses(
+                &batch,
+                black_box(&counts),
+                Frames::Tip,
+                &mut frames[..n * 16],
+                Isa::detect(),
+                Some(1),
+            )
+            .unwrap()
+        })
+    });
+    g.bench_function("batch_section_frames_2_threads_detected_isa", |b| {
+        b.iter(|| {
+            poses(
+                &batch,
+                black_box(&counts),
+                Frames::Sections,
+                &mut frames,
+                Isa::detect(),
+                Some(2),
+            )
+            .unwrap()
+        })
     });
     g.finish();
 

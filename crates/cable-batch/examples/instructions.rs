@@ -58,7 +58,7 @@ fn main() {
             }
         }
         "batch" => {
-            let b = BatchRobot::new(&robot).expect("poly27 robot");
+            let b = BatchRobot::new(&robot);
             tip_positions(&b, black_box(&counts), &mut tips, Isa::detect(), Some(1)).expect("covered");
         }
         "none" => {}

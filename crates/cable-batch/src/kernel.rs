@@ -1,43 +1,50 @@
-//! The batch path: tip positions (and full poses) of many configurations at once,
+//! The batch path: tip positions and full frames of many configurations at once,
 //! written so that the compiler turns each loop over a block of lanes into SIMD.
 //!
-//! The formulas are those of the scalar path (eqs. 5.38, 5.41-5.43, 5.45, 5.46), in a
-//! form that needs no branch per configuration:
-//! * the 27 monomials are the outer product of three quadratics (eq. 5.38);
-//! * the plane angle is never formed: cos theta and sin theta come straight from the
-//!   bending vector u = phi (cos theta, sin theta), and both are 0 when straight, which
-//!   eq. 5.45 in half-angle form turns into the identity rotation and the tip (0, 0, s);
-//! * the inter-section rotation R_z(offset) of eq. 5.46 is folded into the next
-//!   section's plane angle: R_z(a) T(theta) = T(theta + a) R_z(a), so a tip-only chain
-//!   needs no extra matrix product;
-//! * sin and cos come from [`sin_cos`], a branch-free polynomial with Cody-Waite range
-//!   reduction (error bound below), so lanes stay in step.
+//! The formulas are those of the scalar path (eqs. 5.38, 5.23-5.25, 5.2-5.6, 5.41-5.43,
+//! 5.45, 5.46), rearranged so that a section costs three polynomials and a handful of
+//! multiplications, with no branch, division, square root or libm call per
+//! configuration:
+//! * everything between the counts and the bending vector is linear in the 27 monomials
+//!   of eq. 5.38: observed = modeled + c (eqs. 5.23-5.25), the layout inverse
+//!   (eqs. 5.2-5.6) giving the extension e and the bending vector u = phi (cos theta,
+//!   sin theta), and the inter-section rotation of eq. 5.46 folded into the plane angle
+//!   (R_z(a) T(theta) = T(theta + a) R_z(a), so u is rotated by j a). [`BatchRobot::new`]
+//!   folds all of it into three coefficient sets per section, for s = L + e and the two
+//!   components of the rotated u, each evaluated by nested Horner over the tensor-product
+//!   quadratic (26 multiply-adds per output instead of 27 monomials and 27 products);
+//! * eq. 5.45 depends on phi only through w = phi^2 = |u|^2 once it is written with
+//!   P = sin(phi) / phi, V = (1 - cos phi) / phi^2 and cos phi = 1 - V w:
+//!   R = I - V [u u^T, 0; 0, w] + P [0, u; -u^T, 0] and t = s (V u, P). [`arc_factors`]
+//!   evaluates P and V from w with a polynomial (no sqrt, no division); straight sections
+//!   (w = 0) give P = 1, V = 1/2, R = I and t = (0, 0, s) with no special case;
+//! * a tip-only chain applies R p + t without forming R.
 //!
-//! The kernel is generic only over how it multiplies and adds ([`MulAdd`]); [`crate`]
-//! instantiates it inside `#[target_feature]` functions for AVX2/FMA and AVX-512, and
-//! for the portable baseline. It lives in this std crate rather than in cable-core
-//! because it relies on the compiler's vectorisable sqrt, round and floor, which
-//! `#![no_std]` code reaches only through scalar libm calls.
+//! Rows the polynomial does not cover (a section bent beyond [`PHI_MAX`]), rows that fail
+//! (non-finite counts, arc length <= 0) and robots with a model family the kernel has no
+//! form for go through the scalar path of `cable-core`, so every row gets the scalar
+//! path's answer or its error.
+//!
+//! The kernel is generic over the lane type ([`Simd`]); [`crate`] instantiates it
+//! inside `#[target_feature]` functions for AVX2/FMA (and AVX-512 CPUs), and for the
+//! portable baseline.
 
 // The polynomial constants are written as published (more digits than an f64 holds).
 #![allow(clippy::excessive_precision)]
 
-use cable_core::{CountModel, Robot, MAX_SECTIONS, POLY27_TERMS};
+use crate::simd::Simd;
+use cable_core::{CountModel, Error, Pose, Quantity, Robot, MAX_SECTIONS, POLY27_TERMS};
 
-/// Configurations processed together; a multiple of every SIMD width in use.
+/// The largest number of configurations processed together (lanes of a [`Simd`]
+/// type); threads split batches into multiples of it.
 pub const LANES: usize = 8;
 
-// Cody-Waite split of pi/2 (twice the classic pi/4 split): q * DP1 is exact for
-// |q| < 2^26, so reduction is accurate for |x| < about 1e7.
-const DP1: f64 = 1.570_796_251_296_997_070_31;
-const DP2: f64 = 7.549_789_415_861_596_353_36e-8;
-const DP3: f64 = 5.390_302_858_158_119_052_90e-15;
-const TWO_OVER_PI: f64 = core::f64::consts::FRAC_2_PI;
-/// Beyond this |x| the reduction above loses accuracy; the kernel reports such lanes so
-/// the caller recomputes them with libm.
-pub const SIN_COS_LIMIT: f64 = 1.0e7;
+/// The largest bending angle per section (rad) [`arc_factors`] covers: one full turn.
+/// Sections bent further (only far outside any calibration) go through the scalar path.
+pub const PHI_MAX: f64 = 2.0 * core::f64::consts::PI;
+const W_MAX: f64 = PHI_MAX * PHI_MAX;
 
-// Minimax coefficients on [-pi/4, pi/4] (Cephes `sin.c`).
+// Minimax coefficients of sin and cos on [-pi/4, pi/4] (Cephes `sin.c`).
 const S: [f64; 6] = [
     1.589_623_015_765_465_680_60e-10,
     -2.505_074_776_285_780_728_66e-8,
@@ -55,67 +62,68 @@ const C: [f64; 6] = [
     4.166_666_666_666_659_292_18e-2,
 ];
 
-/// sin(x) and cos(x) without branches, for |x| <= [`SIN_COS_LIMIT`].
+/// The arc factors of eq. 5.45 from w = phi^2, phi in [0, [`PHI_MAX`]]:
+/// (P, V, cos phi) with P = sin(phi) / phi and V = (1 - cos phi) / phi^2.
 ///
-/// Error: within 2 ulp of the correctly rounded value for |x| <= 1e4, and below
-/// 4e-16 + 2e-16 |x| / 1e4 absolute up to the limit (tested against libm in
-/// `sin_cos_error_bound`). Beyond the limit the result is not meaningful.
+/// sin(r) / r and cos(r) at r = phi / 8 (in [0, pi/4]) come from the Cephes minimax
+/// polynomials in r^2 = w / 64; two double-angle steps (sinc(2r) = sinc(r) cos(r),
+/// cos(2r) = 1 - 2 r^2 sinc(r)^2) give sinc and cos of h = phi / 2, and then
+/// P = sinc(h) cos(h), V = sinc(h)^2 / 2, cos phi = 1 - V w.
+///
+/// Error bound (tested in `arc_factors_error_bound` against libm on 10^6 points, with
+/// and without FMA): |P - P*| <= 5e-16, |V - V*| <= 5e-16 and |cos phi - cos* phi| <=
+/// 2e-15 (absolute) over the whole range; relative, P within 4 ulp for phi <= pi/2 and
+/// V within 4 ulp for phi <= pi. In the tip of a section of arc length s <= 0.5 m this
+/// is below s (phi |dV| + |dP|) + |dcos| |p| < 1e-14 m for |p| < 2 m.
 #[inline(always)]
-pub fn sin_cos(x: f64) -> (f64, f64) {
-    let q = (x * TWO_OVER_PI).round();
-    let r = ((x - q * DP1) - q * DP2) - q * DP3;
-    let z = r * r;
-    let ps = ((((S[0] * z + S[1]) * z + S[2]) * z + S[3]) * z + S[4]) * z + S[5];
-    let pc = ((((C[0] * z + C[1]) * z + C[2]) * z + C[3]) * z + C[4]) * z + C[5];
-    let s = r + r * z * ps;
-    let c = 1.0 - 0.5 * z + z * z * pc;
-    // quadrant q mod 4 as a float in {0, 1, 2, 3}
-    let m = q - 4.0 * (q * 0.25).floor();
-    let swap = m == 1.0 || m == 3.0;
-    let (s1, c1) = if swap { (c, s) } else { (s, c) };
-    let sin_neg = m >= 2.0;
-    let cos_neg = m == 1.0 || m == 2.0;
-    (if sin_neg { -s1 } else { s1 }, if cos_neg { -c1 } else { c1 })
+pub fn arc_factors<S: Simd>(w: S) -> (S, S, S) {
+    let k = S::splat;
+    let z = w * k(1.0 / 64.0);
+    let ps = k(S[0])
+        .mul_add(z, k(S[1]))
+        .mul_add(z, k(S[2]))
+        .mul_add(z, k(S[3]))
+        .mul_add(z, k(S[4]))
+        .mul_add(z, k(S[5]));
+    let pc = k(C[0])
+        .mul_add(z, k(C[1]))
+        .mul_add(z, k(C[2]))
+        .mul_add(z, k(C[3]))
+        .mul_add(z, k(C[4]))
+        .mul_add(z, k(C[5]));
+    let one = k(1.0);
+    // sinc and cos of r = phi / 8
+    let s1 = z.mul_add(ps, one);
+    let c1 = (z * z).mul_add(pc, k(-0.5).mul_add(z, one));
+    // of 2r (r^2 = z) and of 4r = h ((2r)^2 = 4z)
+    let s2 = s1 * c1;
+    let c2 = (k(-2.0) * z * s1).mul_add(s1, one);
+    let sh = s2 * c2;
+    let ch = (k(-8.0) * z * s2).mul_add(s2, one);
+    let p = sh * ch;
+    let v = k(0.5) * sh * sh;
+    (p, v, (-v).mul_add(w, one))
 }
 
-/// How the kernel computes a*b + c: fused where the CPU has FMA, as a multiply and an
-/// add where it does not (a software fma would be far slower than both).
-pub trait MulAdd {
-    /// a * b + c
-    fn mul_add(a: f64, b: f64, c: f64) -> f64;
-}
-
-/// a * b + c with one rounding; use only inside code compiled for FMA.
-#[derive(Debug, Clone, Copy)]
-pub struct Fused;
-impl MulAdd for Fused {
-    #[inline(always)]
-    fn mul_add(a: f64, b: f64, c: f64) -> f64 {
-        a.mul_add(b, c)
-    }
-}
-
-/// a * b + c with two roundings (portable).
-#[derive(Debug, Clone, Copy)]
-pub struct Unfused;
-impl MulAdd for Unfused {
-    #[inline(always)]
-    fn mul_add(a: f64, b: f64, c: f64) -> f64 {
-        a * b + c
-    }
+/// How a section's counts become (s, u): the three folded outputs of every family the
+/// kernel has a form for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    /// The full tensor-product quadratic (eq. 5.38).
+    Quadratic,
+    /// Only the constant and linear terms are non-zero (the planar model, eqs. 5.11,
+    /// 5.13, or a 27-term model without curvature): 3 multiply-adds per output.
+    Linear,
 }
 
 /// One section prepared for the batch kernel.
 #[derive(Debug, Clone, Copy)]
 struct Prepared {
-    /// Coefficients by output then monomial: `coef[o][k]`.
-    coef: [[f64; POLY27_TERMS]; 4],
-    /// Whether the model is planar (then `coef` holds m, n in slots \[1\]\[0\], \[0\]\[0\]).
-    planar: bool,
-    /// Layout inverse: (s - L0, ux, uy) from observed lengths.
-    inv: [[f64; 3]; 3],
-    length: f64,
-    /// cos and sin of the accumulated offset j * offset.
+    /// Folded coefficients by output (s, ux', uy') then monomial k = 9 p1 + 3 p2 + p3,
+    /// each stored four times so a lane type loads it ready for every lane.
+    coef: [[[f64; 4]; POLY27_TERMS]; 3],
+    kind: Kind,
+    /// cos and sin of the accumulated offset j * offset (for full frames).
     cos_off: f64,
     sin_off: f64,
 }
@@ -126,12 +134,15 @@ pub struct BatchRobot {
     robot: Robot<f64>,
     sections: [Prepared; MAX_SECTIONS],
     len: usize,
+    /// Some section's model has no kernel form: every row takes the scalar path.
+    scalar_only: bool,
 }
 
 /// Why a configuration failed in the batch path.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BatchFault {
-    /// `counts` is not a whole number of rows of `3 * sections`, or `tips` is too short.
+    /// `counts` is not a whole number of rows of `3 * sections`, or the output does not
+    /// match it.
     Shape,
     /// A count was NaN or infinite.
     NonFiniteCount,
@@ -139,48 +150,91 @@ pub enum BatchFault {
     NonPhysical,
 }
 
+impl From<Error> for BatchFault {
+    fn from(e: Error) -> Self {
+        match e {
+            Error::NonFinite(Quantity::Count) => BatchFault::NonFiniteCount,
+            Error::CountsLength | Error::OutputLength => BatchFault::Shape,
+            _ => BatchFault::NonPhysical,
+        }
+    }
+}
+
+/// Which frames [`poses`] writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Frames {
+    /// The tip frame only (eq. 5.46): 16 values per row.
+    Tip,
+    /// The end frame of every section in the base frame: 16 S values per row,
+    /// section-major.
+    Sections,
+}
+
+impl Frames {
+    /// Values per row for a robot of `sections` sections.
+    pub fn per_row(self, sections: usize) -> usize {
+        match self {
+            Frames::Tip => 16,
+            Frames::Sections => 16 * sections,
+        }
+    }
+}
+
 impl BatchRobot {
-    /// Prepares a robot; `None` when a section's model family has no batch kernel (only
-    /// the planar and 27-term models have one), in which case callers use the scalar path.
-    pub fn new(robot: &Robot<f64>) -> Option<Self> {
+    /// Prepares a robot. Every model family is accepted: planar and 27-term models run
+    /// in the SIMD kernel, any other family (see [`BatchRobot::is_vectorised`]) row by
+    /// row through the scalar path of `cable-core`, with the same results.
+    pub fn new(robot: &Robot<f64>) -> Self {
         let blank = Prepared {
-            coef: [[0.0; POLY27_TERMS]; 4],
-            planar: false,
-            inv: [[0.0; 3]; 3],
-            length: 0.0,
+            coef: [[[0.0; 4]; POLY27_TERMS]; 3],
+            kind: Kind::Linear,
             cos_off: 1.0,
             sin_off: 0.0,
         };
         let mut sections = [blank; MAX_SECTIONS];
+        let mut scalar_only = false;
         let off = robot.section_offset();
         for (j, cs) in robot.sections().enumerate() {
             let p = &mut sections[j];
+            // raw coefficients: raw[k] = [c, l1, l2, l3] of monomial k
+            let mut raw = [[0.0f64; 4]; POLY27_TERMS];
             match cs.model {
-                CountModel::Poly27(m) => {
-                    for k in 0..POLY27_TERMS {
-                        for o in 0..4 {
-                            p.coef[o][k] = m.coefficients[k][o];
-                        }
+                CountModel::Poly27(m) => raw = m.coefficients,
+                CountModel::Planar(m) => {
+                    // c = n (s1 + s2 + s3), l_i = m s_i (eqs. 5.11, 5.13)
+                    for (ch, k) in [9usize, 3, 1].into_iter().enumerate() {
+                        raw[k][0] = m.n;
+                        raw[k][1 + ch] = m.m;
                     }
                 }
-                CountModel::Planar(m) => {
-                    p.planar = true;
-                    p.coef[0][0] = m.n;
-                    p.coef[1][0] = m.m;
-                }
-                _ => return None,
+                _ => scalar_only = true,
             }
-            p.inv = *cs.section.inverse_layout();
-            p.length = cs.section.length();
-            let (s, c) = (off * j as f64).sin_cos();
-            p.cos_off = c;
-            p.sin_off = s;
+            let inv = cs.section.inverse_layout();
+            let (so, co) = (off * j as f64).sin_cos();
+            for (k, r) in raw.iter().enumerate() {
+                let o = [r[1] + r[0], r[2] + r[0], r[3] + r[0]];
+                let e = inv[0][0] * o[0] + inv[0][1] * o[1] + inv[0][2] * o[2];
+                // on differences, so equal changes give exactly u = 0 (as the scalar path)
+                let (d2, d3) = (r[2] - r[1], r[3] - r[1]);
+                let ux = inv[1][1] * d2 + inv[1][2] * d3;
+                let uy = inv[2][1] * d2 + inv[2][2] * d3;
+                p.coef[0][k] = [e; 4];
+                p.coef[1][k] = [ux * co - uy * so; 4];
+                p.coef[2][k] = [uy * co + ux * so; 4];
+            }
+            p.coef[0][0] = [p.coef[0][0][0] + cs.section.length(); 4];
+            let linear = (0..POLY27_TERMS)
+                .all(|k| matches!(k, 0 | 1 | 3 | 9) || p.coef.iter().all(|o| o[k][0] == 0.0));
+            p.kind = if linear { Kind::Linear } else { Kind::Quadratic };
+            p.cos_off = co;
+            p.sin_off = so;
         }
-        Some(Self {
+        Self {
             robot: *robot,
             sections,
             len: robot.len(),
-        })
+            scalar_only,
+        }
     }
 
     /// Number of sections.
@@ -192,231 +246,297 @@ impl BatchRobot {
     pub fn is_empty(&self) -> bool {
         false
     }
-}
 
-/// Per-lane results of one section: rotation (row-major) and translation, and a fault
-/// code (0 = ok).
-struct SectionBlock {
-    r: [[f64; LANES]; 9],
-    t: [[f64; LANES]; 3],
-}
-
-#[inline(always)]
-fn section_block<M: MulAdd>(
-    p: &Prepared,
-    sig: &[[f64; LANES]; 3],
-    fault: &mut [u8; LANES],
-    out: &mut SectionBlock,
-) {
-    let mut y = [[0.0f64; LANES]; 4];
-    if p.planar {
-        for l in 0..LANES {
-            let sum = sig[0][l] + sig[1][l] + sig[2][l];
-            y[0][l] = p.coef[0][0] * sum;
-            y[1][l] = p.coef[1][0] * sig[0][l];
-            y[2][l] = p.coef[1][0] * sig[1][l];
-            y[3][l] = p.coef[1][0] * sig[2][l];
-        }
-    } else {
-        // the 27 monomials as the outer product of three quadratics (eq. 5.38)
-        let mut mono = [[0.0f64; LANES]; POLY27_TERMS];
-        for l in 0..LANES {
-            let (a, b, c) = (sig[0][l], sig[1][l], sig[2][l]);
-            let qa = [1.0, a, a * a];
-            let qb = [1.0, b, b * b];
-            let qc = [1.0, c, c * c];
-            for i in 0..3 {
-                for j in 0..3 {
-                    let w = qa[i] * qb[j];
-                    for k in 0..3 {
-                        mono[9 * i + 3 * j + k][l] = w * qc[k];
-                    }
-                }
-            }
-        }
-        for o in 0..4 {
-            let mut acc = [0.0f64; LANES];
-            for k in 0..POLY27_TERMS {
-                let ck = p.coef[o][k];
-                for l in 0..LANES {
-                    acc[l] = M::mul_add(ck, mono[k][l], acc[l]);
-                }
-            }
-            y[o] = acc;
-        }
+    /// Whether the SIMD kernel handles this robot (every section planar or 27-term);
+    /// otherwise every row goes through the scalar path.
+    pub fn is_vectorised(&self) -> bool {
+        !self.scalar_only
     }
-    for l in 0..LANES {
-        // observed = modeled + c (eqs. 5.23-5.25), then the layout inverse (eqs. 5.2-5.6)
-        let c = y[0][l];
-        let o = [y[1][l] + c, y[2][l] + c, y[3][l] + c];
-        let e = p.inv[0][0] * o[0] + p.inv[0][1] * o[1] + p.inv[0][2] * o[2];
-        // bending from differences, exactly 0 for equal changes (as `Section::arc_from_observed`)
-        let (d2, d3) = (o[1] - o[0], o[2] - o[0]);
-        let ux = p.inv[1][1] * d2 + p.inv[1][2] * d3;
-        let uy = p.inv[2][1] * d2 + p.inv[2][2] * d3;
-        let s = p.length + e;
-        let phi = (ux * ux + uy * uy).sqrt();
-        // 2: no physical shape; 3: bending angle beyond the polynomial sine's range
-        let code = if !(s > 0.0 && s.is_finite() && phi.is_finite()) {
-            2
-        } else if phi > 2.0 * SIN_COS_LIMIT {
-            3
+
+    /// The robot this was prepared from.
+    pub fn robot(&self) -> &Robot<f64> {
+        &self.robot
+    }
+}
+
+/// Per-lane arc of one section: arc length, rotated bending vector, and the factors of
+/// [`arc_factors`].
+struct Terms<V> {
+    s: V,
+    ux: V,
+    uy: V,
+    p: V,
+    v: V,
+    c: V,
+}
+
+/// The folded tensor-product quadratic (eq. 5.38) by nested Horner:
+/// sum_i a^i sum_j b^j sum_k c^k coef[9 i + 3 j + k].
+#[inline(always)]
+fn horner27<V: Simd>(k: &[[f64; 4]; POLY27_TERMS], a: V, b: V, c: V) -> V {
+    let (s, r) = (V::splat, V::splat4);
+    let mut mid = [s(0.0); 3];
+    for (i, m) in mid.iter_mut().enumerate() {
+        let mut q = [s(0.0); 3];
+        for (j, qj) in q.iter_mut().enumerate() {
+            let o = 9 * i + 3 * j;
+            *qj = r(&k[o + 2]).mul_add(c, r(&k[o + 1])).mul_add(c, r(&k[o]));
+        }
+        *m = q[2].mul_add(b, q[1]).mul_add(b, q[0]);
+    }
+    mid[2].mul_add(a, mid[1]).mul_add(a, mid[0])
+}
+
+/// The arcs of one section for a block of lanes (counts of lane l at
+/// `rows[l * stride + ch]`); clears the bits of `ok` for lanes the kernel cannot vouch
+/// for (arc length not in (0, inf), w not in [0, W_MAX], NaN).
+#[inline(always)]
+fn section_terms<V: Simd>(p: &Prepared, rows: &[f64], stride: usize, ok: &mut u32) -> Terms<V> {
+    let (a, b, c) = (
+        V::gather(rows, stride),
+        V::gather(&rows[1..], stride),
+        V::gather(&rows[2..], stride),
+    );
+    let (s, ux, uy) = match p.kind {
+        Kind::Quadratic => (
+            horner27(&p.coef[0], a, b, c),
+            horner27(&p.coef[1], a, b, c),
+            horner27(&p.coef[2], a, b, c),
+        ),
+        Kind::Linear => {
+            let (k, r) = (V::splat, V::splat4);
+            let mut out = [k(0.0); 3];
+            for (o, q) in out.iter_mut().zip(&p.coef) {
+                *o = r(&q[9]).mul_add(a, r(&q[3]).mul_add(b, r(&q[1]).mul_add(c, r(&q[0]))));
+            }
+            (out[0], out[1], out[2])
+        }
+    };
+    let w = ux.mul_add(ux, uy * uy);
+    // NaN fails every comparison, so non-finite counts land here too
+    *ok &= V::valid(s, w, W_MAX);
+    let (pp, v, cphi) = arc_factors(w);
+    Terms {
+        s,
+        ux,
+        uy,
+        p: pp,
+        v,
+        c: cphi,
+    }
+}
+
+/// Tip positions of one block of `V::N` rows (`rows`: `N * 3 S` counts, `tips`:
+/// `N * 3`); returns a bit per lane, set where the lane is valid.
+#[inline(always)]
+fn tip_block<V: Simd, const SECS: usize>(secs: &[Prepared; SECS], rows: &[f64], tips: &mut [f64]) -> u32 {
+    let stride = 3 * SECS;
+    assert!(rows.len() == V::N * stride && tips.len() == V::N * 3);
+    let mut ok = u32::MAX;
+    // tip-to-base: p <- R_j p + t_j (eq. 5.46 with the offsets folded into u)
+    let zero = V::splat(0.0);
+    let (mut x, mut y, mut z) = (zero, zero, zero);
+    for j in (0..SECS).rev() {
+        let t: Terms<V> = section_terms(&secs[j], &rows[3 * j..], stride, &mut ok);
+        if j == SECS - 1 {
+            // p = 0: the section's own tip t = s (V u, P)
+            let sv = t.s * t.v;
+            x = sv * t.ux;
+            y = sv * t.uy;
+            z = t.s * t.p;
         } else {
-            0
-        };
-        // cos/sin of theta from u; both 0 when straight (harmless: eq. 5.45 then reduces
-        // to the identity and (0, 0, s) because 1 - cos phi = sin phi = 0).
-        let inv_phi = if phi > 0.0 { 1.0 / phi } else { 0.0 };
-        let (ct0, st0) = (ux * inv_phi, uy * inv_phi);
-        // fold the accumulated inter-section offset into theta
-        let ct = ct0 * p.cos_off - st0 * p.sin_off;
-        let st = st0 * p.cos_off + ct0 * p.sin_off;
-        let h = 0.5 * phi;
-        let (sh, ch) = sin_cos(h);
-        let h2 = h * h;
-        let series = 1.0 - h2 / 6.0 * (1.0 - h2 / 20.0);
-        let sinc_h = if h < 1.0e-2 { series } else { sh / h };
-        let sp = 2.0 * sh * ch;
-        let vers = 2.0 * sh * sh;
-        let g = sh * sinc_h;
-        let sinc_phi = sinc_h * ch;
-        let (vc, vs) = (vers * ct, vers * st);
-        out.r[0][l] = 1.0 - vc * ct;
-        out.r[1][l] = -vc * st;
-        out.r[2][l] = ct * sp;
-        out.r[3][l] = -vc * st;
-        out.r[4][l] = 1.0 - vs * st;
-        out.r[5][l] = st * sp;
-        out.r[6][l] = -ct * sp;
-        out.r[7][l] = -st * sp;
-        out.r[8][l] = 1.0 - vers;
-        out.t[0][l] = s * g * ct;
-        out.t[1][l] = s * g * st;
-        out.t[2][l] = s * sinc_phi;
-        fault[l] = fault[l].max(code);
+            // R p + t = p + u (P pz + V (s - u.p)) in x, y; cos(phi) pz + P (s - u.p) in z
+            let m = t.s - t.ux.mul_add(x, t.uy * y);
+            let k = t.p.mul_add(z, t.v * m);
+            x = t.ux.mul_add(k, x);
+            y = t.uy.mul_add(k, y);
+            z = t.c.mul_add(z, t.p * m);
+        }
     }
+    x.scatter(tips, 3);
+    y.scatter(&mut tips[1..], 3);
+    z.scatter(&mut tips[2..], 3);
+    ok
 }
 
-/// Loads block `b` of the row-major counts (`stride` counts per row) for section `j`,
-/// flagging non-finite counts.
+/// Frames of one block: the end frame of every section (`Frames::Sections`, `out`:
+/// `N * 16 S`) or of the last (`Frames::Tip`, `N * 16`), 4x4 row-major.
 #[inline(always)]
-fn load(counts: &[f64], stride: usize, row0: usize, j: usize, fault: &mut [u8; LANES]) -> [[f64; LANES]; 3] {
-    let mut sig = [[0.0f64; LANES]; 3];
-    for l in 0..LANES {
-        for ch in 0..3 {
-            let v = counts[(row0 + l) * stride + 3 * j + ch];
-            let finite = v.is_finite();
-            sig[ch][l] = if finite { v } else { 0.0 };
-            if !finite {
-                fault[l] = 1;
+fn pose_block<V: Simd, const SECS: usize>(
+    secs: &[Prepared; SECS],
+    rows: &[f64],
+    frames: Frames,
+    out: &mut [f64],
+) -> u32 {
+    let stride = 3 * SECS;
+    let per_row = frames.per_row(SECS);
+    assert!(rows.len() == V::N * stride && out.len() == V::N * per_row);
+    let one = V::splat(1.0);
+    let zero = V::splat(0.0);
+    let mut ok = u32::MAX;
+    // the accumulated frame T_1 T_2' .. T_j' (offsets folded into u), rows of [R | t]
+    let mut fr = [[zero; 4]; 3];
+    for j in 0..SECS {
+        let t: Terms<V> = section_terms(&secs[j], &rows[3 * j..], stride, &mut ok);
+        // eq. 5.45: R = I - V [u u^T, 0; 0, w] + P [0, u; -u^T, 0], t = s (V u, P)
+        let (vx, vy) = (t.v * t.ux, t.v * t.uy);
+        let a01 = -(vx * t.uy);
+        let (px, py) = (t.p * t.ux, t.p * t.uy);
+        let a = [
+            [(-vx).mul_add(t.ux, one), a01, px, t.s * vx],
+            [a01, (-vy).mul_add(t.uy, one), py, t.s * vy],
+            [-px, -py, t.c, t.s * t.p],
+        ];
+        if j == 0 {
+            fr = a;
+        } else {
+            for r in fr.iter_mut() {
+                let (f0, f1, f2, f3) = (r[0], r[1], r[2], r[3]);
+                for c in 0..3 {
+                    r[c] = f0.mul_add(a[0][c], f1.mul_add(a[1][c], f2 * a[2][c]));
+                }
+                r[3] = f0.mul_add(a[0][3], f1.mul_add(a[1][3], f2.mul_add(a[2][3], f3)));
             }
         }
-    }
-    sig
-}
-
-/// Tip positions of a block of `LANES` rows starting at `row0`; returns the first
-/// faulty lane, if any.
-#[inline(always)]
-fn tip_block<M: MulAdd>(robot: &BatchRobot, counts: &[f64], row0: usize, tips: &mut [f64]) -> [u8; LANES] {
-    let stride = 3 * robot.len;
-    let mut fault = [0u8; LANES];
-    let mut blk = SectionBlock {
-        r: [[0.0; LANES]; 9],
-        t: [[0.0; LANES]; 3],
-    };
-    // tip-to-base: p <- R_j p + t_j
-    let mut p = [[0.0f64; LANES]; 3];
-    for j in (0..robot.len).rev() {
-        let sig = load(counts, stride, row0, j, &mut fault);
-        section_block::<M>(&robot.sections[j], &sig, &mut fault, &mut blk);
-        for l in 0..LANES {
-            let (x, y, z) = (p[0][l], p[1][l], p[2][l]);
-            p[0][l] = M::mul_add(
-                blk.r[0][l],
-                x,
-                M::mul_add(blk.r[1][l], y, M::mul_add(blk.r[2][l], z, blk.t[0][l])),
-            );
-            p[1][l] = M::mul_add(
-                blk.r[3][l],
-                x,
-                M::mul_add(blk.r[4][l], y, M::mul_add(blk.r[5][l], z, blk.t[1][l])),
-            );
-            p[2][l] = M::mul_add(
-                blk.r[6][l],
-                x,
-                M::mul_add(blk.r[7][l], y, M::mul_add(blk.r[8][l], z, blk.t[2][l])),
-            );
+        if frames == Frames::Sections || j == SECS - 1 {
+            // the frame is F_j R_z(j a): undo the folding on the rotation's columns
+            let (co, so) = (V::splat(secs[j].cos_off), V::splat(secs[j].sin_off));
+            let slot = if frames == Frames::Sections { 16 * j } else { 0 };
+            let o = &mut out[slot..];
+            for r in 0..3 {
+                let (c0, c1) = (fr[r][0], fr[r][1]);
+                let row = [
+                    c0.mul_add(co, c1 * so),
+                    c1.mul_add(co, -(c0 * so)),
+                    fr[r][2],
+                    fr[r][3],
+                ];
+                V::store4(row, &mut o[4 * r..], per_row);
+            }
+            V::store4([zero, zero, zero, one], &mut o[12..], per_row);
         }
     }
-    for l in 0..LANES {
-        for a in 0..3 {
-            tips[(row0 + l) * 3 + a] = p[a][l];
-        }
-    }
-    fault
+    ok
 }
 
-/// Tip positions for `n` configurations: `counts` row-major, `3 * sections` per row
-/// (base to tip); `tips` row-major `n x 3` (m). Agrees with [`Robot::tip`] to 1e-12 m.
-///
-/// Every row is computed. On failure the first faulty row is returned with its fault;
-/// the other rows' outputs are still valid. Rows whose bending angle is beyond the
-/// polynomial sine's range (a model evaluated far outside its data) are recomputed by
-/// the scalar path.
+fn write_pose(p: &Pose<f64>, out: &mut [f64]) {
+    for r in 0..3 {
+        for c in 0..3 {
+            out[4 * r + c] = p.rotation[(r, c)];
+        }
+        out[4 * r + 3] = p.translation[r];
+    }
+    out[12..16].copy_from_slice(&[0.0, 0.0, 0.0, 1.0]);
+}
+
+/// What one row produces, and its scalar path.
+trait Output {
+    /// Values per row.
+    fn width(&self, sections: usize) -> usize;
+    fn block<V: Simd, const SECS: usize>(
+        &self,
+        secs: &[Prepared; SECS],
+        rows: &[f64],
+        out: &mut [f64],
+    ) -> u32;
+    fn scalar(&self, robot: &Robot<f64>, counts: &[f64], out: &mut [f64]) -> Result<(), Error>;
+}
+
+struct Tips;
+impl Output for Tips {
+    fn width(&self, _: usize) -> usize {
+        3
+    }
+    #[inline(always)]
+    fn block<V: Simd, const SECS: usize>(
+        &self,
+        secs: &[Prepared; SECS],
+        rows: &[f64],
+        out: &mut [f64],
+    ) -> u32 {
+        tip_block::<V, SECS>(secs, rows, out)
+    }
+    fn scalar(&self, robot: &Robot<f64>, counts: &[f64], out: &mut [f64]) -> Result<(), Error> {
+        out.copy_from_slice(robot.tip(counts)?.as_slice());
+        Ok(())
+    }
+}
+
+impl Output for Frames {
+    fn width(&self, sections: usize) -> usize {
+        self.per_row(sections)
+    }
+    #[inline(always)]
+    fn block<V: Simd, const SECS: usize>(
+        &self,
+        secs: &[Prepared; SECS],
+        rows: &[f64],
+        out: &mut [f64],
+    ) -> u32 {
+        pose_block::<V, SECS>(secs, rows, *self, out)
+    }
+    fn scalar(&self, robot: &Robot<f64>, counts: &[f64], out: &mut [f64]) -> Result<(), Error> {
+        match self {
+            Frames::Tip => write_pose(&robot.pose(counts)?, out),
+            Frames::Sections => {
+                let mut buf = [Pose::identity(); MAX_SECTIONS];
+                robot.section_poses(counts, &mut buf)?;
+                for (p, o) in buf.iter().zip(out.chunks_exact_mut(16)) {
+                    write_pose(p, o);
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// All rows of one output kind for a robot of `SECS` sections.
 #[inline(always)]
-pub fn tip_positions<M: MulAdd>(
+fn run_secs<V: Simd, O: Output, const SECS: usize>(
     robot: &BatchRobot,
+    o: &O,
     counts: &[f64],
-    tips: &mut [f64],
+    out: &mut [f64],
 ) -> Result<(), (usize, BatchFault)> {
-    let stride = 3 * robot.len;
+    let secs: &[Prepared; SECS] = robot.sections[..SECS].try_into().expect("SECS = len");
+    let (stride, width) = (3 * SECS, o.width(SECS));
     let n = counts.len() / stride;
-    if counts.len() != n * stride || tips.len() < 3 * n {
-        return Err((0, BatchFault::Shape));
-    }
-    let full = n / LANES * LANES;
+    const { assert!(V::N <= LANES) };
+    let n_l = V::N;
+    let full = n / n_l * n_l;
     let mut first: Option<(usize, BatchFault)> = None;
-    let handle = |row: usize, code: u8, tips: &mut [f64]| -> Option<(usize, BatchFault)> {
-        match code {
-            1 => Some((row, BatchFault::NonFiniteCount)),
-            3 => match robot.robot.tip(&counts[row * stride..(row + 1) * stride]) {
-                Ok(t) => {
-                    tips[row * 3..row * 3 + 3].copy_from_slice(t.as_slice());
-                    None
-                }
-                Err(_) => Some((row, BatchFault::NonPhysical)),
-            },
-            _ => Some((row, BatchFault::NonPhysical)),
+    let mut redo = |row: usize, out: &mut [f64]| {
+        if let Err(e) = o.scalar(
+            &robot.robot,
+            &counts[row * stride..(row + 1) * stride],
+            &mut out[row * width..(row + 1) * width],
+        ) {
+            first = first.or(Some((row, e.into())));
         }
     };
-    let mut row0 = 0;
-    while row0 < full {
-        let faults = tip_block::<M>(robot, counts, row0, tips);
-        if faults.iter().any(|&f| f != 0) {
-            for (l, &f) in faults.iter().enumerate() {
-                if f != 0 {
-                    if let Some(e) = handle(row0 + l, f, tips) {
-                        first = first.or(Some(e));
-                    }
+    let all = (1u32 << n_l) - 1;
+    for b in 0..full / n_l {
+        let rows = &counts[b * n_l * stride..(b + 1) * n_l * stride];
+        let ok = o.block::<V, SECS>(secs, rows, &mut out[b * n_l * width..(b + 1) * n_l * width]);
+        if ok & all != all {
+            for l in 0..n_l {
+                if ok & (1 << l) == 0 {
+                    redo(b * n_l + l, out);
                 }
             }
         }
-        row0 += LANES;
     }
     if full < n {
-        // the remainder through a zero-padded block
+        // the remainder through a zero-padded block (zero counts are a valid shape)
         let rest = n - full;
         let mut c = [0.0f64; LANES * 3 * MAX_SECTIONS];
         c[..rest * stride].copy_from_slice(&counts[full * stride..]);
-        let mut t = [0.0f64; LANES * 3];
-        let faults = tip_block::<M>(robot, &c[..LANES * stride], 0, &mut t);
-        tips[full * 3..n * 3].copy_from_slice(&t[..rest * 3]);
-        for (l, &f) in faults.iter().enumerate().take(rest) {
-            if f != 0 {
-                if let Some(e) = handle(full + l, f, tips) {
-                    first = first.or(Some(e));
-                }
+        let mut t = [0.0f64; LANES * 16 * MAX_SECTIONS];
+        let ok = o.block::<V, SECS>(secs, &c[..n_l * stride], &mut t[..n_l * width]);
+        out[full * width..n * width].copy_from_slice(&t[..rest * width]);
+        for l in 0..rest {
+            if ok & (1 << l) == 0 {
+                redo(full + l, out);
             }
         }
     }
@@ -426,143 +546,72 @@ pub fn tip_positions<M: MulAdd>(
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The documented error bound of the polynomial sin/cos against libm.
-    #[test]
-    fn sin_cos_error_bound() {
-        let mut state = 12345u64;
-        let mut next = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
-        let mut worst_ulp = 0.0f64;
-        for i in 0..200_000 {
-            let x = match i % 4 {
-                0 => (next() - 0.5) * 1e-6,
-                1 => (next() - 0.5) * 8.0,
-                2 => (next() - 0.5) * 200.0,
-                _ => (next() - 0.5) * 2e4,
-            };
-            let (s, c) = sin_cos(x);
-            let (rs, rc) = x.sin_cos();
-            for (got, want) in [(s, rs), (c, rc)] {
-                let ulp = if want == 0.0 {
-                    f64::MIN_POSITIVE
-                } else {
-                    want.abs() * f64::EPSILON
-                };
-                let err = (got - want).abs();
-                // relative 2 ulp, or absolute 4e-16 near the zeros of sin/cos
-                assert!(
-                    err <= 2.0 * ulp.max(f64::EPSILON * 0.5) || err <= 4e-16,
-                    "x={x}: {got} vs {want}"
-                );
-                worst_ulp = worst_ulp.max(err / ulp.max(f64::EPSILON * 0.5));
+#[inline(always)]
+fn run<V: Simd, O: Output>(
+    robot: &BatchRobot,
+    o: &O,
+    counts: &[f64],
+    out: &mut [f64],
+) -> Result<(), (usize, BatchFault)> {
+    let stride = 3 * robot.len;
+    let n = counts.len() / stride;
+    if counts.len() != n * stride || out.len() != n * o.width(robot.len) {
+        return Err((0, BatchFault::Shape));
+    }
+    if robot.scalar_only {
+        let width = o.width(robot.len);
+        let mut first = None;
+        for (i, (c, d)) in counts
+            .chunks_exact(stride)
+            .zip(out.chunks_exact_mut(width))
+            .enumerate()
+        {
+            if let Err(e) = o.scalar(&robot.robot, c, d) {
+                first = first.or(Some((i, e.into())));
             }
         }
-        assert!(worst_ulp <= 8.0, "{worst_ulp}");
-        // exact at 0 and the quadrant boundaries are continuous
-        assert_eq!(sin_cos(0.0), (0.0, 1.0));
-        let (s, c) = sin_cos(core::f64::consts::FRAC_PI_2);
-        assert!((s - 1.0).abs() < 1e-16 && c.abs() < 1e-16);
+        return first.map_or(Ok(()), Err);
+    }
+    match robot.len {
+        1 => run_secs::<V, O, 1>(robot, o, counts, out),
+        2 => run_secs::<V, O, 2>(robot, o, counts, out),
+        3 => run_secs::<V, O, 3>(robot, o, counts, out),
+        4 => run_secs::<V, O, 4>(robot, o, counts, out),
+        5 => run_secs::<V, O, 5>(robot, o, counts, out),
+        6 => run_secs::<V, O, 6>(robot, o, counts, out),
+        7 => run_secs::<V, O, 7>(robot, o, counts, out),
+        _ => run_secs::<V, O, MAX_SECTIONS>(robot, o, counts, out),
     }
 }
 
-#[cfg(test)]
-mod kernel_tests {
-    use super::*;
-    use cable_core::{CalibratedSection, CountDomain, CountModel, PlanarModel, Poly27, Section};
-
-    fn robot() -> Robot<f64> {
-        // a smooth synthetic 27-term model: length changes quadratic in the counts
-        let mut coefficients = [[0.0; 4]; POLY27_TERMS];
-        coefficients[0] = [-1e-3, 0.0, 0.0, 0.0];
-        for (ch, k) in [9usize, 3, 1].into_iter().enumerate() {
-            coefficients[k][0] = -2e-4;
-            coefficients[k][1 + ch] = -3e-5;
-            coefficients[k + 1][1 + ch] = 1e-8; // squared term
-        }
-        coefficients[13] = [1e-9, 2e-9, -1e-9, 3e-9]; // s1 s2 s3
-        let poly = CountModel::Poly27(Poly27 {
-            coefficients,
-            domain: CountDomain::unbounded(),
-        });
-        let planar = CountModel::Planar(PlanarModel::thesis_middle());
-        Robot::new(
-            &[
-                CalibratedSection {
-                    section: Section::thesis_base(),
-                    model: poly,
-                },
-                CalibratedSection {
-                    section: Section::thesis_middle(),
-                    model: planar,
-                },
-                CalibratedSection {
-                    section: Section::thesis_distal(),
-                    model: poly,
-                },
-            ],
-            cable_core::THESIS_SECTION_OFFSET_RAD,
-        )
-        .unwrap()
-    }
-
-    #[test]
-    fn agrees_with_the_scalar_path() {
-        let r = robot();
-        let b = BatchRobot::new(&r).unwrap();
-        let n = 203; // not a multiple of LANES
-        let mut counts = [0.0f64; 203 * 9];
-        let mut state = 99u64;
-        for (i, c) in counts.iter_mut().enumerate() {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            // every 7th row is exactly straight
-            *c = if (i / 9) % 7 == 0 {
-                0.0
-            } else {
-                ((state >> 11) % 120) as f64
-            };
-        }
-        let mut tips = [0.0f64; 203 * 3];
-        tip_positions::<Unfused>(&b, &counts, &mut tips).unwrap();
-        for i in 0..n {
-            let want = r.tip(&counts[i * 9..i * 9 + 9]).unwrap();
-            for a in 0..3 {
-                assert!(
-                    (tips[i * 3 + a] - want[a]).abs() < 1e-12,
-                    "row {i}: {} vs {}",
-                    tips[i * 3 + a],
-                    want[a]
-                );
-            }
-        }
-    }
-
-    #[test]
-    fn reports_the_first_bad_row_and_keeps_the_rest() {
-        let r = robot();
-        let b = BatchRobot::new(&r).unwrap();
-        let mut counts = [10.0f64; 20 * 9];
-        counts[13 * 9 + 4] = f64::NAN;
-        counts[17 * 9 + 1] = 1e9; // non-physical: huge compression
-        let mut tips = [0.0f64; 60];
-        assert_eq!(
-            tip_positions::<Unfused>(&b, &counts, &mut tips),
-            Err((13, BatchFault::NonFiniteCount))
-        );
-        let want = r.tip(&counts[..9]).unwrap();
-        assert!((tips[0] - want[0]).abs() < 1e-12);
-        assert_eq!(
-            tip_positions::<Unfused>(&b, &counts[..10], &mut tips),
-            Err((0, BatchFault::Shape))
-        );
-    }
+/// Tip positions for `n` configurations: `counts` row-major, `3 * sections` per row
+/// (base to tip); `tips` row-major `n x 3` (m). Agrees with [`Robot::tip`] and
+/// [`Robot::pose`] to 1e-12 m.
+///
+/// Every row is computed. On failure the first faulty row is returned with its fault;
+/// the other rows' outputs are still valid.
+#[inline(always)]
+pub fn tip_positions<V: Simd>(
+    robot: &BatchRobot,
+    counts: &[f64],
+    tips: &mut [f64],
+) -> Result<(), (usize, BatchFault)> {
+    run::<V, Tips>(robot, &Tips, counts, tips)
 }
+
+/// Frames for `n` configurations as row-major 4x4 homogeneous matrices: the tip frame
+/// of eq. 5.46 ([`Frames::Tip`], `n x 16`) or the end frame of every section in the
+/// base frame ([`Frames::Sections`], `n x S x 16`, as [`Robot::section_poses`]).
+/// Errors as [`tip_positions`].
+#[inline(always)]
+pub fn poses<V: Simd>(
+    robot: &BatchRobot,
+    counts: &[f64],
+    frames: Frames,
+    out: &mut [f64],
+) -> Result<(), (usize, BatchFault)> {
+    run::<V, Frames>(robot, &frames, counts, out)
+}
+
+#[cfg(test)]
+pub(crate) mod tests;

@@ -1,6 +1,6 @@
 //! # cable-batch
 //!
-//! Tip positions of many configurations at once, as fast as the CPU allows: the
+//! Tip positions and frames of many configurations at once, as fast as the CPU allows: the
 //! branch-free kernel of [`kernel`], instantiated for the instruction sets the
 //! CPU has (AVX-512, AVX2 + FMA, or the portable baseline), chosen at run time so one
 //! portable binary uses the widest vectors available, and split across threads for large
@@ -10,9 +10,10 @@
 #![warn(missing_docs)]
 
 pub mod kernel;
+pub mod simd;
 
-use kernel::Unfused;
-pub use kernel::{BatchFault, BatchRobot, LANES};
+pub use kernel::{BatchFault, BatchRobot, Frames, LANES, PHI_MAX};
+use simd::Simd;
 
 /// Batches smaller than this stay on the calling thread: below it, starting a thread
 /// costs more than it saves.
@@ -57,46 +58,91 @@ impl Isa {
     }
 }
 
+/// What a batch computes: tip positions (3 values per row) or frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Job {
+    Tips,
+    Frames(Frames),
+}
+
+impl Job {
+    fn width(self, sections: usize) -> usize {
+        match self {
+            Job::Tips => 3,
+            Job::Frames(f) => f.per_row(sections),
+        }
+    }
+
+    #[inline(always)]
+    fn run<V: Simd>(self, r: &BatchRobot, c: &[f64], out: &mut [f64]) -> Result<(), (usize, BatchFault)> {
+        match self {
+            Job::Tips => kernel::tip_positions::<V>(r, c, out),
+            Job::Frames(f) => kernel::poses::<V>(r, c, f, out),
+        }
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 #[allow(unsafe_code)]
 mod x86 {
     use super::*;
-    use kernel::Fused;
+    use simd::Avx2;
 
     #[target_feature(enable = "avx2,fma")]
-    pub(super) fn tips_avx2(r: &BatchRobot, c: &[f64], t: &mut [f64]) -> Result<(), (usize, BatchFault)> {
-        kernel::tip_positions::<Fused>(r, c, t)
+    unsafe fn avx2(job: Job, r: &BatchRobot, c: &[f64], t: &mut [f64]) -> Result<(), (usize, BatchFault)> {
+        job.run::<Avx2>(r, c, t)
     }
 
     #[target_feature(enable = "avx512f,avx2,fma")]
-    pub(super) fn tips_avx512(r: &BatchRobot, c: &[f64], t: &mut [f64]) -> Result<(), (usize, BatchFault)> {
-        kernel::tip_positions::<Fused>(r, c, t)
+    unsafe fn avx512(job: Job, r: &BatchRobot, c: &[f64], t: &mut [f64]) -> Result<(), (usize, BatchFault)> {
+        // 512-bit intrinsics need a newer Rust than the crate's minimum; AVX2 code with
+        // the AVX-512 encodings LLVM picks
+        job.run::<Avx2>(r, c, t)
+    }
+
+    /// [`kernel::arc_factors`] with AVX2 and FMA, for the error-bound test.
+    #[cfg(test)]
+    pub(super) fn arc_factors_fused(w: f64) -> (f64, f64, f64) {
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn inner(w: f64) -> [f64; 12] {
+            let (p, v, c) = kernel::arc_factors(Avx2::splat(w));
+            let mut o = [0.0; 12];
+            p.scatter(&mut o, 3);
+            v.scatter(&mut o[1..], 3);
+            c.scatter(&mut o[2..], 3);
+            o
+        }
+        assert!(Isa::Avx2Fma.supported());
+        // SAFETY: checked just above
+        let o = unsafe { inner(w) };
+        (o[0], o[1], o[2])
     }
 
     pub(super) fn dispatch(
         isa: Isa,
+        job: Job,
         r: &BatchRobot,
         c: &[f64],
         t: &mut [f64],
     ) -> Result<(), (usize, BatchFault)> {
         match isa {
             // SAFETY: `Isa::supported` checked the CPU features these functions enable.
-            Isa::Avx512 if isa.supported() => unsafe { tips_avx512(r, c, t) },
-            Isa::Avx2Fma if isa.supported() => unsafe { tips_avx2(r, c, t) },
-            _ => kernel::tip_positions::<Unfused>(r, c, t),
+            Isa::Avx512 if isa.supported() => unsafe { avx512(job, r, c, t) },
+            Isa::Avx2Fma if isa.supported() => unsafe { avx2(job, r, c, t) },
+            _ => job.run::<simd::Sse2>(r, c, t),
         }
     }
 }
 
-fn run_one(isa: Isa, r: &BatchRobot, c: &[f64], t: &mut [f64]) -> Result<(), (usize, BatchFault)> {
+fn run_one(isa: Isa, job: Job, r: &BatchRobot, c: &[f64], t: &mut [f64]) -> Result<(), (usize, BatchFault)> {
     #[cfg(target_arch = "x86_64")]
     {
-        x86::dispatch(isa, r, c, t)
+        x86::dispatch(isa, job, r, c, t)
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
         let _ = isa;
-        kernel::tip_positions::<Unfused>(r, c, t)
+        job.run::<f64>(r, c, t)
     }
 }
 
@@ -111,42 +157,45 @@ pub fn env_threads() -> Option<usize> {
         .filter(|&t| t > 0)
 }
 
-/// Tip positions (m) of `counts.len() / (3 S)` configurations, `counts` row-major with
-/// `3 S` counts per row (sections base to tip), written row-major to `tips` (n x 3).
-///
-/// `threads = None` takes `CABLE_NUM_THREADS` when set, else uses every available core
-/// for batches of at least [`PARALLEL_THRESHOLD`] rows and one thread below. On failure, returns the first
-/// faulty row (0-based) and why; all other rows are still written.
-pub fn tip_positions(
-    robot: &BatchRobot,
-    counts: &[f64],
-    tips: &mut [f64],
-    isa: Isa,
-    threads: Option<usize>,
-) -> Result<(), (usize, BatchFault)> {
-    let stride = 3 * robot.len();
-    if counts.len() % stride != 0 || tips.len() != counts.len() / stride * 3 {
-        return Err((0, BatchFault::Shape));
-    }
-    let n = counts.len() / stride;
-    let workers = match threads.or_else(env_threads) {
+/// The number of threads a batch of `n` rows uses: `threads`, else `CABLE_NUM_THREADS`,
+/// else every available core from [`PARALLEL_THRESHOLD`] rows up and one below; never
+/// more than one per block of [`LANES`] rows.
+pub fn workers(n: usize, threads: Option<usize>) -> usize {
+    match threads.or_else(env_threads) {
         Some(t) => t.max(1),
         None if n >= PARALLEL_THRESHOLD => std::thread::available_parallelism().map(|p| p.get()).unwrap_or(1),
         None => 1,
     }
-    .min(n.div_ceil(LANES).max(1));
+    .min(n.div_ceil(LANES).max(1))
+}
+
+fn split(
+    robot: &BatchRobot,
+    job: Job,
+    counts: &[f64],
+    out: &mut [f64],
+    isa: Isa,
+    threads: Option<usize>,
+) -> Result<(), (usize, BatchFault)> {
+    let stride = 3 * robot.len();
+    let width = job.width(robot.len());
+    if counts.len() % stride != 0 || out.len() != counts.len() / stride * width {
+        return Err((0, BatchFault::Shape));
+    }
+    let n = counts.len() / stride;
+    let workers = workers(n, threads);
     if workers <= 1 {
-        return run_one(isa, robot, counts, tips);
+        return run_one(isa, job, robot, counts, out);
     }
     // whole blocks of LANES rows per worker
     let rows_per = n.div_ceil(workers).div_ceil(LANES) * LANES;
     let results: Vec<Result<(), (usize, BatchFault)>> = std::thread::scope(|s| {
         let handles: Vec<_> = counts
             .chunks(rows_per * stride)
-            .zip(tips.chunks_mut(rows_per * 3))
+            .zip(out.chunks_mut(rows_per * width))
             .enumerate()
             .map(|(w, (c, t))| {
-                s.spawn(move || run_one(isa, robot, c, t).map_err(|(row, f)| (row + w * rows_per, f)))
+                s.spawn(move || run_one(isa, job, robot, c, t).map_err(|(row, f)| (row + w * rows_per, f)))
             })
             .collect();
         handles
@@ -155,6 +204,37 @@ pub fn tip_positions(
             .collect()
     });
     results.into_iter().find(|r| r.is_err()).unwrap_or(Ok(()))
+}
+
+/// Tip positions (m) of `counts.len() / (3 S)` configurations, `counts` row-major with
+/// `3 S` counts per row (sections base to tip), written row-major to `tips` (n x 3).
+///
+/// `threads = None` takes `CABLE_NUM_THREADS` when set, else uses every available core
+/// for batches of at least [`PARALLEL_THRESHOLD`] rows and one thread below. On failure,
+/// returns the first faulty row (0-based) and why; all other rows are still written.
+pub fn tip_positions(
+    robot: &BatchRobot,
+    counts: &[f64],
+    tips: &mut [f64],
+    isa: Isa,
+    threads: Option<usize>,
+) -> Result<(), (usize, BatchFault)> {
+    split(robot, Job::Tips, counts, tips, isa, threads)
+}
+
+/// Frames (row-major 4x4 homogeneous matrices) of `counts.len() / (3 S)`
+/// configurations: the tip frame of eq. 5.46 ([`Frames::Tip`], n x 16) or the end frame
+/// of every section in the base frame ([`Frames::Sections`], n x S x 16). Threads and
+/// errors as [`tip_positions`].
+pub fn poses(
+    robot: &BatchRobot,
+    counts: &[f64],
+    frames: Frames,
+    out: &mut [f64],
+    isa: Isa,
+    threads: Option<usize>,
+) -> Result<(), (usize, BatchFault)> {
+    split(robot, Job::Frames(frames), counts, out, isa, threads)
 }
 
 #[cfg(test)]
@@ -194,7 +274,7 @@ mod tests {
     #[test]
     fn every_isa_and_thread_count_agrees_with_the_scalar_path() {
         let r = robot();
-        let b = BatchRobot::new(&r).unwrap();
+        let b = BatchRobot::new(&r);
         let n = 40_001;
         let c = counts(n);
         let mut want = vec![0.0; n * 3];
@@ -221,10 +301,18 @@ mod tests {
         }
     }
 
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn fused_arc_factors_meet_the_error_bound() {
+        if Isa::Avx2Fma.supported() {
+            kernel::tests::check_arc_factors(x86::arc_factors_fused);
+        }
+    }
+
     #[test]
     fn faults_name_the_global_row() {
         let r = robot();
-        let b = BatchRobot::new(&r).unwrap();
+        let b = BatchRobot::new(&r);
         let n = 50_000;
         let mut c = counts(n);
         c[45_678 * 9 + 2] = f64::INFINITY;

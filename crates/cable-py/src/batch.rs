@@ -542,25 +542,43 @@ const SIMD_MIN_ROWS: usize = 64;
 pub fn robot_tip(robot: &Robot<f64>, counts: &[f64], strict: bool, out: &mut [f64]) -> Result<()> {
     let n = robot_rows(robot, counts)?;
     check_len("out", out.len(), 3 * n)?;
-    if !strict && n >= SIMD_MIN_ROWS {
-        if let Some(b) = cable_batch::BatchRobot::new(robot) {
-            return match cable_batch::tip_positions(&b, counts, out, cable_batch::Isa::detect(), None) {
-                Ok(()) => Ok(()),
-                Err((row, _)) => {
-                    let w = robot.count_len();
-                    let mut one = [0.0; 3];
-                    robot_tip_rows(robot, &counts[row * w..(row + 1) * w], row, strict, &mut one)?;
-                    // the kernel and the per-row path disagree about this row: report it
-                    Err(BatchError::Row {
-                        row,
-                        section: None,
-                        error: Error::NonPositiveArcLength,
-                    })
-                }
-            };
-        }
+    if let Some(b) = simd_robot(robot, n, strict) {
+        let r = cable_batch::tip_positions(&b, counts, out, cable_batch::Isa::detect(), None);
+        return simd_result(r, |row| {
+            let w = robot.count_len();
+            robot_tip_rows(robot, &counts[row * w..(row + 1) * w], row, strict, &mut [0.0; 3])
+        });
     }
     robot_tip_rows(robot, counts, 0, strict, out)
+}
+
+/// The SIMD kernel for a batch of `n` rows, when it applies: not strict (coverage checks
+/// are per row), at least [`SIMD_MIN_ROWS`], and every section's model vectorised.
+fn simd_robot(robot: &Robot<f64>, n: usize, strict: bool) -> Option<cable_batch::BatchRobot> {
+    if strict || n < SIMD_MIN_ROWS {
+        return None;
+    }
+    Some(cable_batch::BatchRobot::new(robot)).filter(|b| b.is_vectorised())
+}
+
+/// The outcome of a `cable-batch` call: its first faulty row is re-run through the
+/// per-row path (`rerun`) so the error is the same either way.
+fn simd_result(
+    r: core::result::Result<(), (usize, cable_batch::BatchFault)>,
+    rerun: impl FnOnce(usize) -> Result<()>,
+) -> Result<()> {
+    match r {
+        Ok(()) => Ok(()),
+        Err((row, _)) => {
+            rerun(row)?;
+            // the kernel and the per-row path disagree about this row: report it
+            Err(BatchError::Row {
+                row,
+                section: None,
+                error: Error::NonPositiveArcLength,
+            })
+        }
+    }
 }
 
 /// The per-row path of [`robot_tip`]; `first_row` numbers the rows in errors.
@@ -581,25 +599,89 @@ fn robot_tip_rows(
     Ok(())
 }
 
-/// Tip frames (row-major 4x4 homogeneous matrices) into `out` (`16 N`).
+/// Tip frames (row-major 4x4 homogeneous matrices) into `out` (`16 N`); large batches
+/// through `cable-batch` as [`robot_tip`].
 pub fn robot_poses(robot: &Robot<f64>, counts: &[f64], strict: bool, out: &mut [f64]) -> Result<()> {
     let n = robot_rows(robot, counts)?;
     check_len("out", out.len(), 16 * n)?;
     let w = robot.count_len();
+    if let Some(b) = simd_robot(robot, n, strict) {
+        let r = cable_batch::poses(
+            &b,
+            counts,
+            cable_batch::Frames::Tip,
+            out,
+            cable_batch::Isa::detect(),
+            None,
+        );
+        return simd_result(r, |row| {
+            robot_poses_rows(
+                robot,
+                &counts[row * w..(row + 1) * w],
+                row,
+                strict,
+                &mut [0.0; 16],
+            )
+        });
+    }
+    robot_poses_rows(robot, counts, 0, strict, out)
+}
+
+fn robot_poses_rows(
+    robot: &Robot<f64>,
+    counts: &[f64],
+    first_row: usize,
+    strict: bool,
+    out: &mut [f64],
+) -> Result<()> {
+    let w = robot.count_len();
     let mut arcs = arc_buffer();
     for (i, (c, o)) in counts.chunks_exact(w).zip(out.chunks_exact_mut(16)).enumerate() {
-        row_arcs(robot, i, c, strict, &mut arcs)?;
+        row_arcs(robot, first_row + i, c, strict, &mut arcs)?;
         write_pose(&chain_pose(&arcs[..robot.len()], robot.section_offset()), o);
     }
     Ok(())
 }
 
 /// The frame at the end of every section, in the base frame (eq. 5.46), into `out`
-/// (`16 S N`, section-major within a row).
+/// (`16 S N`, section-major within a row); large batches through `cable-batch` as
+/// [`robot_tip`].
 pub fn robot_section_poses(robot: &Robot<f64>, counts: &[f64], strict: bool, out: &mut [f64]) -> Result<()> {
     let n = robot_rows(robot, counts)?;
     let s = robot.len();
     check_len("out", out.len(), 16 * s * n)?;
+    let w = robot.count_len();
+    if let Some(b) = simd_robot(robot, n, strict) {
+        let r = cable_batch::poses(
+            &b,
+            counts,
+            cable_batch::Frames::Sections,
+            out,
+            cable_batch::Isa::detect(),
+            None,
+        );
+        return simd_result(r, |row| {
+            let mut one = [0.0; 16 * MAX_SECTIONS];
+            robot_section_poses_rows(
+                robot,
+                &counts[row * w..(row + 1) * w],
+                row,
+                strict,
+                &mut one[..16 * s],
+            )
+        });
+    }
+    robot_section_poses_rows(robot, counts, 0, strict, out)
+}
+
+fn robot_section_poses_rows(
+    robot: &Robot<f64>,
+    counts: &[f64],
+    first_row: usize,
+    strict: bool,
+    out: &mut [f64],
+) -> Result<()> {
+    let s = robot.len();
     let w = robot.count_len();
     let mut arcs = arc_buffer();
     let mut poses = [Pose::identity(); MAX_SECTIONS];
@@ -608,7 +690,7 @@ pub fn robot_section_poses(robot: &Robot<f64>, counts: &[f64], strict: bool, out
         .zip(out.chunks_exact_mut(16 * s))
         .enumerate()
     {
-        row_arcs(robot, i, c, strict, &mut arcs)?;
+        row_arcs(robot, first_row + i, c, strict, &mut arcs)?;
         chain_section_poses(&arcs[..s], robot.section_offset(), &mut poses).map_err(BatchError::Argument)?;
         for (p, o) in poses[..s].iter().zip(o.chunks_exact_mut(16)) {
             write_pose(p, o);
@@ -981,6 +1063,44 @@ mod tests {
         assert!(robot_backbone(&robot, &counts, 0, false, &mut []).is_err());
         let mut empty: [f64; 0] = [];
         robot_tip(&robot, &[], false, &mut empty).unwrap();
+    }
+
+    /// Batches of at least SIMD_MIN_ROWS go through cable-batch: the same frames and tips
+    /// as the per-row path (to 1e-12 m), and the same error for a bad row.
+    #[test]
+    fn simd_batches_match_the_per_row_path() {
+        let robot = planar_robot();
+        let n = 3 * SIMD_MIN_ROWS + 5;
+        let mut counts: Vec<f64> = (0..n * 6).map(|i| ((i * 37) % 50) as f64).collect();
+        let mut tips = vec![0.0; 3 * n];
+        let mut want_tips = tips.clone();
+        robot_tip(&robot, &counts, false, &mut tips).unwrap();
+        robot_tip_rows(&robot, &counts, 0, false, &mut want_tips).unwrap();
+        let mut frames = vec![0.0; 16 * n];
+        let mut want_frames = frames.clone();
+        robot_poses(&robot, &counts, false, &mut frames).unwrap();
+        robot_poses_rows(&robot, &counts, 0, false, &mut want_frames).unwrap();
+        let mut sections = vec![0.0; 32 * n];
+        let mut want_sections = sections.clone();
+        robot_section_poses(&robot, &counts, false, &mut sections).unwrap();
+        robot_section_poses_rows(&robot, &counts, 0, false, &mut want_sections).unwrap();
+        for (got, want) in [
+            (&tips, &want_tips),
+            (&frames, &want_frames),
+            (&sections, &want_sections),
+        ] {
+            let worst = got
+                .iter()
+                .zip(want.iter())
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(worst < 1e-12, "{worst}");
+        }
+        counts[6 * 100 + 4] = f64::NAN;
+        let e = robot_section_poses(&robot, &counts, false, &mut sections).unwrap_err();
+        assert_eq!(e.to_string(), "row 100, section 1: encoder count is not finite");
+        let e = robot_poses(&robot, &counts, false, &mut frames).unwrap_err();
+        assert_eq!(e.to_string(), "row 100, section 1: encoder count is not finite");
     }
 
     #[test]
