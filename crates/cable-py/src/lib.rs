@@ -28,6 +28,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 pub mod batch;
+mod selection;
 
 use batch::{BatchError, IkColumns, ShapeColumns};
 
@@ -827,6 +828,51 @@ impl RobotCore {
         Ok(new_array(py, out, &[n, 3]))
     }
 
+    /// tip_cov(counts, strict=False)
+    /// --
+    ///
+    /// (tips (N, 3) m, covariances (N, 3, 3) m^2) of a new measurement for counts
+    /// (N, 3 S), by `Robot::tip_with_covariance` (each section's predictive covariance
+    /// carried through the chain of eq. 5.46): +inf where unbounded, NaN where a model
+    /// has no uncertainty.
+    #[pyo3(signature = (counts, strict=false))]
+    fn tip_cov<'py>(
+        &self,
+        py: Python<'py>,
+        counts: PyReadonlyArrayDyn<'py, f64>,
+        strict: bool,
+    ) -> PyResult<(F64Array<'py>, F64Array<'py>)> {
+        let n = self.counts_rows(&counts)?;
+        let w = self.robot.count_len();
+        let cv = counts.as_array();
+        let mut tips = vec![0.0; 3 * n];
+        let mut cov = vec![0.0; 9 * n];
+        py.detach(|| {
+            let c = c_order(&cv);
+            // the checks (and errors) of `tip`: non-finite counts, no shape, strict coverage
+            batch::robot_tip(&self.robot, &c, strict, &mut tips)?;
+            for (i, row) in c.chunks_exact(w).enumerate() {
+                let p = self
+                    .robot
+                    .tip_with_covariance(row)
+                    .map_err(|error| BatchError::Row {
+                        row: i,
+                        section: None,
+                        error,
+                    })?;
+                tips[3 * i..3 * i + 3].copy_from_slice(&[p.tip.x, p.tip.y, p.tip.z]);
+                for a in 0..3 {
+                    for b in 0..3 {
+                        cov[9 * i + 3 * a + b] = p.covariance[(a, b)];
+                    }
+                }
+            }
+            Ok(())
+        })
+        .map_err(batch_error)?;
+        Ok((new_array(py, tips, &[n, 3]), new_array(py, cov, &[n, 3, 3])))
+    }
+
     /// poses(counts, strict=False)
     /// --
     ///
@@ -1214,5 +1260,6 @@ fn _cable(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(reproduction_json, m)?)?;
     m.add_class::<PolyCore>()?;
     m.add_class::<RobotCore>()?;
+    m.add_class::<selection::SelectionCore>()?;
     Ok(())
 }

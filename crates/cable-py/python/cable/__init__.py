@@ -9,7 +9,9 @@ a thin layer that takes and returns numpy arrays, vectorised over N rows, in SI 
 * Shapes: :func:`shape_from_lengths`, :func:`lengths_from_shape`,
   :func:`split_compression`, :class:`Shapes`.
 * Count models: :class:`PolyModel` (eq. 5.38), :class:`PlanarModel`,
-  :func:`fit_planar`.
+  :func:`fit_planar`; calibration families with predictive uncertainty, chosen by
+  cross-validated tip error: :func:`fit_section` (-> :class:`SectionFit`),
+  :class:`BasisModel`; tip covariances by ``robot.tip(counts, return_cov=True)``.
 * Robots: :class:`Robot`, :class:`Section`; shipped calibrations in :mod:`cable.thesis`.
 * Data: :mod:`cable.datasets`. Errors: :mod:`cable.errors` (root :class:`CableError`).
 * Plots (``pip install cable[plot]``): :mod:`cable.plot`; ``python -m cable.reproduce``.
@@ -30,8 +32,9 @@ from cable.errors import (
     ShapeError,
     UnknownNameError,
 )
-from cable.fit import COVERED, OUTSIDE_RANGE, UNSEEN_PATTERN, PlanarModel, PolyModel, fit_planar
+from cable.fit import COVERED, OUTSIDE_RANGE, UNSEEN_PATTERN, BasisModel, PlanarModel, PolyModel, fit_planar
 from cable.robot import Robot, Section
+from cable.selection import SectionFit, fit_section
 from cable.shape import Shapes, lengths_from_shape, shape_from_lengths, shape_poses, split_compression
 
 from cable import datasets, thesis  # noqa: E402  (submodules, after the names they use)
@@ -53,7 +56,10 @@ __all__ = [
     "UNSEEN_PATTERN",
     "PlanarModel",
     "PolyModel",
+    "BasisModel",
     "fit_planar",
+    "fit_section",
+    "SectionFit",
     "Robot",
     "Section",
     "Shapes",

@@ -15,11 +15,13 @@ from cable.fit import (
     COVERED as COVERED,
     OUTSIDE_RANGE as OUTSIDE_RANGE,
     UNSEEN_PATTERN as UNSEEN_PATTERN,
+    BasisModel as BasisModel,
     PlanarModel as PlanarModel,
     PolyModel as PolyModel,
     fit_planar as fit_planar,
 )
 from cable.robot import Robot as Robot, Section as Section
+from cable.selection import SectionFit as SectionFit, fit_section as fit_section
 from cable.shape import (
     Shapes as Shapes,
     lengths_from_shape as lengths_from_shape,
@@ -46,7 +48,10 @@ __all__ = [
     "UNSEEN_PATTERN",
     "PlanarModel",
     "PolyModel",
+    "BasisModel",
     "fit_planar",
+    "fit_section",
+    "SectionFit",
     "Robot",
     "Section",
     "Shapes",

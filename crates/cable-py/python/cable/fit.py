@@ -1,6 +1,7 @@
 """Encoder-count models and fitting them: the 27-term quadratic of eq. 5.38
-(:class:`PolyModel`) and the planar linear model of eqs. 5.11-5.13
-(:class:`PlanarModel`, :func:`fit_planar`).
+(:class:`PolyModel`), the planar linear model of eqs. 5.11-5.13
+(:class:`PlanarModel`, :func:`fit_planar`), and the calibration families with predictive
+uncertainty (:class:`BasisModel`, fitted by :func:`cable.fit_section`).
 
 Counts are encoder pulses, positive while a tendon shortens; model outputs are the
 compression c and the modeled length changes l1, l2, l3, in metres.
@@ -15,7 +16,7 @@ import numpy as np
 from cable import _cable
 from cable._arrays import rows, scalar, vectors
 
-__all__ = ["PolyModel", "PlanarModel", "fit_planar", "COVERED", "OUTSIDE_RANGE", "UNSEEN_PATTERN"]
+__all__ = ["PolyModel", "PlanarModel", "BasisModel", "fit_planar", "COVERED", "OUTSIDE_RANGE", "UNSEEN_PATTERN"]
 
 #: Coverage code: inside the fitted per-channel ranges, with a seen activity pattern.
 COVERED = 0
@@ -243,6 +244,58 @@ class PlanarModel:
         return isinstance(other, PlanarModel) and (self.m, self.n) == (other.m, other.n)
 
     __hash__ = None
+
+
+class BasisModel:
+    """A count model of the calibration families (file families ``polynomial`` and
+    ``kernel``, docs/calibration-format.md): a linear model in features of the counts
+    (monomials, or a kernel model's centres) predicting the observed tendon length
+    changes (eqs. 5.20-5.22), or the polar form of the shape, with a predictive
+    covariance. Fitted by :func:`cable.fit_section`; evaluated by ``cable-core`` inside a
+    :class:`cable.Robot` (``robot.tip(counts, return_cov=True)``).
+
+    The model is held as its calibration-file entry; this class only reads it.
+
+    Attributes:
+        family: the file family, ``"polynomial"`` or ``"kernel"``.
+        name: the fitting family (``thesis27``, ``poly3``, ``ridge27``, ``polar3``,
+            ``kernel``, ``kernel_sqrt``, ...).
+        fit: the stored fit summary (dict: ``rows``, ``rank``, ``condition_number``,
+            ``effective_parameters``, ``tip_rms_m``, ``tip_cv_rms_m``, ...), or None.
+    """
+
+    __slots__ = ("_e",)
+
+    def __init__(self, entry):
+        if not isinstance(entry, dict) or entry.get("family") not in ("polynomial", "kernel"):
+            raise TypeError("use cable.fit_section to make a BasisModel")
+        self._e = json.loads(json.dumps(entry))
+
+    @classmethod
+    def _from_entry(cls, entry):
+        return cls(entry)
+
+    def _entry(self):
+        return json.loads(json.dumps(self._e))
+
+    @property
+    def family(self):
+        """The calibration-file family: ``"polynomial"`` or ``"kernel"``."""
+        return self._e["family"]
+
+    @property
+    def name(self):
+        """The family that fitted the model (``poly3``, ``kernel_sqrt``, ...)."""
+        return self._e.get("name", self._e["family"])
+
+    @property
+    def fit(self):
+        """The fit summary stored in the file (a new dict), or None."""
+        f = self._e.get("fit")
+        return None if f is None else dict(f)
+
+    def __repr__(self):
+        return f"BasisModel(family={self.family!r}, name={self.name!r})"
 
 
 def fit_planar(counts, phi, arc_length, length, tendon_radius):

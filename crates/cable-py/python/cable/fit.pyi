@@ -5,7 +5,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from cable import _cable
 
-__all__ = ["PolyModel", "PlanarModel", "fit_planar", "COVERED", "OUTSIDE_RANGE", "UNSEEN_PATTERN"]
+__all__ = ["PolyModel", "PlanarModel", "BasisModel", "fit_planar", "COVERED", "OUTSIDE_RANGE", "UNSEEN_PATTERN"]
 
 COVERED: Final[int]
 OUTSIDE_RANGE: Final[int]
@@ -45,6 +45,15 @@ class PlanarModel:
     def predict(self, counts: ArrayLike) -> NDArray[np.float64]: ...
     def __eq__(self, other: object) -> bool: ...
     __hash__: None  # type: ignore[assignment]
+
+class BasisModel:
+    def __init__(self, entry: dict[str, Any]) -> None: ...
+    @property
+    def family(self) -> str: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def fit(self) -> dict[str, Any] | None: ...
 
 def fit_planar(
     counts: ArrayLike, phi: ArrayLike, arc_length: ArrayLike, length: float, tendon_radius: float

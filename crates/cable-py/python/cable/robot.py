@@ -21,7 +21,7 @@ import numpy as np
 from cable import _cable
 from cable._arrays import angles, as_f64, rows, scalar
 from cable.errors import CalibrationError, DomainError, ShapeError
-from cable.fit import PlanarModel, PolyModel
+from cable.fit import BasisModel, PlanarModel, PolyModel
 from cable.shape import Shapes
 
 __all__ = ["Section", "Robot"]
@@ -35,7 +35,8 @@ class Section:
     Args:
         length: relaxed length L0 (m), > 0.
         tendon_radius: tendon distance r from the backbone (m), > 0.
-        model: the count model, a :class:`PolyModel` or :class:`PlanarModel`.
+        model: the count model, a :class:`PolyModel`, :class:`PlanarModel` or
+            :class:`BasisModel` (from :func:`cable.fit_section`).
         springs: whether the section compresses (the thesis' middle and distal do, its
             base does not).
         tendon_angles: (3,) tendon angles (rad); default (0, 2 pi/3, 4 pi/3).
@@ -58,8 +59,8 @@ class Section:
         name="section",
         synthetic=False,
     ):
-        if not isinstance(model, (PolyModel, PlanarModel)):
-            raise TypeError("model: expected a cable.PolyModel or cable.PlanarModel")
+        if not isinstance(model, (PolyModel, PlanarModel, BasisModel)):
+            raise TypeError("model: expected a cable.PolyModel, cable.PlanarModel or cable.BasisModel")
         self.length = scalar(length, "length")
         self.tendon_radius = scalar(tendon_radius, "tendon_radius")
         self.model = model
@@ -87,6 +88,8 @@ class Section:
         m = e["model"]
         if m["family"] == "planar":
             model = PlanarModel(m["m_m_per_count"], m["n_m_per_count"])
+        elif m["family"] in ("polynomial", "kernel"):
+            model = BasisModel._from_entry(m)
         else:
             model = PolyModel._from_entry(m)
         return cls(
@@ -235,15 +238,32 @@ class Robot:
     def _counts(self, counts):
         return rows(counts, "counts", self.count_len, single=True)
 
-    def tip(self, counts, strict=False):
-        """Tip positions in the base frame (eq. 5.46).
+    def tip(self, counts, strict=False, return_cov=False):
+        """Tip positions in the base frame (eq. 5.46), optionally with their predictive
+        covariance.
 
         Args:
             counts: (N, 3 S) encoder counts, sections base to tip; or (3 S,).
             strict: refuse counts outside each model's fit data.
+            return_cov: also return the covariance of a new measurement of each tip.
 
         Returns:
             (N, 3) float64 tip positions x, y, z (m); (3,) for one configuration.
+
+            With ``return_cov``: ``(tips, covariances)``, tips (N, 3) in m and
+            covariances (N, 3, 3) in m^2 ((3,) and (3, 3) for one configuration), from
+            ``Robot::tip_with_covariance`` of ``cable-core``: each section's predictive
+            covariance of its observed length changes (the coefficient covariance by the
+            delta method plus the fitted residual noise, or a kernel model's posterior)
+            carried through the section shape (eqs. 5.41-5.43) and the chain (eq. 5.46)
+            to first order. A row's covariance is all ``+inf`` where the data leave a
+            direction its counts excite undetermined (unbounded uncertainty; e.g. the
+            thesis' middle section pulled on all three tendons), and all ``NaN`` where a
+            section's model carries no uncertainty at all: the ``poly27`` family (the
+            thesis' coefficients, :class:`PolyModel`) and the planar model. Only models
+            fitted by :func:`cable.fit_section` (file families ``polynomial`` and
+            ``kernel``) give finite covariances. The tips equal those without
+            ``return_cov`` to rounding (~1e-16 m; a different, per-row code path).
 
         Raises:
             ShapeError: counts not (N, 3 S).
@@ -252,6 +272,9 @@ class Robot:
             CoverageError: with ``strict``, counts outside the fit data.
         """
         c, single = self._counts(counts)
+        if return_cov:
+            tips, cov = self._core.tip_cov(c, bool(strict))
+            return (tips[0], cov[0]) if single else (tips, cov)
         out = self._core.tip(c, bool(strict))
         return out[0] if single else out
 

@@ -1,11 +1,12 @@
 import os
+from typing import Literal, overload
 from collections.abc import Iterable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cable import _cable
-from cable.fit import PlanarModel, PolyModel
+from cable.fit import BasisModel, PlanarModel, PolyModel
 from cable.shape import Shapes
 
 __all__ = ["Section", "Robot"]
@@ -13,7 +14,7 @@ __all__ = ["Section", "Robot"]
 class Section:
     length: float
     tendon_radius: float
-    model: PolyModel | PlanarModel
+    model: PolyModel | PlanarModel | BasisModel
     springs: bool
     tendon_angles: tuple[float, ...]
     name: str
@@ -22,7 +23,7 @@ class Section:
         self,
         length: float,
         tendon_radius: float,
-        model: PolyModel | PlanarModel,
+        model: PolyModel | PlanarModel | BasisModel,
         *,
         springs: bool = True,
         tendon_angles: ArrayLike | None = None,
@@ -59,7 +60,22 @@ class Robot:
     @property
     def description(self) -> str | None: ...
     def __len__(self) -> int: ...
-    def tip(self, counts: ArrayLike, strict: bool = False) -> NDArray[np.float64]: ...
+    @overload
+    def tip(
+        self, counts: ArrayLike, strict: bool = False, return_cov: Literal[False] = False
+    ) -> NDArray[np.float64]: ...
+    @overload
+    def tip(
+        self, counts: ArrayLike, strict: bool = False, *, return_cov: Literal[True]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
+    @overload
+    def tip(
+        self, counts: ArrayLike, strict: bool, return_cov: Literal[True]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
+    @overload
+    def tip(
+        self, counts: ArrayLike, strict: bool = False, return_cov: bool = False
+    ) -> NDArray[np.float64] | tuple[NDArray[np.float64], NDArray[np.float64]]: ...
     def poses(self, counts: ArrayLike, strict: bool = False) -> NDArray[np.float64]: ...
     def section_poses(self, counts: ArrayLike, strict: bool = False) -> NDArray[np.float64]: ...
     def backbone(
