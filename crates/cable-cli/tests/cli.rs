@@ -1203,3 +1203,51 @@ fn fk_cov_gives_the_tip_covariance_of_the_selected_models() {
         "{t}"
     );
 }
+
+#[test]
+fn fit_thesis27_names_the_rows_that_dominate_the_distal_fit() {
+    let d = scratch("fit-influence");
+    let r = json(&ok(&[
+        "fit",
+        p(&data("appendix_a_distal.csv")),
+        "--length",
+        "0.34",
+        "--tendon-radius",
+        "0.00213",
+        "--model",
+        "thesis27",
+        "--no-loo",
+        "--repeats",
+        "1",
+        "--out",
+        p(&d.join("t.json")),
+        "--format",
+        "json",
+    ]));
+    let m = &r["models"][0];
+    let rows: Vec<u64> = m["influential_rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x["row"].as_u64().unwrap())
+        .collect();
+    // the rows the least-squares fit can only reach by spending a coefficient each
+    assert_eq!(&rows[..3], &[44, 43, 196], "{}", m["influential_rows"]);
+    let cooks: Vec<f64> = m["influential_rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x["cooks_distance"].as_f64().unwrap())
+        .collect();
+    assert!(
+        cooks.windows(2).all(|w| w[0] >= w[1]) && cooks[2] > 1.0,
+        "{cooks:?}"
+    );
+    for x in m["influential_rows"].as_array().unwrap().iter().take(3) {
+        assert!(x["leverage"].as_f64().unwrap() > 0.97);
+    }
+    // 27 terms on 196 rows: training 25.6 mm as the poly27 fit
+    assert!((r["tip_rms"].as_f64().unwrap() * 1e3 - 25.62).abs() < 0.05);
+    assert_eq!(r["rank"], 27);
+    assert_eq!(r["undetermined"], serde_json::json!([]));
+}

@@ -7,6 +7,7 @@ use std::io::IsTerminal as _;
 
 use cable_core::Section;
 use cable_io::dataset::SpatialData;
+use cable_io::selection::report::INFLUENTIAL_ROWS;
 use cable_io::selection::{select_section, Family, SectionSelection, SelectionOptions};
 use serde_json::{json, Value};
 
@@ -169,17 +170,31 @@ fn text_report(
                 "first k-fold run"
             }
         );
-        s.push_str("       row   tip error (mm)   share of squared error   leverage\n");
+        s.push_str("       row   tip error (mm)   share of squared error   leverage   Cook's distance\n");
         for d in &best.report.dominant_rows {
             let _ = writeln!(
                 s,
-                "    {:>6} {:>16.1} {:>24.3} {:>10.3}",
+                "    {:>6} {:>16.1} {:>24.3} {:>10.3} {:>17.3}",
                 d.row,
                 d.tip_error * 1e3,
                 d.share,
-                d.leverage
+                d.leverage,
+                d.cooks_distance
             );
         }
+    }
+    let influential: Vec<String> = best
+        .report
+        .influential_rows(&sel.problem, INFLUENTIAL_ROWS)
+        .iter()
+        .map(|(row, d, h)| format!("{row} ({d:.3}, leverage {h:.3})"))
+        .collect();
+    if !influential.is_empty() {
+        let _ = writeln!(
+            s,
+            "  most influential rows on the fit (Cook's distance): {}",
+            influential.join(", ")
+        );
     }
     let _ = writeln!(
         s,

@@ -380,6 +380,8 @@ pub struct DominantRow {
     pub share: f64,
     /// Leverage of the row in the fit on all rows.
     pub leverage: f64,
+    /// Cook's distance of the row in the fit on all rows (its influence on the fit).
+    pub cooks_distance: f64,
 }
 
 /// The figures of one family on one problem.
@@ -410,6 +412,22 @@ pub struct FamilyReport {
 }
 
 impl FamilyReport {
+    /// The `k` rows with the largest Cook's distance in the fit on all rows, largest
+    /// first, as (row label of `problem`, Cook's distance, leverage).
+    pub fn influential_rows(&self, problem: &Problem, k: usize) -> Vec<(usize, f64, f64)> {
+        let Ok(fit) = &self.fit else {
+            return Vec::new();
+        };
+        let mut idx: Vec<usize> = (0..self.cooks_distance.len())
+            .filter(|&i| self.cooks_distance[i].is_finite())
+            .collect();
+        idx.sort_by(|&a, &b| self.cooks_distance[b].total_cmp(&self.cooks_distance[a]));
+        idx.into_iter()
+            .take(k)
+            .map(|i| (problem.rows[i], self.cooks_distance[i], fit.info.leverage[i]))
+            .collect()
+    }
+
     /// Mean and standard deviation over seeds of the k-fold tip RMS (m).
     pub fn kfold_rms(&self) -> Option<(f64, f64)> {
         (!self.kfold.is_empty()).then(|| mean_sd(&self.kfold.iter().map(|s| s.rms).collect::<Vec<_>>()))
@@ -534,6 +552,7 @@ pub fn evaluate(
         .loo
         .then(|| cross_validate(learner, problem, &loo_folds(problem.len()), warm));
     let kf = repeated_kfold(learner, problem, options.k, &options.seeds, warm);
+    let cooks_distance = fit.as_ref().map_or_else(|_| Vec::new(), cooks);
     let source = loo_result.as_ref().or(kf.first());
     let dominant_rows = match source {
         Some(r) => {
@@ -548,12 +567,12 @@ pub fn evaluate(
                     tip_error: sq[i].sqrt(),
                     share: sq[i] / total,
                     leverage: fit.as_ref().map_or(f64::NAN, |f| f.info.leverage[i]),
+                    cooks_distance: cooks_distance.get(i).copied().unwrap_or(f64::NAN),
                 })
                 .collect()
         }
         None => Vec::new(),
     };
-    let cooks_distance = fit.as_ref().map_or_else(|_| Vec::new(), cooks);
     FamilyReport {
         family: learner.name(),
         fit,

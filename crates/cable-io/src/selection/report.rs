@@ -16,6 +16,9 @@ use crate::dataset::SpatialData;
 use crate::family::Basis;
 use crate::{Error, Result};
 
+/// How many rows of largest influence (Cook's distance) the reports name.
+pub const INFLUENTIAL_ROWS: usize = 5;
+
 /// What [`select_section`] does.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SelectionOptions {
@@ -74,7 +77,7 @@ impl Scored {
     }
 
     /// The `models` entry of the report (keys in metres, `null` where not computed).
-    pub fn to_json(&self, chosen: bool) -> Value {
+    pub fn to_json(&self, problem: &Problem, chosen: bool) -> Value {
         let r = &self.report;
         let info = r.fit.as_ref().ok().map(|f| &f.info);
         let held = r.loo.or(r.kfold.first().copied());
@@ -97,6 +100,12 @@ impl Scored {
                 "tip_cv_error_m": d.tip_error,
                 "share": d.share,
                 "leverage": d.leverage,
+                "cooks_distance": d.cooks_distance,
+            })).collect::<Vec<_>>(),
+            "influential_rows": r.influential_rows(problem, INFLUENTIAL_ROWS).iter().map(|&(row, d, h)| json!({
+                "row": row,
+                "cooks_distance": d,
+                "leverage": h,
             })).collect::<Vec<_>>(),
         })
     }
@@ -314,7 +323,7 @@ impl SectionSelection {
             "tip_kfold_rms": best.report.kfold_rms().map(|(m, _)| m),
             "folds": self.options.folds,
             "repeats": self.options.repeats,
-            "models": self.scored.iter().enumerate().map(|(i, s)| s.to_json(i == self.chosen)).collect::<Vec<_>>(),
+            "models": self.scored.iter().enumerate().map(|(i, s)| s.to_json(&self.problem, i == self.chosen)).collect::<Vec<_>>(),
         })
     }
 }
