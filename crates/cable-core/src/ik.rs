@@ -108,6 +108,7 @@ impl<T: Real> SectionLimits<T> {
     pub fn from_model(model: &CountModel<T>) -> Self {
         match model {
             CountModel::Poly27(m) => Self::from_domain(&m.domain),
+            #[cfg(feature = "families")]
             CountModel::Basis(m) => Self::from_domain(&m.domain),
             CountModel::Planar(_) => {
                 let inf = T::one() / T::zero();

@@ -15,8 +15,8 @@
 //!
 //! * tip: p = s (A u_x, A u_y, B),  A = (1 - cos phi)/phi² = sinc²(h)/2,
 //!   B = sin(phi)/phi = sinc(h) cos(h);
-//! * rotation: R = exp([w]x) with rotation vector w = (-u_y, u_x, 0), i.e.
-//!   R = I + B [w]x + A [w]x² (Rodrigues).
+//! * rotation: R = exp(\[w\]x) with rotation vector w = (-u_y, u_x, 0), i.e.
+//!   R = I + B \[w\]x + A \[w\]x² (Rodrigues).
 //!
 //! A and B are even in phi, so their derivatives are dA/du = A1 u, dB/du = B1 u with
 //!
@@ -26,7 +26,7 @@
 //!
 //! all finite (A1 = -1/12, B1 = -1/3) at u = 0. The body angular velocity of the tip frame
 //! is R^T dR = [J_r(w) dw]x with the right Jacobian of SO(3)
-//! J_r(w) = I - A [w]x + D [w]x², D = (phi - sin phi)/phi³ = 1/6 - phi²/120 + ....
+//! J_r(w) = I - A \[w\]x + D \[w\]x², D = (phi - sin phi)/phi³ = 1/6 - phi²/120 + ....
 //!
 //! # Accuracy of the removable singularities
 //!
@@ -131,7 +131,7 @@ pub struct ArcJacobian<T: Real> {
     /// d(tip position)/d(u_x, u_y, s), in the section's base frame (m/rad, m/rad, 1).
     pub position: Matrix3<T>,
     /// Body angular velocity of the tip frame per unit parameter change, in the tip frame
-    /// (R^T dR = [w]x); the arc length column is zero.
+    /// (R^T dR = \[w\]x); the arc length column is zero.
     pub angular_body: Matrix3<T>,
 }
 
@@ -154,7 +154,7 @@ pub fn arc_jacobian<T: Real>(ux: T, uy: T, s: T) -> ArcJacobian<T> {
     let b1 = -(q * ch + sc * sc) * quarter;
     let d = d_fn(phi);
 
-    // R = I + B W + A W², W = [w]x, w = (-uy, ux, 0):
+    // R = I + B W + A W², W = \[w\]x, w = (-uy, ux, 0):
     // W = [[0, 0, ux], [0, 0, uy], [-ux, -uy, 0]],
     // W² = [[-ux², -ux uy, 0], [-ux uy, -uy², 0], [0, 0, -phi²]].
     let one = T::one();
@@ -361,6 +361,7 @@ impl<T: Real> CountModel<T> {
         Ok(match self {
             CountModel::Planar(m) => m.evaluate_with_jacobian(counts),
             CountModel::Poly27(m) => m.evaluate_with_jacobian(counts),
+            #[cfg(feature = "families")]
             CountModel::Basis(m) => m.evaluate_with_jacobian(counts),
         })
     }

@@ -184,7 +184,9 @@ pub enum CountModel<T: Real> {
     /// The 27-coefficient quadratic (eq. 5.38).
     Poly27(Poly27<T>),
     /// A model linear in its parameters with predictive uncertainty: polynomial bases,
-    /// ridge, polar outputs, the kernel model ([`crate::family`]).
+    /// ridge, polar outputs, the kernel model ([`crate::family`]). With the `families`
+    /// feature (default).
+    #[cfg(feature = "families")]
     Basis(crate::family::BasisModel<T>),
 }
 
@@ -198,6 +200,7 @@ impl<T: Real> CountModel<T> {
         Ok(match self {
             CountModel::Planar(m) => m.evaluate(counts),
             CountModel::Poly27(m) => m.evaluate(counts),
+            #[cfg(feature = "families")]
             CountModel::Basis(m) => m.evaluate(counts),
         })
     }
@@ -208,6 +211,7 @@ impl<T: Real> CountModel<T> {
         match self {
             CountModel::Planar(_) => Coverage::Covered,
             CountModel::Poly27(m) => m.domain.classify(counts),
+            #[cfg(feature = "families")]
             CountModel::Basis(m) => {
                 let a = m.assess(counts);
                 match a.coverage {
@@ -223,6 +227,7 @@ impl<T: Real> CountModel<T> {
         match self {
             CountModel::Planar(_) => None,
             CountModel::Poly27(m) => Some(&m.domain),
+            #[cfg(feature = "families")]
             CountModel::Basis(m) => Some(&m.domain),
         }
     }
@@ -234,6 +239,7 @@ impl<T: Real> CountModel<T> {
             finite(c, Quantity::Count)?;
         }
         Ok(match self {
+            #[cfg(feature = "families")]
             CountModel::Basis(m) => Some(m.predict(counts)),
             _ => None,
         })

@@ -10,6 +10,13 @@ use cable_core::{
     THESIS_SECTION_OFFSET_RAD,
 };
 
+// Without the calibration families an 8-section f32 robot stays microcontroller-sized
+// (4.4 KB); with them every CountModel carries a 52-feature BasisModel (58 KB).
+#[cfg(not(feature = "families"))]
+const _: () = assert!(core::mem::size_of::<Robot<f32>>() <= 5 * 1024);
+#[cfg(feature = "families")]
+const _: () = assert!(core::mem::size_of::<Robot<f32>>() <= 60 * 1024);
+
 #[panic_handler]
 fn panic(_info: &PanicInfo) -> ! {
     loop {}
@@ -61,6 +68,7 @@ pub extern "C" fn cable_fit_rank_f64() -> i32 {
 
 /// A kernel-family section (`cable_core::family`) in f32: tip and its 3x3 covariance
 /// through `Robot::tip_with_covariance`; writes 3 + 9 floats, returns 0 (1 on error).
+#[cfg(feature = "families")]
 #[no_mangle]
 pub extern "C" fn cable_basis_tip_cov_f32(counts: *const f32, out: *mut f32) -> i32 {
     use cable_core::family::{

@@ -3,7 +3,7 @@
 //!
 //! For section j with base frame B_j (rotation R_Bj), its own transform T_j (rotation
 //! R_Tj) and the tip at x_j in the section's end frame, a change d l_j of its observed
-//! length changes moves the tip by R_Bj (P_j - R_Tj [x_j]x Omega_j) d l_j, where P_j and
+//! length changes moves the tip by R_Bj (P_j - R_Tj \[x_j\]x Omega_j) d l_j, where P_j and
 //! Omega_j are the position and body-angular-velocity Jacobians of
 //! [`Section::jacobian_from_observed`]. Sections are independent, so the tip covariance
 //! is the sum over sections of J_j C_j J_j^T to first order. The covariance reported is
