@@ -173,11 +173,11 @@ def test_covariances_symmetric_positive_definite(distal, middle):
         eig = np.linalg.eigvalsh(c)
         assert (eig > 0).all()
         # at the fitted rows, the tip standard deviations are millimetres to centimetres,
-        # as the held-out errors are (Appendix B rows 85 and 92, left out of the fit and
-        # nearly straight, get up to ~0.11 m from polar3)
+        # as the held-out errors are (3-28 mm; Appendix B rows 85 and 92, left out of the
+        # fit and nearly straight, get up to ~0.11 m from polar3)
         fitted = np.asarray(data["in_thesis_fit"]) if "in_thesis_fit" in data else np.ones(len(counts), bool)
         sd = np.sqrt(np.diagonal(cov[fitted & finite], axis1=1, axis2=2))
-        assert 1e-3 < sd.min() and sd.max() < 0.06
+        assert 2e-3 < sd.min() and sd.max() < 0.035
 
 
 def _chi2_fraction(h):
@@ -358,6 +358,12 @@ def test_return_cov_errors(distal):
     assert e.value.row == 1
     with pytest.raises(cable.CoverageError):
         robot.tip([1e6, 0.0, 0.0], strict=True, return_cov=True)
+    # inside every channel's range and on a seen pattern, but far from every fitted row
+    far = [50.0, 70.0, 90.0]
+    assert robot.coverage(far).tolist() == [cable.BEYOND_DATA]
+    assert robot.coverage(datasets.appendix_a()["counts"]).max() == cable.COVERED
+    with pytest.raises(cable.CoverageError, match="farther"):
+        robot.tip(far, strict=True, return_cov=True)
     # without strict, counts outside the data are clamped (and still predicted)
     tip, cov = robot.tip([1e6, 0.0, 0.0], return_cov=True)
     assert np.isfinite(tip).all() and np.isfinite(cov).all()

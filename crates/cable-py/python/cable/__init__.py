@@ -32,7 +32,7 @@ from cable.errors import (
     ShapeError,
     UnknownNameError,
 )
-from cable.fit import COVERED, OUTSIDE_RANGE, UNSEEN_PATTERN, BasisModel, PlanarModel, PolyModel, fit_planar
+from cable.fit import BEYOND_DATA, COVERED, OUTSIDE_RANGE, UNSEEN_PATTERN, BasisModel, PlanarModel, PolyModel, fit_planar
 from cable.robot import Robot, Section
 from cable.selection import SectionFit, fit_section
 from cable.shape import Shapes, lengths_from_shape, shape_from_lengths, shape_poses, split_compression
@@ -54,6 +54,7 @@ __all__ = [
     "COVERED",
     "OUTSIDE_RANGE",
     "UNSEEN_PATTERN",
+    "BEYOND_DATA",
     "PlanarModel",
     "PolyModel",
     "BasisModel",

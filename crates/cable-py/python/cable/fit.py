@@ -16,7 +16,7 @@ import numpy as np
 from cable import _cable
 from cable._arrays import rows, scalar, vectors
 
-__all__ = ["PolyModel", "PlanarModel", "BasisModel", "fit_planar", "COVERED", "OUTSIDE_RANGE", "UNSEEN_PATTERN"]
+__all__ = ["PolyModel", "PlanarModel", "BasisModel", "fit_planar", "COVERED", "OUTSIDE_RANGE", "UNSEEN_PATTERN", "BEYOND_DATA"]
 
 #: Coverage code: inside the fitted per-channel ranges, with a seen activity pattern.
 COVERED = 0
@@ -25,6 +25,11 @@ OUTSIDE_RANGE = 1
 #: Coverage code: inside the ranges, but this combination of non-zero channels never
 #: occurred in the fit data (e.g. all three tendons of the thesis' middle section).
 UNSEEN_PATTERN = 2
+#: Coverage code: inside the ranges and on a seen pattern, but farther from the fit data
+#: than any fitted row (a leverage above every training row's, or, for kernel models,
+#: farther from every centre). Only models of :func:`cable.fit_section`
+#: (:class:`BasisModel`) report it.
+BEYOND_DATA = 3
 
 
 def _nan4(v):

@@ -5,11 +5,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from cable import _cable
 
-__all__ = ["PolyModel", "PlanarModel", "BasisModel", "fit_planar", "COVERED", "OUTSIDE_RANGE", "UNSEEN_PATTERN"]
+__all__ = ["PolyModel", "PlanarModel", "BasisModel", "fit_planar", "COVERED", "OUTSIDE_RANGE", "UNSEEN_PATTERN", "BEYOND_DATA"]
 
 COVERED: Final[int]
 OUTSIDE_RANGE: Final[int]
 UNSEEN_PATTERN: Final[int]
+BEYOND_DATA: Final[int]
 
 class PolyModel:
     def __init__(self, core: _cable.PolyCore) -> None: ...
