@@ -299,7 +299,8 @@ pub struct FitArgs {
     #[arg(long, value_name = "R_M", allow_negative_numbers = true, value_parser = parse_finite)]
     pub tendon_radius: f64,
     /// Model family to fit: poly27, planar, auto (cross-validate every family of
-    /// --families and write the one with the best repeated k-fold tip error) or one family
+    /// --families and write the least complex one within 1% of the best repeated k-fold
+    /// tip error) or one family
     /// by name (thesis27, poly1..poly4, ridge27, ridge1..ridge4, polar1..polar4, kernel,
     /// kernel_sqrt).
     #[arg(long, value_name = "MODEL", default_value = "poly27", value_parser = parse_model)]

@@ -1120,6 +1120,11 @@ fn fit_auto_bad_inputs_exit_2() {
     assert!(with(&["--model", "poly9"]).contains("unknown model `poly9`"));
     assert!(with(&["--model", "auto", "--families", "poly3,nope"]).contains("unknown family `nope`"));
     assert!(with(&["--model", "auto", "--folds", "1"]).contains("--folds"));
+    assert!(bad(&[&base[..], &["--model", "poly27", "--no-loo"]].concat()).contains("apply to --model auto"));
+    assert!(
+        bad(&[&base[..], &["--model", "poly3", "--families", "poly1"]].concat())
+            .contains("--families applies")
+    );
     let tiny = write(
         &d,
         "tiny.csv",

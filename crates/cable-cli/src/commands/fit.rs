@@ -30,6 +30,22 @@ pub fn run(args: &FitArgs) -> CliResult {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "section".into())
     });
+    let cv_flags = args.folds != 5 || args.repeats != 5 || args.no_loo;
+    match args.model {
+        ModelFamily::Poly27 | ModelFamily::Planar if cv_flags || args.families.is_some() => {
+            return Err(CliError::Input(format!(
+                "--families, --folds, --repeats and --no-loo apply to --model auto or a named family, \
+                 not --model {}",
+                args.model
+            )))
+        }
+        ModelFamily::Family(_) if args.families.is_some() => {
+            return Err(CliError::Input(
+                "--families applies to --model auto (a named family is the only candidate)".into(),
+            ))
+        }
+        _ => {}
+    }
     let table = Table::read(&args.data)?;
     let report = match args.model {
         ModelFamily::Poly27 => fit_27(args, &section, &name, &label, &table)?,
