@@ -1261,5 +1261,6 @@ fn _cable(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PolyCore>()?;
     m.add_class::<RobotCore>()?;
     m.add_class::<selection::SelectionCore>()?;
+    m.add_function(wrap_pyfunction!(selection::default_families, m)?)?;
     Ok(())
 }

@@ -37,6 +37,15 @@ fn parse_family(name: &str) -> PyResult<Family> {
     })
 }
 
+/// default_families()
+/// --
+///
+/// The candidate families of `model="auto"` (`Family::defaults`), by name.
+#[pyfunction]
+pub fn default_families() -> Vec<String> {
+    Family::defaults().iter().map(Family::name).collect()
+}
+
 fn selection_error(e: cable_io::Error) -> PyErr {
     let message = e.to_string();
     match e {

@@ -58,6 +58,9 @@ def test_distal_auto_chooses_kernel_sqrt(distal):
     assert distal.family == "kernel_sqrt" == r["model"]
     assert r["rows"] == 196 and r["folds"] == 5 and r["repeats"] == 5
     m = distal.models
+    assert cable.selection.DEFAULT_FAMILIES == (
+        "thesis27", "poly1", "poly2", "poly3", "ridge27", "ridge3", "polar3", "kernel", "kernel_sqrt",
+    )
     assert list(m) == list(cable.selection.DEFAULT_FAMILIES)
     assert [k for k, v in m.items() if v["chosen"]] == ["kernel_sqrt"]
     ks = m["kernel_sqrt"]

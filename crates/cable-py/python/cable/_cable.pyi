@@ -29,6 +29,7 @@ __all__ = [
     "PolyCore",
     "RobotCore",
     "SelectionCore",
+    "default_families",
 ]
 
 _F64 = NDArray[np.float64]
@@ -165,3 +166,5 @@ class SelectionCore:
     def held_out(
         self, family: str, method: str = "loo", seed: int = 1
     ) -> tuple[_F64, _F64, _F64, NDArray[np.bool_]]: ...
+
+def default_families() -> list[str]: ...

@@ -35,18 +35,10 @@ from cable.errors import FitError, ShapeError, UnknownNameError
 
 __all__ = ["fit_section", "SectionFit", "HeldOut", "DEFAULT_FAMILIES"]
 
-#: The candidate families of ``model="auto"`` (as ``cable-cli fit --model auto``).
-DEFAULT_FAMILIES = (
-    "thesis27",
-    "poly1",
-    "poly2",
-    "poly3",
-    "ridge27",
-    "ridge3",
-    "polar3",
-    "kernel",
-    "kernel_sqrt",
-)
+#: The candidate families of ``model="auto"``, as ``cable-cli fit --model auto``
+#: (``cable_io::selection::Family::defaults``): thesis27, poly1, poly2, poly3, ridge27,
+#: ridge3, polar3, kernel, kernel_sqrt.
+DEFAULT_FAMILIES = tuple(_cable.default_families())
 
 
 class HeldOut(NamedTuple):
