@@ -73,11 +73,18 @@ impl Job {
         }
     }
 
+    /// Runs on lane type `T` for tips and `F` for frames (tips gain from two
+    /// independent streams; frames hold more values and would spill).
     #[inline(always)]
-    fn run<V: Simd>(self, r: &BatchRobot, c: &[f64], out: &mut [f64]) -> Result<(), (usize, BatchFault)> {
+    fn run<T: Simd, F: Simd>(
+        self,
+        r: &BatchRobot,
+        c: &[f64],
+        out: &mut [f64],
+    ) -> Result<(), (usize, BatchFault)> {
         match self {
-            Job::Tips => kernel::tip_positions::<V>(r, c, out),
-            Job::Frames(f) => kernel::poses::<V>(r, c, f, out),
+            Job::Tips => kernel::tip_positions::<T>(r, c, out),
+            Job::Frames(f) => kernel::poses::<F>(r, c, f, out),
         }
     }
 }
@@ -90,14 +97,14 @@ mod x86 {
 
     #[target_feature(enable = "avx2,fma")]
     unsafe fn avx2(job: Job, r: &BatchRobot, c: &[f64], t: &mut [f64]) -> Result<(), (usize, BatchFault)> {
-        job.run::<Avx2>(r, c, t)
+        job.run::<simd::Pair<Avx2>, Avx2>(r, c, t)
     }
 
     #[target_feature(enable = "avx512f,avx2,fma")]
     unsafe fn avx512(job: Job, r: &BatchRobot, c: &[f64], t: &mut [f64]) -> Result<(), (usize, BatchFault)> {
         // 512-bit intrinsics need a newer Rust than the crate's minimum; AVX2 code with
         // the AVX-512 encodings LLVM picks
-        job.run::<Avx2>(r, c, t)
+        job.run::<simd::Pair<Avx2>, Avx2>(r, c, t)
     }
 
     /// [`kernel::arc_factors`] with AVX2 and FMA, for the error-bound test.
@@ -129,7 +136,7 @@ mod x86 {
             // SAFETY: `Isa::supported` checked the CPU features these functions enable.
             Isa::Avx512 if isa.supported() => unsafe { avx512(job, r, c, t) },
             Isa::Avx2Fma if isa.supported() => unsafe { avx2(job, r, c, t) },
-            _ => job.run::<simd::Sse2>(r, c, t),
+            _ => job.run::<simd::Pair<simd::Sse2>, simd::Sse2>(r, c, t),
         }
     }
 }
@@ -142,7 +149,7 @@ fn run_one(isa: Isa, job: Job, r: &BatchRobot, c: &[f64], t: &mut [f64]) -> Resu
     #[cfg(not(target_arch = "x86_64"))]
     {
         let _ = isa;
-        job.run::<f64>(r, c, t)
+        job.run::<f64, f64>(r, c, t)
     }
 }
 

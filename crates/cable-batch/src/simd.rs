@@ -262,3 +262,71 @@ mod x86 {
         }
     }
 }
+
+/// Two lane values side by side: twice the lanes, two independent instruction streams
+/// per operation (more work in flight for out-of-order cores).
+#[derive(Debug, Clone, Copy)]
+pub struct Pair<V>(V, V);
+
+impl<V: Simd> Simd for Pair<V> {
+    const N: usize = 2 * V::N;
+    #[inline(always)]
+    fn splat(x: f64) -> Self {
+        Pair(V::splat(x), V::splat(x))
+    }
+    #[inline(always)]
+    fn splat4(x: &[f64; 4]) -> Self {
+        Pair(V::splat4(x), V::splat4(x))
+    }
+    #[inline(always)]
+    fn mul_add(self, b: Self, c: Self) -> Self {
+        Pair(self.0.mul_add(b.0, c.0), self.1.mul_add(b.1, c.1))
+    }
+    #[inline(always)]
+    fn gather(src: &[f64], stride: usize) -> Self {
+        Pair(V::gather(src, stride), V::gather(&src[V::N * stride..], stride))
+    }
+    #[inline(always)]
+    fn scatter(self, dst: &mut [f64], stride: usize) {
+        self.0.scatter(dst, stride);
+        self.1.scatter(&mut dst[V::N * stride..], stride);
+    }
+    #[inline(always)]
+    fn store4(v: [Self; 4], dst: &mut [f64], stride: usize) {
+        V::store4(v.map(|p| p.0), dst, stride);
+        V::store4(v.map(|p| p.1), &mut dst[V::N * stride..], stride);
+    }
+    #[inline(always)]
+    fn valid(s: Self, w: Self, w_max: f64) -> u32 {
+        V::valid(s.0, w.0, w_max) | V::valid(s.1, w.1, w_max) << V::N
+    }
+}
+
+impl<V: Simd> Add for Pair<V> {
+    type Output = Self;
+    #[inline(always)]
+    fn add(self, o: Self) -> Self {
+        Pair(self.0 + o.0, self.1 + o.1)
+    }
+}
+impl<V: Simd> Sub for Pair<V> {
+    type Output = Self;
+    #[inline(always)]
+    fn sub(self, o: Self) -> Self {
+        Pair(self.0 - o.0, self.1 - o.1)
+    }
+}
+impl<V: Simd> Mul for Pair<V> {
+    type Output = Self;
+    #[inline(always)]
+    fn mul(self, o: Self) -> Self {
+        Pair(self.0 * o.0, self.1 * o.1)
+    }
+}
+impl<V: Simd> Neg for Pair<V> {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        Pair(-self.0, -self.1)
+    }
+}

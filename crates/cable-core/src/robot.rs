@@ -191,19 +191,39 @@ impl<T: Real> Robot<T> {
     /// The tip position (m) for one configuration: the translation of [`Robot::pose`],
     /// computed without forming any frame but the sections' own.
     ///
-    /// The plane angle is never formed (cos and sin of theta come from the bending vector
-    /// directly, both 0 when straight), and the inter-section rotation of eq. 5.46 is
+    /// The plane angle is never formed, and the inter-section rotation of eq. 5.46 is
     /// folded into the next section's plane angle, R_z(a) T(theta) = T(theta + a) R_z(a),
-    /// so the tip is T_1 T_2(theta_2 + a) T_3(theta_3 + 2a) applied to the origin.
+    /// so the tip is T_1 T_2(theta_2 + a) T_3(theta_3 + 2a) applied to the origin. With
+    /// the bending vector u = phi (cos theta, sin theta) (eqs. 5.2-5.6), eq. 5.45 depends
+    /// on phi only through w = |u|^2: R = I - V [u u^T, 0; 0, w] + P [0, u; -u^T, 0] and
+    /// t = s (V u, P), with P = sin(phi) / phi and V = (1 - cos phi) / phi^2 from a
+    /// polynomial in w (no square root, division or libm call; within 5e-16 of libm, see
+    /// `tip_arc_factors`) up to phi = 2 pi, and from libm beyond. Straight sections need
+    /// no special case (P = 1, V = 1/2). 27-term models (eq. 5.38) are evaluated by nested
+    /// Horner over the tensor-product quadratic.
     pub fn tip(&self, counts: &[T]) -> Result<Vector3<T>, Error> {
         if counts.len() != self.count_len() {
             return Err(Error::CountsLength);
         }
-        let mut p = Vector3::zeros();
+        // three passes, so the independent work of the sections can overlap: the arcs
+        // (s, rotated u, w), the factors of eq. 5.45, then the chain
+        let mut arcs = [[T::zero(); 4]; MAX_SECTIONS];
         for j in (0..self.len).rev() {
             let sec = self.sections[j].as_ref().ok_or(Error::SectionCount)?;
             let c = [counts[3 * j], counts[3 * j + 1], counts[3 * j + 2]];
-            let a = sec.model.evaluate(c)?;
+            let a = match &sec.model {
+                CountModel::Poly27(m) => {
+                    for v in c {
+                        finite(v, Quantity::Count)?;
+                    }
+                    let y = poly27_horner(&m.coefficients, c);
+                    Actuation {
+                        compression: y[0],
+                        modeled: [y[1], y[2], y[3]],
+                    }
+                }
+                model => model.evaluate(c)?,
+            };
             if !(a.compression.is_finite() && a.modeled.iter().all(|l| l.is_finite())) {
                 return Err(Error::NonFinite(Quantity::LengthChange));
             }
@@ -218,32 +238,34 @@ impl<T: Real> Robot<T> {
                 return Err(Error::NonPositiveArcLength);
             }
             let (d2, d3) = (o[1] - o[0], o[2] - o[0]);
-            let ux = inv[1][1] * d2 + inv[1][2] * d3;
-            let uy = inv[2][1] * d2 + inv[2][2] * d3;
-            // |u| is a bending angle: far from overflow, so no need for hypot's care
-            let phi = math::sqrt(ux * ux + uy * uy);
-            let (ct0, st0) = if phi > T::zero() {
-                (ux / phi, uy / phi)
-            } else {
-                (T::zero(), T::zero())
-            };
+            let ux0 = inv[1][1] * d2 + inv[1][2] * d3;
+            let uy0 = inv[2][1] * d2 + inv[2][2] * d3;
+            // the offset folded into theta: u rotated by j a
             let (co, so) = self.offset_cs[j];
-            let (ct, st) = (ct0 * co - st0 * so, st0 * co + ct0 * so);
-            // eq. 5.45 in half-angle form (as `Arc::transform`)
-            let h = phi / T::lit(2.0);
-            let (sh, ch) = math::sin_cos(h);
-            let sinc_h = sinc(h);
-            let (sp, vers) = (T::lit(2.0) * sh * ch, T::lit(2.0) * sh * sh);
-            let g = sh * sinc_h;
-            let (vc, vs) = (vers * ct, vers * st);
-            let (x, y, z) = (p.x, p.y, p.z);
-            p = Vector3::new(
-                (T::one() - vc * ct) * x - vc * st * y + ct * sp * z + s * g * ct,
-                -vc * st * x + (T::one() - vs * st) * y + st * sp * z + s * g * st,
-                -ct * sp * x - st * sp * y + (T::one() - vers) * z + s * sinc_h * ch,
-            );
+            arcs[j] = [s, ux0 * co - uy0 * so, uy0 * co + ux0 * so, T::zero()];
         }
-        Ok(p)
+        let mut factors = [(T::zero(), T::zero(), T::zero()); MAX_SECTIONS];
+        for (f, a) in factors.iter_mut().zip(&arcs).take(self.len) {
+            let w = a[1] * a[1] + a[2] * a[2];
+            *f = if w <= T::lit(TIP_W_MAX) {
+                tip_arc_factors(w)
+            } else {
+                let phi = math::sqrt(w);
+                let cp = math::cos(phi);
+                (sinc(phi), (T::one() - cp) / w, cp)
+            };
+        }
+        let (mut x, mut y, mut z) = (T::zero(), T::zero(), T::zero());
+        for j in (0..self.len).rev() {
+            let ([s, ux, uy, _], (pp, v, cphi)) = (arcs[j], factors[j]);
+            // R p + t = p + u (P z + V (s - u.p)) in x, y; cos(phi) z + P (s - u.p) in z
+            let m = s - (ux * x + uy * y);
+            let k = pp * z + v * m;
+            x += ux * k;
+            y += uy * k;
+            z = cphi * z + pp * m;
+        }
+        Ok(Vector3::new(x, y, z))
     }
 
     /// The frame at the end of every section, in the base frame; `out[..len]`.
@@ -263,4 +285,80 @@ impl<T: Real> Robot<T> {
         let arcs = self.arc_buffer(counts)?;
         chain_backbone(&arcs[..self.len], self.section_offset, points_per_section, out)
     }
+}
+
+/// w = phi^2 up to which [`Robot::tip`] uses [`tip_arc_factors`]: phi <= 2 pi.
+const TIP_W_MAX: f64 = 4.0 * core::f64::consts::PI * core::f64::consts::PI;
+
+// Minimax coefficients of sin and cos on [-pi/4, pi/4] (Cephes `sin.c`).
+#[allow(clippy::excessive_precision)]
+const TIP_SIN: [f64; 6] = [
+    1.589_623_015_765_465_680_60e-10,
+    -2.505_074_776_285_780_728_66e-8,
+    2.755_731_362_138_572_452_13e-6,
+    -1.984_126_982_958_953_859_96e-4,
+    8.333_333_333_322_118_588_78e-3,
+    -1.666_666_666_666_663_072_95e-1,
+];
+#[allow(clippy::excessive_precision)]
+const TIP_COS: [f64; 6] = [
+    -1.135_853_652_138_768_173_00e-11,
+    2.087_570_084_197_473_167_78e-9,
+    -2.755_731_417_929_673_881_12e-7,
+    2.480_158_728_885_170_453_48e-5,
+    -1.388_888_888_887_305_641_16e-3,
+    4.166_666_666_666_659_292_18e-2,
+];
+
+/// The factors of eq. 5.45 from w = phi^2, phi in [0, 2 pi]: (P, V, cos phi) with
+/// P = sin(phi) / phi and V = (1 - cos phi) / phi^2. sin(r) / r and cos(r) at r = phi / 8
+/// come from the Cephes polynomials in r^2 = w / 64, then two double-angle steps give
+/// h = phi / 2: P = sinc(h) cos(h), V = sinc(h)^2 / 2, cos phi = 1 - V w. In f64 within
+/// 5e-16 (P, V) and 2e-15 (cos phi) of libm (tested); the same as `cable-batch`'s
+/// `arc_factors`.
+#[inline]
+fn tip_arc_factors<T: Real>(w: T) -> (T, T, T) {
+    let z = w * T::lit(1.0 / 64.0);
+    // Estrin's scheme: a short dependency chain for one configuration at a time
+    let (z2, z4) = (z * z, z * z * (z * z));
+    let poly = |k: &[f64; 6]| {
+        let l = |a: usize| T::lit(k[a]) * z + T::lit(k[a + 1]);
+        l(0) * z4 + (l(2) * z2 + l(4))
+    };
+    let (ps, pc) = (poly(&TIP_SIN), poly(&TIP_COS));
+    let one = T::one();
+    let s1 = z * ps + one;
+    let c1 = z2 * pc + (one - T::lit(0.5) * z);
+    let s2 = s1 * c1;
+    let c2 = one - T::lit(2.0) * z * s1 * s1;
+    let sh = s2 * c2;
+    let ch = one - T::lit(8.0) * z * s2 * s2;
+    let v = T::lit(0.5) * sh * sh;
+    (sh * ch, v, one - v * w)
+}
+
+/// The 27-term model (eq. 5.38) at `c` by nested Horner over the tensor-product
+/// quadratic (sum_i s1^i sum_j s2^j sum_k s3^k a(9i + 3j + k)), all four outputs
+/// (c, l1, l2, l3) at once: `k` in Appendix C order.
+#[inline]
+fn poly27_horner<T: Real>(k: &[[T; 4]; crate::model::POLY27_TERMS], c: [T; 3]) -> [T; 4] {
+    // q0 + q1 x + q2 x^2 with x^2 precomputed: two independent products per step
+    let quad = |q: [[T; 4]; 3], x: T, x2: T| {
+        let mut r = [T::zero(); 4];
+        for (o, r) in r.iter_mut().enumerate() {
+            *r = q[2][o] * x2 + (q[1][o] * x + q[0][o]);
+        }
+        r
+    };
+    let sq = [c[0] * c[0], c[1] * c[1], c[2] * c[2]];
+    let mut mid = [[T::zero(); 4]; 3];
+    for (i, m) in mid.iter_mut().enumerate() {
+        let mut q = [[T::zero(); 4]; 3];
+        for (j, qj) in q.iter_mut().enumerate() {
+            let o = 9 * i + 3 * j;
+            *qj = quad([k[o], k[o + 1], k[o + 2]], c[2], sq[2]);
+        }
+        *m = quad(q, c[1], sq[1]);
+    }
+    quad(mid, c[0], sq[0])
 }

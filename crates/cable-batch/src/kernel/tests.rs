@@ -1,5 +1,5 @@
 use super::*;
-use crate::simd::Sse2;
+use crate::simd::{Pair, Sse2};
 use cable_core::{CalibratedSection, CountDomain, PlanarModel, Poly27, Section};
 
 fn lcg(state: &mut u64) -> f64 {
@@ -157,6 +157,9 @@ fn agrees_with_the_scalar_path() {
     tip_positions::<f64>(&b, &c, &mut tips).unwrap();
     let e = worst_tip_error(&r, &c, &tips);
     assert!(e < 1e-12, "{e}");
+    tip_positions::<Pair<Pair<Sse2>>>(&b, &c, &mut tips).unwrap();
+    let e = worst_tip_error(&r, &c, &tips);
+    assert!(e < 1e-12, "{e}");
     // straight rows are exactly the stacked lengths, like the scalar path
     let straight = r.tip(&[0.0; 9]).unwrap();
     assert_eq!(tips[0], straight[0]);
@@ -179,9 +182,17 @@ fn one_to_eight_sections() {
         let n = 37;
         let c = counts(n, 3 * s, 60, s as u64);
         let mut tips = vec![0.0; n * 3];
-        tip_positions::<Sse2>(&b, &c, &mut tips).unwrap();
+        tip_positions::<Pair<Sse2>>(&b, &c, &mut tips).unwrap();
         let e = worst_tip_error(&r, &c, &tips);
         assert!(e < 1e-12, "{s} sections: {e}");
+        let mut frames = vec![0.0; n * 16];
+        poses::<Pair<Sse2>>(&b, &c, Frames::Tip, &mut frames).unwrap();
+        for (row, f) in c.chunks_exact(3 * s).zip(frames.chunks_exact(16)) {
+            let want = r.pose(row).unwrap().translation;
+            for k in 0..3 {
+                assert!((f[4 * k + 3] - want[k]).abs() < 1e-12, "{s} sections");
+            }
+        }
     }
 }
 
@@ -299,4 +310,59 @@ fn frames_agree_with_the_scalar_path() {
         }
     }
     assert!(worst < 1e-12, "{worst}");
+}
+
+/// `Robot::tip` (the scalar path, polynomial arc factors up to a full turn, libm
+/// beyond) against the formulas as written (`Robot::pose`), in f64 and f32.
+#[test]
+fn scalar_tip_agrees_with_the_formulas_as_written() {
+    let big = CalibratedSection {
+        section: Section::thesis_distal(),
+        model: CountModel::Planar(PlanarModel { m: -1e-5, n: 0.0 }),
+    };
+    let r = Robot::new(
+        &[
+            CalibratedSection {
+                section: Section::thesis_base(),
+                model: poly(),
+            },
+            big,
+            big,
+        ],
+        cable_core::THESIS_SECTION_OFFSET_RAD,
+    )
+    .unwrap();
+    let n = 2000;
+    let mut c = counts(n, 9, 4000, 21);
+    // the 27-term base inside its data's scale, the planar sections bent up to ~20 rad
+    for (i, v) in c.iter_mut().enumerate() {
+        if i % 9 < 3 {
+            *v = (*v / 40.0).floor();
+        }
+    }
+    let mut arcs = [cable_core::Arc::straight(1.0).unwrap(); 3];
+    let (mut beyond, mut worst) = (0, 0.0f64);
+    for row in c.chunks_exact(9) {
+        if r.arcs(row, &mut arcs).is_err() {
+            continue;
+        }
+        beyond += arcs.iter().any(|a| a.bending_angle() > PHI_MAX) as usize;
+        let (a, b) = (r.tip(row).unwrap(), r.pose(row).unwrap().translation);
+        worst = worst.max((a - b).abs().max());
+    }
+    assert!(beyond > 100 && beyond < n, "{beyond}");
+    assert!(worst < 1e-12, "{worst}");
+
+    let s32 = CalibratedSection {
+        section: Section::<f32>::thesis_distal(),
+        model: CountModel::Planar(PlanarModel::<f32>::thesis_distal()),
+    };
+    let r32 = Robot::new(&[s32, s32, s32], -0.7f32).unwrap();
+    let mut worst = 0.0f32;
+    for row in c.chunks_exact(9) {
+        let row: Vec<f32> = row.iter().map(|&v| (v / 100.0) as f32).collect();
+        let (a, b) = (r32.tip(&row).unwrap(), r32.pose(&row).unwrap().translation);
+        worst = worst.max((a - b).abs().max());
+    }
+    assert!(worst < 1e-5, "{worst}");
 }
