@@ -280,6 +280,21 @@ def test_arrays_equal_the_data_set(distal):
     assert math.isclose(g.report["tip_rms"], distal.models["poly3"]["tip_rms_m"], rel_tol=1e-12)
 
 
+def test_mapping_with_arc_length_and_empty_batches():
+    d = datasets.appendix_a()
+    plain = {"counts": d["counts"].astype(np.int64), "phi": d["phi"], "theta": d["theta"], "s": d["s"]}
+    f = cable.fit_section(plain, length=0.34, tendon_radius=0.00213, model="poly1", loo=False, repeats=1)
+    g = cable.fit_section(
+        counts=d["counts"], phi=d["phi"], theta=d["theta"], arc_length=d["s"], length=0.34,
+        tendon_radius=0.00213, model="poly1", loo=False, repeats=1,
+    )
+    assert f.report == g.report and f.name == "section"
+    with pytest.raises(TypeError, match="length and tendon_radius"):
+        cable.fit_section(plain, model="poly1")
+    tips, cov = f.robot().tip(np.zeros((0, 3)), return_cov=True)
+    assert tips.shape == (0, 3) and cov.shape == (0, 3, 3)
+
+
 def test_synthetic_truth_is_recovered():
     """Linear counts -> length changes plus known noise: auto picks the true family
     (poly1) and its held-out covariances cover 68% of the errors."""

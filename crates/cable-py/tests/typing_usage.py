@@ -39,3 +39,16 @@ def errors() -> str:
 def build() -> cable.Robot:
     sec = cable.Section(0.34, 0.00213, cable.PlanarModel(-3.6e-5, -4.1e-4), name="distal")
     return cable.Robot.from_sections([sec], section_offset=0.0, name="one")
+
+
+def calibrate() -> tuple[str, NDArray[np.float64], NDArray[np.float64]]:
+    fit: cable.SectionFit = cable.fit_section(datasets.appendix_a(), model="poly1", loo=False, repeats=1)
+    robot = fit.robot()
+    only: NDArray[np.float64] = robot.tip(np.zeros((2, 3)))
+    tips, cov = robot.tip(np.zeros((2, 3)), return_cov=True)
+    tips2, cov2 = robot.tip(np.zeros(3), False, True)
+    held = fit.held_out("poly1", method="kfold", seed=2)
+    rms: float = fit.report["tip_rms"]
+    model = fit.section().model
+    assert isinstance(model, cable.BasisModel)
+    return model.name + str(rms) + str(only.shape) + str(held.rows.shape) + str(tips2.shape), tips, cov + cov2
