@@ -353,9 +353,7 @@ fn tip_block<V: Simd, const SECS: usize>(secs: &[Prepared; SECS], rows: &[f64], 
             z = t.c.mul_add(z, t.p * m);
         }
     }
-    x.scatter(tips, 3);
-    y.scatter(&mut tips[1..], 3);
-    z.scatter(&mut tips[2..], 3);
+    V::store3([x, y, z], tips);
     ok
 }
 

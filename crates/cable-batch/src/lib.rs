@@ -17,7 +17,7 @@ use simd::Simd;
 
 /// Batches smaller than this stay on the calling thread: below it, starting a thread
 /// costs more than it saves.
-pub const PARALLEL_THRESHOLD: usize = 32_768;
+pub const PARALLEL_THRESHOLD: usize = 65_536;
 
 /// The instruction set a batch runs with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

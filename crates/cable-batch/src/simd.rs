@@ -26,6 +26,9 @@ pub trait Simd:
     fn gather(src: &[f64], stride: usize) -> Self;
     /// Writes lane `l` to `dst[l * stride]`.
     fn scatter(self, dst: &mut [f64], stride: usize);
+    /// Writes lane `l` of `v[0..3]` to `dst[3 l..3 l + 3]` (x, y, z of each
+    /// configuration side by side).
+    fn store3(v: [Self; 3], dst: &mut [f64]);
     /// Writes lane `l` of `v[0..4]` to `dst[l * stride..l * stride + 4]` (a transpose:
     /// four values of one configuration side by side).
     fn store4(v: [Self; 4], dst: &mut [f64], stride: usize);
@@ -54,6 +57,10 @@ impl Simd for f64 {
     #[inline(always)]
     fn scatter(self, dst: &mut [f64], _: usize) {
         dst[0] = self;
+    }
+    #[inline(always)]
+    fn store3(v: [Self; 3], dst: &mut [f64]) {
+        dst[..3].copy_from_slice(&v);
     }
     #[inline(always)]
     fn store4(v: [Self; 4], dst: &mut [f64], _: usize) {
@@ -111,6 +118,16 @@ mod x86 {
             unsafe { _mm_storeu_pd(a.as_mut_ptr(), self.0) };
             dst[0] = a[0];
             dst[stride] = a[1];
+        }
+        #[inline(always)]
+        fn store3(v: [Self; 3], dst: &mut [f64]) {
+            let d = &mut dst[..6];
+            unsafe {
+                let p = d.as_mut_ptr();
+                _mm_storeu_pd(p, _mm_unpacklo_pd(v[0].0, v[1].0));
+                _mm_storeu_pd(p.add(2), _mm_move_sd(v[0].0, v[2].0));
+                _mm_storeu_pd(p.add(4), _mm_unpackhi_pd(v[1].0, v[2].0));
+            }
         }
         #[inline(always)]
         fn store4(v: [Self; 4], dst: &mut [f64], stride: usize) {
@@ -203,6 +220,21 @@ mod x86 {
             dst[3 * stride] = a[3];
         }
         #[inline(always)]
+        fn store3(v: [Self; 3], dst: &mut [f64]) {
+            let d = &mut dst[..12];
+            unsafe {
+                // a = (x0 y0 x2 y2), c = (z0 x1 z2 x3), e = (y1 z1 y3 z3)
+                let a = _mm256_unpacklo_pd(v[0].0, v[1].0);
+                let b = _mm256_unpackhi_pd(v[0].0, v[1].0);
+                let c = _mm256_unpacklo_pd(v[2].0, b);
+                let e = _mm256_unpackhi_pd(b, v[2].0);
+                let p = d.as_mut_ptr();
+                _mm256_storeu_pd(p, _mm256_permute2f128_pd::<0x20>(a, c));
+                _mm256_storeu_pd(p.add(4), _mm256_permute2f128_pd::<0x30>(e, a));
+                _mm256_storeu_pd(p.add(8), _mm256_permute2f128_pd::<0x31>(c, e));
+            }
+        }
+        #[inline(always)]
         fn store4(v: [Self; 4], dst: &mut [f64], stride: usize) {
             let d = &mut dst[..3 * stride + 4];
             unsafe {
@@ -290,6 +322,11 @@ impl<V: Simd> Simd for Pair<V> {
     fn scatter(self, dst: &mut [f64], stride: usize) {
         self.0.scatter(dst, stride);
         self.1.scatter(&mut dst[V::N * stride..], stride);
+    }
+    #[inline(always)]
+    fn store3(v: [Self; 3], dst: &mut [f64]) {
+        V::store3(v.map(|p| p.0), dst);
+        V::store3(v.map(|p| p.1), &mut dst[3 * V::N..]);
     }
     #[inline(always)]
     fn store4(v: [Self; 4], dst: &mut [f64], stride: usize) {
