@@ -14,7 +14,7 @@ import pytest
 
 import cable
 from cable import datasets
-from conftest import REPO
+from conftest import REPO, find_cable_cli
 
 TIP_TOL_M = 1e-12
 COV_TOL_M2 = 1e-15
@@ -53,13 +53,37 @@ def _fk(cli, calib, counts, tmp_path):
     return json.loads(r.stdout)
 
 
+@pytest.fixture
+def cli():
+    """The cable-cli binary, or None: without it only the Python paths are compared."""
+    return find_cable_cli()
+
+
+def _statuses(cov):
+    finite = np.isfinite(cov).all(axis=(1, 2))
+    inf = np.isposinf(cov).all(axis=(1, 2))
+    nan = np.isnan(cov).all(axis=(1, 2))
+    assert (finite | inf | nan).all()  # a row is wholly bounded, unbounded or unavailable
+    return {name for name, m in (("bounded", finite), ("unbounded", inf), ("unavailable", nan)) if m.any()}
+
+
 def _check(robot, calib, counts, cli, tmp_path):
-    """Python's tip (batch path, per-row path and return_cov) against cable-cli fk."""
-    printed = _fk(cli, calib, counts, tmp_path)
-    assert len(printed) == len(counts)
+    """Python's tip (batch path, per-row path and return_cov) against each other and
+    against cable-cli fk (when there is a binary); the statuses seen."""
     tips = robot.tip(counts)  # N >= 64: the cable-batch kernel where the models allow
     rows = np.vstack([robot.tip(counts[i : i + 32]) for i in range(0, len(counts), 32)])  # N < 64
     tc, cov = robot.tip(counts, return_cov=True)
+    one = [robot.tip(counts[i], return_cov=True) for i in (0, len(counts) - 1)]
+    for k, i in enumerate((0, len(counts) - 1)):
+        np.testing.assert_array_equal(one[k][0], tc[i])
+        np.testing.assert_array_equal(one[k][1], cov[i])
+    for name, t in (("tip (N < 64)", rows), ("tip(return_cov=True)", tc)):
+        worst = np.abs(t - tips).max()
+        assert worst <= TIP_TOL_M, (calib.name, name, worst)
+    if cli is None:
+        return _statuses(cov)
+    printed = _fk(cli, calib, counts, tmp_path)
+    assert len(printed) == len(counts)
     fk_tips = np.array([p["tip_m"] for p in printed])
     for name, t in (("tip", tips), ("tip (N < 64)", rows), ("tip(return_cov=True)", tc)):
         worst = np.abs(t - fk_tips).max()
@@ -75,6 +99,7 @@ def _check(robot, calib, counts, cli, tmp_path):
         else:
             assert p["uncertainty"] == "unavailable"
             assert p["tip_cov_m2"] is None and np.isnan(cov[i]).all()
+    assert statuses == _statuses(cov)
     return statuses
 
 
@@ -88,7 +113,7 @@ def distal_fits():
 
 
 @pytest.mark.parametrize("family", FAMILIES + ["poly27"])
-def test_family_parity_with_fk(family, distal_fits, cable_cli, tmp_path):
+def test_family_parity_with_fk(family, distal_fits, cli, tmp_path):
     calib = tmp_path / f"{family}.json"
     if family == "poly27":
         d = datasets.appendix_a()
@@ -100,7 +125,7 @@ def test_family_parity_with_fk(family, distal_fits, cable_cli, tmp_path):
     m = json.loads(calib.read_text())["sections"][0]["model"]
     assert m["family"] == {"poly27": "poly27", "kernel": "kernel", "kernel_sqrt": "kernel"}.get(family, "polynomial")
     beyond = family not in ("thesis27", "poly27")
-    statuses = _check(robot, calib, _counts(1, np.random.default_rng(1), beyond), cable_cli, tmp_path)
+    statuses = _check(robot, calib, _counts(1, np.random.default_rng(1), beyond), cli, tmp_path)
     assert statuses == ({"unavailable"} if family == "poly27" else {"bounded"})
 
 
@@ -126,16 +151,16 @@ def test_python_files_equal_cli_files(family, distal_fits, cable_cli, tmp_path):
     assert np.abs(t1 - t2).max() < 1e-9
 
 
-def test_unbounded_parity(cable_cli, tmp_path):
+def test_unbounded_parity(cli, tmp_path):
     f = cable.fit_section(datasets.appendix_b(), model="thesis27", thesis_rows=True, loo=False, repeats=1)
     calib = tmp_path / "middle_thesis27.json"
     f.save(calib)
     counts = np.vstack([_counts(1, np.random.default_rng(2)), [[30.0, 20.0, 10.0]]])
-    statuses = _check(cable.Robot.load(calib), calib, counts, cable_cli, tmp_path)
+    statuses = _check(cable.Robot.load(calib), calib, counts, cli, tmp_path)
     assert statuses == {"bounded", "unbounded"}
 
 
-def test_chain_parity(distal_fits, cable_cli, tmp_path):
+def test_chain_parity(distal_fits, cli, tmp_path):
     middle = cable.fit_section(datasets.appendix_b(), model="polar3", thesis_rows=True, loo=False, repeats=1,
                                name="middle")
     robot = cable.Robot.from_sections([middle.section(), distal_fits["kernel_sqrt"].section()])
@@ -145,5 +170,5 @@ def test_chain_parity(distal_fits, cable_cli, tmp_path):
     counts = _counts(2, np.random.default_rng(3), beyond=True)
     all_three = (counts[:, :3] != 0).all(axis=1)
     counts[all_three, 2] = 0.0  # the middle section never pulled all three tendons
-    statuses = _check(cable.Robot.load(calib), calib, counts, cable_cli, tmp_path)
+    statuses = _check(cable.Robot.load(calib), calib, counts, cli, tmp_path)
     assert statuses == {"bounded"}
