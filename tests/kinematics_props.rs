@@ -219,9 +219,10 @@ fn non_finite_input_is_an_error_not_nan() {
     let robot = cable_io::thesis::robot().unwrap().to_robot("two").unwrap();
     let mut counts = [1.0; 6];
     counts[4] = f64::NAN;
-    assert!(robot.tip(&counts).is_err());
+    let count_error = Err(cable_core::Error::NonFinite(cable_core::Quantity::Count));
+    assert_eq!(robot.tip(&counts), count_error);
     counts[4] = f64::INFINITY;
-    assert!(robot.tip(&counts).is_err());
+    assert_eq!(robot.tip(&counts), count_error);
     assert!(robot.tip(&[1.0; 5]).is_err());
     let sec = Section::<f64>::thesis_distal();
     assert!(sec.arc_from_observed([0.0, f64::NAN, 0.0]).is_err());
@@ -231,4 +232,50 @@ fn non_finite_input_is_an_error_not_nan() {
         sec.arc_from_observed([-0.5, -0.5, -0.5]),
         Err(cable_core::Error::NonPositiveArcLength)
     );
+}
+
+/// `Robot::tip` on the basis-family models of the selected calibration (no folded form:
+/// each such section goes through its arc) against the formulas as written, on every
+/// training row of both sections (the other section straight, then at a training row
+/// too), and the same error as `Robot::pose` for a non-finite count in either section.
+#[test]
+fn tip_of_basis_family_sections_equals_the_formulas_as_written() {
+    let text = include_str!("../data/calibration/thesis_robot_selected.json");
+    let file = cable_io::calibration::CalibrationFile::parse(text, "selected").unwrap();
+    let robot = file.to_robot("selected").unwrap();
+    assert!((0..robot.len()).all(|j| robot.folded_arc(j).is_none()));
+    let rows: Vec<Vec<[f64; 3]>> = (0..robot.len())
+        .map(|j| file.sections[j].training_counts().unwrap().to_vec())
+        .collect();
+    let (mut worst, mut checked) = (0.0f64, 0);
+    for j in 0..2 {
+        for (i, r) in rows[j].iter().enumerate() {
+            let other = if i % 2 == 0 {
+                [0.0; 3]
+            } else {
+                rows[1 - j][i % rows[1 - j].len()]
+            };
+            let mut counts = [0.0; 6];
+            counts[3 * j..3 * j + 3].copy_from_slice(r);
+            counts[3 * (1 - j)..3 * (1 - j) + 3].copy_from_slice(&other);
+            let pose = robot.pose(&counts).map(|p| p.translation);
+            let tip = robot.tip(&counts);
+            match (tip, pose) {
+                (Ok(a), Ok(b)) => worst = worst.max((a - b).norm()),
+                (a, b) => assert_eq!(a, b, "{counts:?}"),
+            }
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, rows[0].len() + rows[1].len());
+    assert!(worst < 1e-13, "{worst}");
+    for bad in [0, 5] {
+        let mut counts = [10.0; 6];
+        counts[bad] = f64::NAN;
+        assert_eq!(
+            robot.tip(&counts),
+            Err(cable_core::Error::NonFinite(cable_core::Quantity::Count))
+        );
+        assert_eq!(robot.tip(&counts), robot.pose(&counts).map(|p| p.translation));
+    }
 }

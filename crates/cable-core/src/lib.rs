@@ -36,6 +36,7 @@ pub mod robot;
 pub mod section;
 pub mod shape;
 mod svd;
+pub mod tip;
 pub mod transform;
 
 pub use actuation::Actuation;
@@ -58,6 +59,7 @@ pub use section::{
     THESIS_SECTION_OFFSET_RAD, THESIS_TENDON_RADIUS_M,
 };
 pub use shape::{arc_from_image, Arc};
+pub use tip::{arc_factors, FoldedArc, ARC_FACTORS_PHI_MAX};
 pub use transform::{PlanarArc, Pose};
 
 pub use nalgebra;

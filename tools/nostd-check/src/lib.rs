@@ -11,11 +11,12 @@ use cable_core::{
 };
 
 // Without the calibration families an 8-section f32 robot stays microcontroller-sized
-// (4.4 KB); with them every CountModel carries a 52-feature BasisModel (58 KB).
+// (7.0 KB, 2.5 KB of it the folded tip polynomials of `Robot::tip`); with them every
+// CountModel carries a 52-feature BasisModel (59 KB).
 #[cfg(not(feature = "families"))]
-const _: () = assert!(core::mem::size_of::<Robot<f32>>() <= 5 * 1024);
+const _: () = assert!(core::mem::size_of::<Robot<f32>>() <= 8 * 1024);
 #[cfg(feature = "families")]
-const _: () = assert!(core::mem::size_of::<Robot<f32>>() <= 60 * 1024);
+const _: () = assert!(core::mem::size_of::<Robot<f32>>() <= 64 * 1024);
 
 #[panic_handler]
 fn panic(_info: &PanicInfo) -> ! {

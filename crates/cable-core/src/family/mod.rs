@@ -44,10 +44,10 @@
 //! factor; `f32` halves it (7.1 KB). It is `Copy` and holds no references, so it fits a
 //! `CountModel` variant without a lifetime; the price is that every `CountModel` (an
 //! enum is as large as its largest variant) and a [`MAX_SECTIONS`]-section `Robot` grow
-//! accordingly (about 115 KB in `f64`, 58 KB in `f32`). The variant
+//! accordingly (about 118 KB in `f64`, 59 KB in `f32`). The variant
 //! `CountModel::Basis` is behind the `families` feature (default): a firmware build
 //! with `default-features = false` keeps a `CountModel` at the size of the 27-term model
-//! and an 8-section `Robot<f32>` at 4.4 KB (`tools/nostd-check` asserts both sizes).
+//! and an 8-section `Robot<f32>` at 7.0 KB (`tools/nostd-check` asserts both sizes).
 //! [`MAX_CENTRES`] is the other knob: 64 centres would gain 0.5 mm of held-out distal
 //! tip error at 21 KB per model.
 
