@@ -13,7 +13,8 @@ fn main() {
         .expect("shipped")
         .to_robot("three")
         .expect("valid");
-    let one = [120.0, 0.0, 300.0, 0.0, 200.0, 150.0, 80.0, 0.0, 40.0];
+    // the first row of the benchmark workload: inside every channel's calibrated range
+    let one = [0.0, 88.0, 12.0, 13.0, 99.0, 0.0, 17.0, 12.0, 0.0];
     let time = |f: &dyn Fn()| {
         let mut best = f64::MAX;
         for _ in 0..2000 {

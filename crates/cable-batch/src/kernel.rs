@@ -9,15 +9,17 @@
 //!   of eq. 5.38: observed = modeled + c (eqs. 5.23-5.25), the layout inverse
 //!   (eqs. 5.2-5.6) giving the extension e and the bending vector u = phi (cos theta,
 //!   sin theta), and the inter-section rotation of eq. 5.46 folded into the plane angle
-//!   (R_z(a) T(theta) = T(theta + a) R_z(a), so u is rotated by j a). [`BatchRobot::new`]
-//!   folds all of it into three coefficient sets per section, for s = L + e and the two
-//!   components of the rotated u, each evaluated by nested Horner over the tensor-product
+//!   (R_z(a) T(theta) = T(theta + a) R_z(a), so u is rotated by j a). `cable-core`'s
+//!   [`cable_core::FoldedArc`] (the scalar tip path's) folds all of it into three
+//!   coefficient sets per section, for s = L + e and the two components of the rotated
+//!   u, which [`BatchRobot::new`] broadcasts for the lanes and the kernel evaluates by nested Horner over the tensor-product
 //!   quadratic (26 multiply-adds per output instead of 27 monomials and 27 products);
 //! * eq. 5.45 depends on phi only through w = phi^2 = |u|^2 once it is written with
 //!   P = sin(phi) / phi, V = (1 - cos phi) / phi^2 and cos phi = 1 - V w:
 //!   R = I - V [u u^T, 0; 0, w] + P [0, u; -u^T, 0] and t = s (V u, P). [`arc_factors`]
 //!   evaluates P and V from w with a polynomial (no sqrt, no division); straight sections
-//!   (w = 0) give P = 1, V = 1/2, R = I and t = (0, 0, s) with no special case;
+//!   (w = 0) give P = 1, V = 1/2, R = I and t = (0, 0, s) with no special case (the
+//!   steps and constants of [`cable_core::arc_factors`], here with fused multiply-adds);
 //! * a tip-only chain applies R p + t without forming R.
 //!
 //! Rows the polynomial does not cover (a section bent beyond [`PHI_MAX`]), rows that fail
@@ -29,38 +31,20 @@
 //! inside `#[target_feature]` functions for AVX2/FMA (and AVX-512 CPUs), and for the
 //! portable baseline.
 
-// The polynomial constants are written as published (more digits than an f64 holds).
-#![allow(clippy::excessive_precision)]
-
 use crate::simd::Simd;
-use cable_core::{CountModel, Error, Pose, Quantity, Robot, MAX_SECTIONS, POLY27_TERMS};
+use cable_core::{Error, Pose, Quantity, Robot, MAX_SECTIONS, POLY27_TERMS};
 
 /// The largest number of configurations processed together (lanes of a [`Simd`]
 /// type); threads split batches into multiples of it.
 pub const LANES: usize = 8;
 
-/// The largest bending angle per section (rad) [`arc_factors`] covers: one full turn.
-/// Sections bent further (only far outside any calibration) go through the scalar path.
-pub const PHI_MAX: f64 = 2.0 * core::f64::consts::PI;
-const W_MAX: f64 = PHI_MAX * PHI_MAX;
-
-// Minimax coefficients of sin and cos on [-pi/4, pi/4] (Cephes `sin.c`).
-const S: [f64; 6] = [
-    1.589_623_015_765_465_680_60e-10,
-    -2.505_074_776_285_780_728_66e-8,
-    2.755_731_362_138_572_452_13e-6,
-    -1.984_126_982_958_953_859_96e-4,
-    8.333_333_333_322_118_588_78e-3,
-    -1.666_666_666_666_663_072_95e-1,
-];
-const C: [f64; 6] = [
-    -1.135_853_652_138_768_173_00e-11,
-    2.087_570_084_197_473_167_78e-9,
-    -2.755_731_417_929_673_881_12e-7,
-    2.480_158_728_885_170_453_48e-5,
-    -1.388_888_888_887_305_641_16e-3,
-    4.166_666_666_666_659_292_18e-2,
-];
+/// The largest bending angle per section (rad) [`arc_factors`] covers: one full turn
+/// (as [`cable_core::arc_factors`]). Sections bent further (only far outside any
+/// calibration) go through the scalar path.
+pub const PHI_MAX: f64 = cable_core::ARC_FACTORS_PHI_MAX;
+const W_MAX: f64 = cable_core::tip::ARC_FACTORS_W_MAX;
+const S: [f64; 6] = cable_core::tip::ARC_SIN_COEFFICIENTS;
+const C: [f64; 6] = cable_core::tip::ARC_COS_COEFFICIENTS;
 
 /// The arc factors of eq. 5.45 from w = phi^2, phi in [0, [`PHI_MAX`]]:
 /// (P, V, cos phi) with P = sin(phi) / phi and V = (1 - cos phi) / phi^2.
@@ -194,40 +178,19 @@ impl BatchRobot {
         let mut sections = [blank; MAX_SECTIONS];
         let mut scalar_only = false;
         let off = robot.section_offset();
-        for (j, cs) in robot.sections().enumerate() {
-            let p = &mut sections[j];
-            // raw coefficients: raw[k] = [c, l1, l2, l3] of monomial k
-            let mut raw = [[0.0f64; 4]; POLY27_TERMS];
-            match cs.model {
-                CountModel::Poly27(m) => raw = m.coefficients,
-                CountModel::Planar(m) => {
-                    // c = n (s1 + s2 + s3), l_i = m s_i (eqs. 5.11, 5.13)
-                    for (ch, k) in [9usize, 3, 1].into_iter().enumerate() {
-                        raw[k][0] = m.n;
-                        raw[k][1 + ch] = m.m;
-                    }
-                }
-                _ => scalar_only = true,
+        for (j, p) in sections.iter_mut().enumerate().take(robot.len()) {
+            // the folded polynomials of the scalar tip path, broadcast for the lanes
+            let Some(f) = robot.folded_arc(j) else {
+                scalar_only = true;
+                continue;
+            };
+            for k in 0..POLY27_TERMS {
+                p.coef[0][k] = [f.s[k]; 4];
+                p.coef[1][k] = [f.u[k][0]; 4];
+                p.coef[2][k] = [f.u[k][1]; 4];
             }
-            let inv = cs.section.inverse_layout();
-            let (so, co) = (off * j as f64).sin_cos();
-            for (k, r) in raw.iter().enumerate() {
-                let o = [r[1] + r[0], r[2] + r[0], r[3] + r[0]];
-                let e = inv[0][0] * o[0] + inv[0][1] * o[1] + inv[0][2] * o[2];
-                // on differences, so equal changes give exactly u = 0 (as the scalar path)
-                let (d2, d3) = (r[2] - r[1], r[3] - r[1]);
-                let ux = inv[1][1] * d2 + inv[1][2] * d3;
-                let uy = inv[2][1] * d2 + inv[2][2] * d3;
-                p.coef[0][k] = [e; 4];
-                p.coef[1][k] = [ux * co - uy * so; 4];
-                p.coef[2][k] = [uy * co + ux * so; 4];
-            }
-            p.coef[0][0] = [p.coef[0][0][0] + cs.section.length(); 4];
-            let linear = (0..POLY27_TERMS)
-                .all(|k| matches!(k, 0 | 1 | 3 | 9) || p.coef.iter().all(|o| o[k][0] == 0.0));
-            p.kind = if linear { Kind::Linear } else { Kind::Quadratic };
-            p.cos_off = co;
-            p.sin_off = so;
+            p.kind = if f.linear { Kind::Linear } else { Kind::Quadratic };
+            (p.sin_off, p.cos_off) = (off * j as f64).sin_cos();
         }
         Self {
             robot: *robot,

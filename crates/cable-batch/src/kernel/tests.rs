@@ -1,6 +1,6 @@
 use super::*;
 use crate::simd::{Pair, Sse2};
-use cable_core::{CalibratedSection, CountDomain, PlanarModel, Poly27, Section};
+use cable_core::{CalibratedSection, CountDomain, CountModel, PlanarModel, Poly27, Section};
 
 fn lcg(state: &mut u64) -> f64 {
     *state = state
