@@ -41,7 +41,7 @@ fn main() {
     println!("isa {isa:?}, {repeats} repeats, minimum time; M rows/s");
     println!("| N | 1 thread | 2 threads | auto | 2 / 1 | auto / 1 |");
     println!("|---:|---:|---:|---:|---:|---:|");
-    for n in [1_000usize, 10_000, 65_536, 100_000, 1_000_000] {
+    for n in [1_000usize, 4_096, 16_384, 32_768, 65_536, 100_000, 1_000_000] {
         let c = counts(&robot, n);
         let mut t = vec![0.0; n * 3];
         let inner = (1_000_000 / n).clamp(1, 200);

@@ -16,8 +16,10 @@ pub use kernel::{BatchFault, BatchRobot, Frames, LANES, PHI_MAX};
 use simd::Simd;
 
 /// Batches smaller than this stay on the calling thread: below it, starting a thread
-/// costs more than it saves.
-pub const PARALLEL_THRESHOLD: usize = 65_536;
+/// costs more than it saves. Spawning and joining one scoped thread costs about 45 us on
+/// the 2-core development VM, where one thread runs about 50 M tips/s: two threads break
+/// even near 5000 rows and give about 1.5x at 16384 (`examples/scaling.rs`).
+pub const PARALLEL_THRESHOLD: usize = 16_384;
 
 /// The instruction set a batch runs with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -164,13 +166,20 @@ pub fn env_threads() -> Option<usize> {
         .filter(|&t| t > 0)
 }
 
+/// The cores available to this process, asked once: on Linux the answer reads the
+/// cgroup quota files, which costs about as much as a batch of a few hundred rows.
+fn cores() -> usize {
+    static CORES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *CORES.get_or_init(|| std::thread::available_parallelism().map(|p| p.get()).unwrap_or(1))
+}
+
 /// The number of threads a batch of `n` rows uses: `threads`, else `CABLE_NUM_THREADS`,
 /// else every available core from [`PARALLEL_THRESHOLD`] rows up and one below; never
 /// more than one per block of [`LANES`] rows.
 pub fn workers(n: usize, threads: Option<usize>) -> usize {
     match threads.or_else(env_threads) {
         Some(t) => t.max(1),
-        None if n >= PARALLEL_THRESHOLD => std::thread::available_parallelism().map(|p| p.get()).unwrap_or(1),
+        None if n >= PARALLEL_THRESHOLD => cores(),
         None => 1,
     }
     .min(n.div_ceil(LANES).max(1))
@@ -194,21 +203,28 @@ fn split(
     if workers <= 1 {
         return run_one(isa, job, robot, counts, out);
     }
-    // whole blocks of LANES rows per worker
+    // whole blocks of LANES rows per worker; the calling thread takes the first share
+    // and spawns one thread for each of the others
     let rows_per = n.div_ceil(workers).div_ceil(LANES) * LANES;
+    let mut parts = counts
+        .chunks(rows_per * stride)
+        .zip(out.chunks_mut(rows_per * width))
+        .enumerate()
+        .map(|(w, (c, t))| {
+            move || run_one(isa, job, robot, c, t).map_err(|(row, f)| (row + w * rows_per, f))
+        });
+    let Some(mut first) = parts.next() else {
+        return Ok(());
+    };
     let results: Vec<Result<(), (usize, BatchFault)>> = std::thread::scope(|s| {
-        let handles: Vec<_> = counts
-            .chunks(rows_per * stride)
-            .zip(out.chunks_mut(rows_per * width))
-            .enumerate()
-            .map(|(w, (c, t))| {
-                s.spawn(move || run_one(isa, job, robot, c, t).map_err(|(row, f)| (row + w * rows_per, f)))
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().unwrap_or(Err((0, BatchFault::Shape))))
-            .collect()
+        let handles: Vec<_> = parts.map(|part| s.spawn(part)).collect();
+        let mut results = vec![first()];
+        results.extend(
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or(Err((0, BatchFault::Shape)))),
+        );
+        results
     });
     results.into_iter().find(|r| r.is_err()).unwrap_or(Ok(()))
 }
