@@ -3,72 +3,29 @@
 //! targets and bad input.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-use serde_json::Value;
-
-const BIN: &str = env!("CARGO_BIN_EXE_cable-cli");
+mod common;
+use common::{bad_output, json, ok_output, p, run, scratch, stderr, stdout, write};
 
 fn shipped(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../data/calibration")
-        .join(name)
-}
-
-/// A fresh scratch directory for one test.
-fn scratch(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("cable-cli-ik-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn run(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().expect("run cable-cli")
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8(o.stdout.clone()).unwrap()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8(o.stderr.clone()).unwrap()
+    common::data("calibration").join(name)
 }
 
 /// Runs and expects success with nothing on stderr; returns stdout.
 fn ok(args: &[&str]) -> String {
     let o = run(args);
-    assert!(o.status.success(), "{args:?} failed: {}", stderr(&o));
     assert_eq!(stderr(&o), "", "{args:?}");
-    stdout(&o)
+    ok_output(&o, args)
 }
 
-/// Runs and expects exit status 2 with a one-line `error: ...`; returns it.
+/// Runs and expects [`common::bad_output`]'s exit (clap's usage errors take several
+/// lines) with nothing on stdout.
 fn bad(args: &[&str]) -> String {
     let o = run(args);
-    assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
     assert_eq!(stdout(&o), "", "nothing on stdout on bad input");
-    let e = stderr(&o);
-    assert!(e.starts_with("error: "), "{e}");
-    assert!(!e.contains("panicked"), "{e}");
-    e.trim_end().to_string()
+    bad_output(&o, args)
 }
 
-fn json(text: &str) -> Value {
-    serde_json::from_str(text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().unwrap()
-}
-
-fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
-    let f = dir.join(name);
-    std::fs::write(&f, text).unwrap();
-    f
-}
-
-/// Parses CSV with a header into (header, rows of fields).
 fn parse_csv(text: &str) -> (Vec<String>, Vec<Vec<String>>) {
     let mut lines = text.lines();
     let header = lines.next().unwrap().split(',').map(str::to_string).collect();

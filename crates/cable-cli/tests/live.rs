@@ -4,20 +4,13 @@
 //! exit statuses. Each takes a few seconds of real time.
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 
 use serde_json::Value;
 
-const BIN: &str = env!("CARGO_BIN_EXE_cable-cli");
-
-/// A fresh scratch directory for one test (also its session store).
-fn scratch(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("cable-cli-live-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::{scratch, BIN};
 
 /// The command with a private session store and no CABLE_PORT from the environment.
 fn cli(dir: &Path, args: &[&str]) -> Command {

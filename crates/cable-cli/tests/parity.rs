@@ -6,41 +6,17 @@
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use cable_core::{Robot, UncertaintyStatus, THESIS_SECTION_OFFSET_RAD};
 use cable_io::CalibrationFile;
 use serde_json::Value;
 
-const BIN: &str = env!("CARGO_BIN_EXE_cable-cli");
 const TIP_TOL_M: f64 = 1e-12;
 const COV_TOL_M2: f64 = 1e-15;
 
-fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../data")
-        .join(name)
-}
+mod common;
+use common::{data, ok as run, scratch};
 
-fn scratch(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("cable-cli-parity-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn run(args: &[&str]) -> String {
-    let o = Command::new(BIN).args(args).output().expect("run cable-cli");
-    assert!(
-        o.status.success(),
-        "{args:?} failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8(o.stdout).unwrap()
-}
-
-/// Fits `family` to a thesis data set with `cable-cli fit` (5-fold, one repeat, no
-/// leave-one-out: the file is the same, only the report's figures are fewer).
 fn fit(dir: &Path, family: &str, section: &str) -> PathBuf {
     let out = dir.join(format!("{section}_{family}.json"));
     let (csv, length, extra): (_, _, &[&str]) = match section {
