@@ -16,7 +16,8 @@
 //! * [`transform`] and [`chain`]: section transforms (eqs. 5.17-5.18, 5.44-5.45) and
 //!   multi-section chains (eqs. 5.19, 5.46).
 //! * [`fit`]: fitting the models to data.
-//! * [`Robot`]: a calibrated cable from counts to poses.
+//! * [`Robot`]: a calibrated cable from counts to poses; [`tip`]: its tip-only path
+//!   (count models folded into arc polynomials, eq. 5.45 without libm).
 //!
 //! Units are SI throughout: metres, radians; counts are encoder pulses.
 #![no_std]
