@@ -21,8 +21,8 @@ pub const ARC_FACTORS_PHI_MAX: f64 = 2.0 * core::f64::consts::PI;
 /// w = phi^2 up to which [`arc_factors`] holds.
 pub const ARC_FACTORS_W_MAX: f64 = ARC_FACTORS_PHI_MAX * ARC_FACTORS_PHI_MAX;
 
-/// Minimax coefficients of sin(r) / r - 1 in r^2 on [-pi/4, pi/4], highest power first
-/// (Cephes `sin.c`).
+/// Minimax coefficients of (sin(r) / r - 1) / r^2 as a polynomial in r^2 on
+/// [-pi/4, pi/4], highest power first (Cephes `sin.c`).
 #[allow(clippy::excessive_precision)]
 pub const ARC_SIN_COEFFICIENTS: [f64; 6] = [
     1.589_623_015_765_465_680_60e-10,
