@@ -12,8 +12,9 @@
 //!   (R_z(a) T(theta) = T(theta + a) R_z(a), so u is rotated by j a). `cable-core`'s
 //!   [`cable_core::FoldedArc`] (the scalar tip path's) folds all of it into three
 //!   coefficient sets per section, for s = L + e and the two components of the rotated
-//!   u, which [`BatchRobot::new`] broadcasts for the lanes and the kernel evaluates by nested Horner over the tensor-product
-//!   quadratic (26 multiply-adds per output instead of 27 monomials and 27 products);
+//!   u, which [`BatchRobot::new`] broadcasts for the lanes and the kernel evaluates by
+//!   nested Horner over the tensor-product quadratic (26 multiply-adds per output
+//!   instead of 27 monomials and 27 products);
 //! * eq. 5.45 depends on phi only through w = phi^2 = |u|^2 once it is written with
 //!   P = sin(phi) / phi, V = (1 - cos phi) / phi^2 and cos phi = 1 - V w:
 //!   R = I - V [u u^T, 0; 0, w] + P [0, u; -u^T, 0] and t = s (V u, P). [`arc_factors`]
