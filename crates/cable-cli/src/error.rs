@@ -25,6 +25,10 @@ pub enum CliError {
     /// Exit status 1.
     #[error("{0}")]
     Failed(String),
+    /// Ctrl-C stopped an offline command; its output file was left as it was. Exit
+    /// status 130, as a shell reports SIGINT.
+    #[error("interrupted: {0} was not written")]
+    Interrupted(String),
     /// Writing the output failed. Exit status 1 (a closed pipe is not reported).
     #[error("{target}: {source}")]
     Output {
@@ -40,6 +44,8 @@ pub enum CliError {
 pub const EXIT_BAD_INPUT: u8 = 2;
 /// Exit status when the output cannot be written.
 pub const EXIT_FAILURE: u8 = 1;
+/// Exit status after Ctrl-C (128 + SIGINT, as shells report it).
+pub const EXIT_INTERRUPTED: u8 = 130;
 
 impl CliError {
     /// The process exit status for this error.
@@ -57,6 +63,7 @@ impl CliError {
                 _ => EXIT_FAILURE,
             },
             CliError::Sim(_) | CliError::Failed(_) | CliError::Output { .. } => EXIT_FAILURE,
+            CliError::Interrupted(_) => EXIT_INTERRUPTED,
         }
     }
 

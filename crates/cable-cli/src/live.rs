@@ -1,8 +1,8 @@
 //! The robot of the live commands: the boards named by `--port` (or built-in simulated
 //! ones), the session that carries positions between invocations, and Ctrl-C.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, OnceLock};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 use std::time::Instant;
 
 use cable_io::CalibrationFile;
@@ -15,32 +15,7 @@ use cable_serial::tracker::{Resumed, TrackEvent};
 use crate::cli::{BoardArgs, LiveCalibrationArgs, PortArgs};
 use crate::error::{CliError, CliResult};
 
-/// The flag that Ctrl-C sets (the handler is installed on first use): blocking calls of
-/// the driver then send nothing more and wait for the move in flight to end, and the
-/// loops of the live commands stop. A second Ctrl-C ends the process at once (status
-/// 130); recordings are complete up to their last line even then, since every line is
-/// flushed as it is written.
-pub fn cancel_flag() -> Arc<AtomicBool> {
-    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
-    FLAG.get_or_init(|| {
-        let flag = Arc::new(AtomicBool::new(false));
-        let f = Arc::clone(&flag);
-        // This fails only when a handler is already installed; Ctrl-C then keeps the
-        // default action, which is still safe for every file this tool writes.
-        let _ = ctrlc::set_handler(move || {
-            if f.swap(true, Ordering::AcqRel) {
-                std::process::exit(130);
-            }
-        });
-        flag
-    })
-    .clone()
-}
-
-/// Whether Ctrl-C was pressed.
-pub fn cancelled(flag: &AtomicBool) -> bool {
-    flag.load(Ordering::Acquire)
-}
+pub use crate::interrupt::{cancel_flag, cancelled};
 
 /// The calibration of `--calib`, if given.
 pub fn calibration(args: &LiveCalibrationArgs) -> CliResult<Option<cable_core::Robot<f64>>> {

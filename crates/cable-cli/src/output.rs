@@ -1,20 +1,26 @@
 //! Where command output goes (stdout or `--out FILE`, buffered), and how numbers are
 //! written for machines.
 
-use std::fs::File;
 use std::io::{self, BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
+
+use cable_io::output_file::OutputFile;
 
 use serde_json::ser::{CompactFormatter, Formatter};
 
 use crate::error::{CliError, CliResult};
 
-/// A buffered output stream: stdout, or a file that is removed again when the command
-/// fails half way ([`Output::abandon`]).
+/// A buffered output stream: stdout, or a file that appears whole when the command
+/// succeeds ([`Output::finish`]) and not at all when it fails or is interrupted
+/// ([`Output::abandon`]; [`cable_io::output_file`]).
 pub struct Output {
     target: String,
-    path: Option<PathBuf>,
-    writer: BufWriter<Box<dyn Write>>,
+    sink: Sink,
+}
+
+enum Sink {
+    Stdout(BufWriter<io::StdoutLock<'static>>),
+    File(OutputFile),
 }
 
 impl std::fmt::Debug for Output {
@@ -28,23 +34,16 @@ impl Output {
     pub fn stdout() -> Self {
         Self {
             target: "stdout".into(),
-            path: None,
-            writer: BufWriter::with_capacity(1 << 16, Box::new(io::stdout().lock())),
+            sink: Sink::Stdout(BufWriter::with_capacity(1 << 16, io::stdout().lock())),
         }
     }
 
-    /// A new file (truncated when it exists). Failing to create it is bad input.
+    /// A file, written beside and renamed onto `path` by [`Output::finish`]. Failing to
+    /// start it is bad input.
     pub fn create(path: &Path) -> CliResult<Self> {
-        let file = File::create(path).map_err(|source| {
-            CliError::File(cable_io::Error::Io {
-                path: path.to_path_buf(),
-                source,
-            })
-        })?;
         Ok(Self {
             target: path.display().to_string(),
-            path: Some(path.to_path_buf()),
-            writer: BufWriter::with_capacity(1 << 16, Box::new(file)),
+            sink: Sink::File(OutputFile::create(path)?),
         })
     }
 
@@ -62,30 +61,33 @@ impl Output {
     }
 
     /// The underlying buffered writer.
-    pub fn writer(&mut self) -> &mut impl Write {
-        &mut self.writer
+    pub fn writer(&mut self) -> &mut dyn Write {
+        match &mut self.sink {
+            Sink::Stdout(w) => w,
+            Sink::File(f) => f,
+        }
     }
 
     /// Writes text.
     pub fn text(&mut self, s: &str) -> CliResult {
         let e = self.error();
-        self.writer.write_all(s.as_bytes()).map_err(e)
+        self.writer().write_all(s.as_bytes()).map_err(e)
     }
 
-    /// Flushes; the output is complete.
-    pub fn finish(mut self) -> CliResult {
-        let e = self.error();
-        self.writer.flush().map_err(e)
+    /// Flushes; the output is complete (a file replaces its target now).
+    pub fn finish(self) -> CliResult {
+        let e = CliError::output(self.target);
+        match self.sink {
+            Sink::Stdout(mut w) => w.flush().map_err(e),
+            Sink::File(f) => f.commit().map_err(CliError::File),
+        }
     }
 
-    /// Drops the output after an error: what is still buffered is discarded (for a small
-    /// input that is all of it), and a partly written file is removed.
+    /// Drops the output after an error: what is still buffered for stdout is discarded
+    /// (for a small input that is all of it); a file leaves its target as it was.
     pub fn abandon(self) {
-        let Self { path, writer, .. } = self;
-        let (inner, _unflushed) = writer.into_parts();
-        drop(inner);
-        if let Some(p) = path {
-            let _ = std::fs::remove_file(p);
+        if let Sink::Stdout(w) = self.sink {
+            let (_inner, _unflushed) = w.into_parts();
         }
     }
 }

@@ -396,12 +396,9 @@ impl CalibrationFile {
         s
     }
 
-    /// Writes the file.
+    /// Writes the file, whole or not at all ([`crate::output_file`]).
     pub fn save(&self, path: &Path) -> Result<()> {
-        std::fs::write(path, self.to_json()).map_err(|source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        })
+        crate::output_file::write_whole(path, self.to_json().as_bytes())
     }
 
     /// The robot described by the file.

@@ -16,6 +16,14 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
+    /// An output would replace one of the command's own inputs.
+    #[error("{output}: the output is the input {input}; name another output file")]
+    OutputIsInput {
+        /// The output named.
+        output: PathBuf,
+        /// The input it is the same file as.
+        input: PathBuf,
+    },
     /// A CSV file is malformed or a value in it is invalid.
     #[error("{file}:{line}{}: {message}", column.as_ref().map(|c| format!(": column `{c}`")).unwrap_or_default())]
     Csv {

@@ -12,6 +12,8 @@
 //!   leave-one-out, tip errors).
 //! * [`ik`]: inverse kinematics set up from a calibration file (limits and coverage
 //!   envelopes).
+//! * [`output_file`]: outputs that appear whole or not at all (written beside, then
+//!   renamed), and the refusal of an output that names an input.
 //! * [`thesis`]: the thesis' data and calibrations, embedded from `data/`.
 //! * [`reproduce`]: the thesis' results recomputed.
 
@@ -20,6 +22,7 @@ pub mod calibration;
 pub mod dataset;
 mod error;
 pub mod ik;
+pub mod output_file;
 pub mod reproduce;
 pub mod selection;
 pub mod table;

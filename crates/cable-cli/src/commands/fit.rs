@@ -15,6 +15,7 @@ use crate::cli::{FitArgs, ModelFamily, ReportFormat};
 use crate::commands::{mm, monomial_name};
 use crate::error::{CliError, CliResult};
 use crate::output::Output;
+use cable_io::output_file::refuse_output_naming_input;
 
 /// How many high-leverage rows the text report lists.
 const LISTED_ROWS: usize = 5;
@@ -46,6 +47,7 @@ pub fn run(args: &FitArgs) -> CliResult {
         }
         _ => {}
     }
+    refuse_output_naming_input(&args.out, &[&args.data])?;
     let table = Table::read(&args.data)?;
     let report = match args.model {
         ModelFamily::Poly27 => fit_27(args, &section, &name, &label, &table)?,

@@ -7,11 +7,13 @@ use std::io::{self, BufRead, BufReader, Write};
 use std::path::Path;
 
 use cable_core::{chain_pose, Arc, Coverage, Pose, Robot, TipPrediction, UncertaintyStatus, MAX_SECTIONS};
+use cable_io::output_file::refuse_output_naming_input;
 use cable_io::table::{split_fields, Table};
 use cable_io::CalibrationFile;
 
 use crate::cli::{FkArgs, TableFormat};
 use crate::error::{CliError, CliResult};
+use crate::interrupt;
 use crate::output::{write_num, Output};
 use crate::progress;
 
@@ -251,12 +253,28 @@ fn csv_error(file: &str, line: usize, column: Option<&str>, message: impl Into<S
     })
 }
 
+/// Rows between two looks at the Ctrl-C flag.
+const INTERRUPT_EVERY: u64 = 1024;
+
+/// The output file's name, for messages.
+fn out_name(args: &FkArgs) -> String {
+    args.out
+        .as_ref()
+        .map(|p| p.display().to_string())
+        .unwrap_or_else(|| "stdout".into())
+}
+
 /// Runs the command.
 pub fn run(args: &FkArgs) -> CliResult {
     let calib_path = &args.calibration.calib;
     let calib = CalibrationFile::load(calib_path)?;
     let robot = calib.to_robot(&calib_path.display().to_string())?;
     let names: Vec<String> = calib.sections.iter().map(|s| s.name.clone()).collect();
+    if let Some(out) = &args.out {
+        refuse_output_naming_input(out, &[&args.counts, calib_path])?;
+        // Ctrl-C then stops the stream between rows and leaves the output as it was.
+        let _ = interrupt::cancel_flag();
+    }
     let mut out = Output::to(args.out.as_deref())?;
     match stream(args, &robot, &names, &mut out) {
         Ok(()) => out.finish(),
@@ -398,7 +416,7 @@ fn stream(args: &FkArgs, robot: &Robot<f64>, names: &[String], out: &mut Output)
         };
         let e = out.error();
         write_row(
-            out.writer(),
+            &mut out.writer(),
             args.format,
             args.pose,
             &pose,
@@ -407,6 +425,12 @@ fn stream(args: &FkArgs, robot: &Robot<f64>, names: &[String], out: &mut Output)
         )
         .map_err(e)?;
         rows += 1;
+        if rows % INTERRUPT_EVERY == 0
+            && args.out.is_some()
+            && interrupt::cancelled(&interrupt::cancel_flag())
+        {
+            return Err(CliError::Interrupted(out_name(args)));
+        }
         if let Some(b) = &bar {
             if rows % PROGRESS_EVERY == 0 {
                 b.set_position(consumed);
