@@ -10,7 +10,7 @@
 //!   (eqs. 5.2-5.6) giving the extension e and the bending vector u = phi (cos theta,
 //!   sin theta), and the inter-section rotation of eq. 5.46 folded into the plane angle
 //!   (R_z(a) T(theta) = T(theta + a) R_z(a), so u is rotated by j a). `cable-core`'s
-//!   [`cable_core::FoldedArc`] (the scalar tip path's) folds all of it into three
+//!   [`cable_core::tip::FoldedArc`] (the scalar tip path's) folds all of it into three
 //!   coefficient sets per section, for s = L + e and the two components of the rotated
 //!   u, which [`BatchRobot::new`] broadcasts for the lanes and the kernel evaluates by
 //!   nested Horner over the tensor-product quadratic (26 multiply-adds per output
@@ -20,7 +20,7 @@
 //!   R = I - V [u u^T, 0; 0, w] + P [0, u; -u^T, 0] and t = s (V u, P). [`arc_factors`]
 //!   evaluates P and V from w with a polynomial (no sqrt, no division); straight sections
 //!   (w = 0) give P = 1, V = 1/2, R = I and t = (0, 0, s) with no special case (the
-//!   steps and constants of [`cable_core::arc_factors`], here with fused multiply-adds);
+//!   steps and constants of [`cable_core::tip::arc_factors`], here with fused multiply-adds);
 //! * a tip-only chain applies R p + t without forming R.
 //!
 //! Rows the polynomial does not cover (a section bent beyond [`PHI_MAX`]), rows that fail
@@ -40,9 +40,9 @@ use cable_core::{Error, Pose, Quantity, Robot, MAX_SECTIONS, POLY27_TERMS};
 pub const LANES: usize = 8;
 
 /// The largest bending angle per section (rad) [`arc_factors`] covers: one full turn
-/// (as [`cable_core::arc_factors`]). Sections bent further (only far outside any
+/// (as [`cable_core::tip::arc_factors`]). Sections bent further (only far outside any
 /// calibration) go through the scalar path.
-pub const PHI_MAX: f64 = cable_core::ARC_FACTORS_PHI_MAX;
+pub const PHI_MAX: f64 = cable_core::tip::ARC_FACTORS_PHI_MAX;
 const W_MAX: f64 = cable_core::tip::ARC_FACTORS_W_MAX;
 const S: [f64; 6] = cable_core::tip::ARC_SIN_COEFFICIENTS;
 const C: [f64; 6] = cable_core::tip::ARC_COS_COEFFICIENTS;

@@ -398,7 +398,7 @@ fn bench_parts(cr: &mut Criterion) {
         b.iter(|| m.evaluate_with_jacobian(black_box([10.0, 20.0, 5.0])))
     });
     cr.bench_function("ik_parts/arc_jacobian", |b| {
-        b.iter(|| cable_core::arc_jacobian(black_box(0.3), black_box(0.2), black_box(0.33)))
+        b.iter(|| cable_core::jacobian::arc_jacobian(black_box(0.3), black_box(0.2), black_box(0.33)))
     });
 }
 criterion_group!(parts, bench_parts);

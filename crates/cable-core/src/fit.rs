@@ -20,9 +20,9 @@
 use crate::real::math;
 use core::fmt;
 
+use crate::dense::jacobi_svd;
 use crate::model::{poly27_exponents, poly27_monomials, CountDomain, PlanarModel, Poly27, POLY27_TERMS};
 use crate::section::Section;
-use crate::svd::jacobi_svd;
 use crate::Real;
 
 const N: usize = POLY27_TERMS;

@@ -67,13 +67,13 @@
 
 use nalgebra::Vector3;
 
+use crate::dense::{cholesky_solve, givens_add_row, jacobi_svd};
 use crate::error::{Error, Quantity};
 use crate::fit::FitError;
 use crate::jacobian::{TipJacobian, MAX_COUNTS};
 use crate::model::{poly27_monomials, CountDomain, CountModel, POLY27_TERMS};
 use crate::real::math;
 use crate::robot::{Robot, MAX_SECTIONS};
-use crate::svd::jacobi_svd;
 use crate::Real;
 
 const N27: usize = POLY27_TERMS;
@@ -250,19 +250,7 @@ impl<T: Real> CoverageEnvelope<T> {
         let mut r = [[T::zero(); N27]; N27];
         for c in counts {
             let mut x = poly27_monomials([c[0] / scale[0], c[1] / scale[1], c[2] / scale[2]]);
-            for j in 0..N27 {
-                if x[j] == T::zero() {
-                    continue;
-                }
-                let (a, b) = (r[j][j], x[j]);
-                let h = math::hypot(a, b);
-                let (cs, sn) = (a / h, b / h);
-                for k in j..N27 {
-                    let (rk, xk) = (r[j][k], x[k]);
-                    r[j][k] = cs * rk + sn * xk;
-                    x[k] = cs * xk - sn * rk;
-                }
-            }
+            givens_add_row(&mut r, &mut x);
         }
         let mut norm = [T::zero(); N27];
         let mut cols = [[T::zero(); N27]; N27];
@@ -681,6 +669,29 @@ struct Run<T: Real> {
 
 /// Inverse kinematics for a [`Robot`] (module docs). Build it once per robot; `solve`
 /// takes `&self`, so one solver serves many threads.
+///
+/// ```
+/// use cable_core::{CalibratedSection, CountModel, IkSolver, IkStatus, IkTarget, PlanarModel};
+/// use cable_core::{Robot, Section, THESIS_SECTION_OFFSET_RAD};
+/// let middle = CalibratedSection {
+///     section: Section::thesis_middle(),
+///     model: CountModel::Planar(PlanarModel::thesis_middle()),
+/// };
+/// let distal = CalibratedSection {
+///     section: Section::thesis_distal(),
+///     model: CountModel::Planar(PlanarModel::thesis_distal()),
+/// };
+/// let robot = Robot::new(&[middle, distal], THESIS_SECTION_OFFSET_RAD)?;
+/// let solver = IkSolver::new(&robot);
+/// // A target the robot reaches: the tip of a known configuration.
+/// let target = robot.tip(&[150.0, 0.0, 0.0, 0.0, 80.0, 0.0])?;
+/// let solution = solver.solve(&IkTarget::position(target), &[0.0; 6])?;
+/// assert_eq!(solution.status, IkStatus::Converged);
+/// assert!(solution.residual <= solver.options.tolerance);
+/// assert!((robot.tip(solution.counts())? - target).norm() <= 1e-6);
+/// assert!(solver.is_supported(solution.counts()));
+/// # Ok::<(), cable_core::Error>(())
+/// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct IkSolver<T: Real> {
     robot: Robot<T>,
@@ -1619,44 +1630,6 @@ fn steps<T: Real>(a: &Vector3<T>, b: &Vector3<T>, max_step: T) -> usize {
     } else {
         1
     }
-}
-
-/// Solves m x = b in place for the leading n x n block of a symmetric positive definite
-/// m (Cholesky); false when m is not numerically positive definite.
-fn cholesky_solve<T: Real>(m: &mut [[T; MAX_COUNTS]; MAX_COUNTS], b: &mut [T; MAX_COUNTS], n: usize) -> bool {
-    for j in 0..n {
-        let mut d = m[j][j];
-        for k in 0..j {
-            d -= m[j][k] * m[j][k];
-        }
-        if !(d > T::zero()) || !d.is_finite() {
-            return false;
-        }
-        let d = math::sqrt(d);
-        m[j][j] = d;
-        for i in (j + 1)..n {
-            let mut s = m[i][j];
-            for k in 0..j {
-                s -= m[i][k] * m[j][k];
-            }
-            m[i][j] = s / d;
-        }
-    }
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= m[i][k] * b[k];
-        }
-        b[i] = s / m[i][i];
-    }
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in (i + 1)..n {
-            s -= m[k][i] * b[k];
-        }
-        b[i] = s / m[i][i];
-    }
-    true
 }
 
 #[cfg(test)]

@@ -16,8 +16,13 @@
 //! * [`transform`] and [`chain`]: section transforms (eqs. 5.17-5.18, 5.44-5.45) and
 //!   multi-section chains (eqs. 5.19, 5.46).
 //! * [`fit`]: fitting the models to data.
-//! * [`Robot`]: a calibrated cable from counts to poses; [`tip`]: its tip-only path
-//!   (count models folded into arc polynomials, eq. 5.45 without libm).
+//! * [`Robot`]: a calibrated cable from counts to poses; [`Robot::tip`] takes the
+//!   tip-only path (count models folded into arc polynomials, eq. 5.45 without libm).
+//! * [`IkSolver`]: inverse kinematics inside the calibrated region.
+//!
+//! The root holds the types a user meets; the modules hold the rest. `dense` (the SVD,
+//! Cholesky and small inverses every part of the crate uses) and `tip` (the folded arcs
+//! `cable-batch` shares) are public for the sibling crates but hidden from these docs.
 //!
 //! Units are SI throughout: metres, radians; counts are encoder pulses.
 #![no_std]
@@ -26,6 +31,8 @@
 
 pub mod actuation;
 pub mod chain;
+#[doc(hidden)]
+pub mod dense;
 pub mod error;
 pub mod family;
 pub mod fit;
@@ -36,31 +43,26 @@ mod real;
 pub mod robot;
 pub mod section;
 pub mod shape;
-mod svd;
+#[doc(hidden)]
 pub mod tip;
 pub mod transform;
 
+// The root holds the nouns a user meets; the rest is reached through its module.
 pub use actuation::Actuation;
 pub use chain::{chain_backbone, chain_pose, chain_section_poses, chain_tip, planar_chain_pose};
 pub use error::{Error, Quantity};
-pub use family::{
-    chain_tip_prediction, section_tip_prediction, Assessment, Basis, BasisModel, ObservedPrediction,
-    SectionPrediction, TipPrediction, UncertaintyStatus,
-};
+pub use family::{Assessment, BasisModel, TipPrediction, UncertaintyStatus};
 pub use fit::{FitError, PlanarFit, Poly27Fit};
 pub use ik::{CoverageEnvelope, IkOptions, IkSolution, IkSolver, IkStatus, IkTarget, SectionLimits};
-pub use jacobian::{arc_jacobian, ActuationJacobian, ArcJacobian, SectionJacobian, TipJacobian, MAX_COUNTS};
-pub use model::{
-    poly27_exponents, poly27_monomials, CountDomain, CountModel, Coverage, PlanarModel, Poly27, POLY27_TERMS,
-};
-pub use real::{math, sinc, Real};
+pub use jacobian::{TipJacobian, MAX_COUNTS};
+pub use model::{CountDomain, CountModel, Coverage, PlanarModel, Poly27, POLY27_TERMS};
+pub use real::Real;
 pub use robot::{CalibratedSection, Robot, MAX_SECTIONS};
 pub use section::{
     Section, DEFAULT_TENDON_ANGLES_RAD, THESIS_BASE_LENGTH_M, THESIS_DISTAL_LENGTH_M, THESIS_MIDDLE_LENGTH_M,
     THESIS_SECTION_OFFSET_RAD, THESIS_TENDON_RADIUS_M,
 };
-pub use shape::{arc_from_image, Arc};
-pub use tip::{arc_factors, FoldedArc, ARC_FACTORS_PHI_MAX};
+pub use shape::Arc;
 pub use transform::{PlanarArc, Pose};
 
 pub use nalgebra;

@@ -83,6 +83,28 @@ impl<T: Real> PlanarModel<T> {
 ///
 /// `coefficients[k][j]` multiplies the monomial of [`poly27_exponents`]`(k)` for output
 /// j in (c, l1, l2, l3), for raw counts: the layout of Appendix C.
+///
+/// ```
+/// use cable_core::{CountDomain, CountModel, PlanarModel, Poly27, POLY27_TERMS};
+/// // Monomial k is s1^(k / 9) s2^(k / 3 % 3) s3^(k % 3): the linear monomials of s1, s2,
+/// // s3 are k = 9, 3, 1. This 27-term model holds the thesis' planar distal constants
+/// // (eqs. 5.11, 5.13: l_i = m s_i, c = n (s1 + s2 + s3)).
+/// let planar = PlanarModel::<f64>::thesis_distal();
+/// let mut coefficients = [[0.0; 4]; POLY27_TERMS];
+/// for (channel, k) in [9, 3, 1].into_iter().enumerate() {
+///     coefficients[k][0] = planar.n;
+///     coefficients[k][1 + channel] = planar.m;
+/// }
+/// let poly = CountModel::Poly27(Poly27 { coefficients, domain: CountDomain::unbounded() });
+/// let a = poly.evaluate([200.0, 0.0, 50.0])?;
+/// // m = -3.648e-5 m and n = -4.12e-4 m per count (Section 5.1.1)
+/// assert!((a.modeled[0] - 200.0 * -3.648e-5).abs() < 1e-18);
+/// assert_eq!(a.modeled[1], 0.0);
+/// assert!((a.compression - 250.0 * -4.12e-4).abs() < 1e-15);
+/// let b = CountModel::Planar(planar).evaluate([200.0, 0.0, 50.0])?;
+/// assert!((a.compression - b.compression).abs() < 1e-16);
+/// # Ok::<(), cable_core::Error>(())
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Poly27<T: Real> {
     /// Coefficients, Appendix C order: rows a(1)..a(27), columns \[c, l1, l2, l3\] (m).

@@ -8,15 +8,24 @@
 
 use nalgebra::RealField;
 
-/// A floating-point type the model can be evaluated in: `f32` or `f64`.
-pub trait Real: RealField + Copy {
+/// Keeps [`Real`] to the two types it is written and tested for.
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for f32 {}
+    impl Sealed for f64 {}
+}
+
+/// A floating-point type the model can be evaluated in: `f32` or `f64`. Sealed: the
+/// constants and accuracy statements of the crate are stated for these two types only,
+/// so no other type can implement it.
+pub trait Real: RealField + Copy + sealed::Sealed {
     /// Converts an `f64` constant to this type (rounding for `f32`).
     fn lit(x: f64) -> Self;
     /// Converts to `f64` (exact for both implementors).
     fn to_f64(self) -> f64;
     /// Machine epsilon of the type.
     const EPSILON: Self;
-    /// Below this |x| the series of [`sinc`] is used; chosen so that the first omitted
+    /// Below this |x| sin(x)/x is evaluated by its series; chosen so that the first omitted
     /// term, x^6/5040, is below the type's epsilon.
     const SINC_SERIES_LIMIT: Self;
     #[doc(hidden)]

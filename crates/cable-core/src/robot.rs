@@ -27,12 +27,14 @@ pub struct CalibratedSection<T: Real> {
 }
 
 impl<T: Real> CalibratedSection<T> {
-    /// Compression and modeled length changes from the three counts of this section.
-    /// A section without springs does not compress: the model's compression is folded
-    /// into the length changes so the observed changes are unchanged.
+    /// Compression and modeled length changes from the three counts of this section,
+    /// exactly as the count model gives them (eqs. 5.11, 5.13, 5.38). The section's
+    /// springs flag is not applied here: a model fitted on a section without springs
+    /// predicts compression 0 because its training targets were split that way
+    /// ([`Section::split_compression`]), and the shape ([`Self::arc`]) depends only on
+    /// the sum, the observed length changes, whichever way a model splits them.
     pub fn actuation(&self, counts: [T; 3]) -> Result<Actuation<T>, Error> {
-        let a = self.model.evaluate(counts)?;
-        Ok(a)
+        self.model.evaluate(counts)
     }
 
     /// The shape for three counts: the count model then eqs. 5.41-5.43.
@@ -75,6 +77,30 @@ impl<T: Real> CalibratedSection<T> {
 
 /// A calibrated multi-section cable, sections ordered base to tip, with the signed
 /// inter-section rotation of eq. 5.46.
+///
+/// ```
+/// use cable_core::nalgebra::Vector3;
+/// use cable_core::{CalibratedSection, CountModel, PlanarModel, Robot, Section};
+/// use cable_core::THESIS_SECTION_OFFSET_RAD;
+/// // The thesis' middle and distal sections with their planar count models.
+/// let middle = CalibratedSection {
+///     section: Section::thesis_middle(),
+///     model: CountModel::Planar(PlanarModel::thesis_middle()),
+/// };
+/// let distal = CalibratedSection {
+///     section: Section::thesis_distal(),
+///     model: CountModel::Planar(PlanarModel::thesis_distal()),
+/// };
+/// let robot = Robot::new(&[middle, distal], THESIS_SECTION_OFFSET_RAD)?;
+/// // At zero counts both sections are straight and relaxed: 0.45 m + 0.34 m up.
+/// assert!((robot.tip(&[0.0; 6])? - Vector3::new(0.0, 0.0, 0.79)).norm() < 1e-15);
+/// // Bent: the tip-only path equals the full pose (eqs. 5.44-5.46 as written).
+/// let counts = [120.0, 0.0, 0.0, 0.0, 80.0, 0.0];
+/// let tip = robot.tip(&counts)?;
+/// assert!((tip - robot.pose(&counts)?.translation).norm() < 1e-12);
+/// assert!(tip.x > 0.01 && tip.z < 0.79);
+/// # Ok::<(), cable_core::Error>(())
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Robot<T: Real> {
     sections: [Option<CalibratedSection<T>>; MAX_SECTIONS],
@@ -100,7 +126,7 @@ impl<T: Real> Robot<T> {
         let mut folded = [None; MAX_SECTIONS];
         for (j, (f, cs)) in folded.iter_mut().zip(sections).enumerate() {
             let (sin, cos) = math::sin_cos(section_offset * T::lit(j as f64));
-            *f = FoldedArc::new(cs, cos, sin);
+            *f = FoldedArc::new(&cs.section, &cs.model, cos, sin);
         }
         Ok(Self {
             sections: s,

@@ -1,5 +1,6 @@
 //! The geometry of one section: relaxed length, tendon radius, tendon angles, springs.
 
+use crate::dense::inverse3;
 use crate::error::{finite, positive, Error, Quantity};
 use crate::real::math;
 use crate::Real;
@@ -30,6 +31,23 @@ pub const DEFAULT_TENDON_ANGLES_RAD: [f64; 3] = [
 /// length s, bending angle phi and plane angle theta is (eqs. 5.20-5.22)
 /// `l_i = s - L0 - r * phi * cos(theta - b_i)`. The section stores the inverse of that
 /// linear map so the shape follows from three length changes for any tendon layout.
+///
+/// ```
+/// use cable_core::{Arc, Section};
+/// // The thesis' distal section: L0 = 0.34 m, r = 2.13 mm, tendons at 0, 120, 240 deg.
+/// let section = Section::<f64>::thesis_distal();
+/// // Bent by phi = 1 rad towards tendon 1 (theta = 0) at its relaxed length, tendon 1
+/// // shortens by r phi and the others lengthen by r phi / 2 (eqs. 5.20-5.22).
+/// let arc = Arc::new(1.0 / 0.34, 0.0, 0.34)?;
+/// let l = section.observed_lengths(&arc);
+/// assert!((l[0] + 0.00213).abs() < 1e-15);
+/// assert!((l[1] - 0.001065).abs() < 1e-15 && (l[2] - 0.001065).abs() < 1e-15);
+/// // And back from the three length changes (eqs. 5.2-5.6).
+/// let back = section.arc_from_observed(l)?;
+/// assert!((back.bending_angle() - 1.0).abs() < 1e-12);
+/// assert!((back.arc_length() - 0.34).abs() < 1e-15 && back.plane_angle().abs() < 1e-12);
+/// # Ok::<(), cable_core::Error>(())
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Section<T: Real> {
     length: T,
@@ -81,7 +99,8 @@ impl<T: Real> Section<T> {
             [T::one(), -tendon_radius * cos_b[1], -tendon_radius * sin_b[1]],
             [T::one(), -tendon_radius * cos_b[2], -tendon_radius * sin_b[2]],
         ];
-        let mut inverse = invert3(m, tendon_radius * tendon_radius).ok_or(Error::DegenerateTendonLayout)?;
+        let mut inverse = inverse3(&m, T::lit(1e-3) * tendon_radius * tendon_radius)
+            .ok_or(Error::DegenerateTendonLayout)?;
         // Bending does not respond to a common change of all tendons: make the bending
         // rows sum to zero exactly, as they do analytically.
         for row in inverse.iter_mut().skip(1) {
@@ -157,36 +176,6 @@ impl<T: Real> Section<T> {
     pub fn inverse_layout(&self) -> &[[T; 3]; 3] {
         &self.inverse
     }
-}
-
-/// Inverse of a 3x3 matrix by cofactors; `None` when the determinant is negligible
-/// relative to `scale` (the product of the column scales).
-fn invert3<T: Real>(m: [[T; 3]; 3], scale: T) -> Option<[[T; 3]; 3]> {
-    let c00 = m[1][1] * m[2][2] - m[1][2] * m[2][1];
-    let c01 = m[1][2] * m[2][0] - m[1][0] * m[2][2];
-    let c02 = m[1][0] * m[2][1] - m[1][1] * m[2][0];
-    let det = m[0][0] * c00 + m[0][1] * c01 + m[0][2] * c02;
-    if !(det.abs() > T::lit(1e-3) * scale) {
-        return None;
-    }
-    let inv = T::one() / det;
-    Some([
-        [
-            c00 * inv,
-            (m[0][2] * m[2][1] - m[0][1] * m[2][2]) * inv,
-            (m[0][1] * m[1][2] - m[0][2] * m[1][1]) * inv,
-        ],
-        [
-            c01 * inv,
-            (m[0][0] * m[2][2] - m[0][2] * m[2][0]) * inv,
-            (m[0][2] * m[1][0] - m[0][0] * m[1][2]) * inv,
-        ],
-        [
-            c02 * inv,
-            (m[0][1] * m[2][0] - m[0][0] * m[2][1]) * inv,
-            (m[0][0] * m[1][1] - m[0][1] * m[1][0]) * inv,
-        ],
-    ])
 }
 
 #[cfg(test)]

@@ -13,6 +13,24 @@ use crate::section::Section;
 use crate::Real;
 
 /// A constant-curvature arc: the shape of one section.
+///
+/// ```
+/// use cable_core::nalgebra::Vector3;
+/// use cable_core::Arc;
+/// // Straight: kappa = 0, theta = 0, the tip on the z axis.
+/// let straight = Arc::straight(0.34f64)?;
+/// assert_eq!(straight.tip(), Vector3::new(0.0, 0.0, 0.34));
+/// assert_eq!((straight.curvature(), straight.plane_angle()), (0.0, 0.0));
+/// // A quarter circle of radius lambda = 0.2 m (kappa = 5 /m, s = lambda pi / 2) bent
+/// // towards +x: the tip is at (lambda (1 - cos phi), 0, lambda sin phi) (eq. 5.45).
+/// let bent = Arc::new(5.0, 0.0, 0.1 * core::f64::consts::PI)?;
+/// assert!((bent.bending_angle() - core::f64::consts::FRAC_PI_2).abs() < 1e-15);
+/// assert!((bent.tip() - Vector3::new(0.2, 0.0, 0.2)).norm() < 1e-15);
+/// // The same arc in the plane theta = 90 deg bends towards +y.
+/// let sideways = Arc::new(5.0, core::f64::consts::FRAC_PI_2, 0.1 * core::f64::consts::PI)?;
+/// assert!((sideways.tip() - Vector3::new(0.0, 0.2, 0.2)).norm() < 1e-15);
+/// # Ok::<(), cable_core::Error>(())
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Arc<T: Real> {
     curvature: T,

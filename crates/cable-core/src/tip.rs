@@ -12,7 +12,7 @@
 //! them.
 
 use crate::model::{CountModel, POLY27_TERMS};
-use crate::robot::CalibratedSection;
+use crate::section::Section;
 use crate::Real;
 
 /// The largest bending angle per section (rad) [`arc_factors`] covers: one full turn.
@@ -98,10 +98,10 @@ impl<T: Real> FoldedArc<T> {
     /// Folds a section's model, rotating u by the angle whose cosine and sine are
     /// `(cos_offset, sin_offset)`. `None` for a model family that is not a polynomial of
     /// eq. 5.38's monomials (the basis families of [`crate::family`]).
-    pub fn new(cs: &CalibratedSection<T>, cos_offset: T, sin_offset: T) -> Option<Self> {
+    pub fn new(section: &Section<T>, model: &CountModel<T>, cos_offset: T, sin_offset: T) -> Option<Self> {
         // raw[k] = [c, l1, l2, l3] of monomial k
         let mut raw = [[T::zero(); 4]; POLY27_TERMS];
-        match &cs.model {
+        match model {
             CountModel::Poly27(m) => raw = m.coefficients,
             CountModel::Planar(m) => {
                 // c = n (s1 + s2 + s3), l_i = m s_i (eqs. 5.11, 5.13)
@@ -113,7 +113,7 @@ impl<T: Real> FoldedArc<T> {
             #[cfg(feature = "families")]
             CountModel::Basis(_) => return None,
         }
-        let inv = cs.section.inverse_layout();
+        let inv = section.inverse_layout();
         let mut out = Self {
             s: [T::zero(); POLY27_TERMS],
             u: [[T::zero(); 2]; POLY27_TERMS],
@@ -135,7 +135,7 @@ impl<T: Real> FoldedArc<T> {
                 out.linear = false;
             }
         }
-        out.s[0] += cs.section.length();
+        out.s[0] += section.length();
         Some(out)
     }
 
@@ -184,8 +184,8 @@ impl<T: Real> FoldedArc<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::math;
     use crate::model::{CountDomain, PlanarModel, Poly27};
+    use crate::real::math;
     use crate::section::Section;
 
     /// The stated bound of [`arc_factors`] against libm on 200 001 angles over
@@ -211,11 +211,17 @@ mod tests {
         assert!(dc <= 2e-15, "{dc:e}");
     }
 
-    fn planar_section() -> CalibratedSection<f64> {
-        CalibratedSection {
-            section: Section::thesis_distal(),
-            model: CountModel::Planar(PlanarModel::thesis_distal()),
-        }
+    fn planar_section() -> (Section<f64>, CountModel<f64>) {
+        (
+            Section::thesis_distal(),
+            CountModel::Planar(PlanarModel::thesis_distal()),
+        )
+    }
+
+    /// The shape the unfolded path gives: the count model, then eqs. 5.41-5.43.
+    fn unfolded_arc(section: &Section<f64>, model: &CountModel<f64>, c: [f64; 3]) -> crate::Arc<f64> {
+        let a = model.evaluate(c).unwrap();
+        section.arc_from_modeled(a.modeled, a.compression).unwrap()
     }
 
     /// The folded polynomials against the unfolded maps: model, observed lengths,
@@ -231,19 +237,19 @@ mod tests {
                 *v = scale * (((7 * k + 3 * o) % 11) as f64 - 5.0);
             }
         }
-        let poly = CalibratedSection {
-            section: Section::thesis_middle(),
-            model: CountModel::Poly27(Poly27 {
+        let poly = (
+            Section::thesis_middle(),
+            CountModel::Poly27(Poly27 {
                 coefficients,
                 domain: CountDomain::unbounded(),
             }),
-        };
+        );
         let a = 0.7f64;
-        for (cs, linear) in [(poly, false), (planar_section(), true)] {
-            let f = FoldedArc::new(&cs, math::cos(a), math::sin(a)).unwrap();
+        for ((section, model), linear) in [(poly, false), (planar_section(), true)] {
+            let f = FoldedArc::new(&section, &model, math::cos(a), math::sin(a)).unwrap();
             assert_eq!(f.linear, linear);
             for c in [[0.0, 0.0, 0.0], [120.0, -30.0, 55.0], [-400.0, 250.0, 0.0]] {
-                let arc = cs.arc(c).unwrap();
+                let arc = unfolded_arc(&section, &model, c);
                 let (s, u) = f.evaluate(c);
                 let phi = arc.curvature() * arc.arc_length();
                 let theta = arc.plane_angle() + a;
@@ -254,7 +260,8 @@ mod tests {
         }
         // equal counts on a planar model: straight up to the rounding of the folded
         // sum (the section's own path, on length differences, is exactly straight)
-        let f = FoldedArc::new(&planar_section(), 1.0, 0.0).unwrap();
+        let (section, model) = planar_section();
+        let f = FoldedArc::new(&section, &model, 1.0, 0.0).unwrap();
         assert_eq!(f.evaluate([0.0; 3]).1, [0.0, 0.0]);
         let u = f.evaluate([40.0, 40.0, 40.0]).1;
         assert!(u[0].abs() < 1e-15 && u[1].abs() < 1e-15, "{u:?}");

@@ -8,10 +8,11 @@
 
 use std::path::PathBuf;
 
+use cable_core::jacobian::arc_jacobian;
 use cable_core::nalgebra::{Matrix3, Vector3};
 use cable_core::{
-    arc_jacobian, Arc, CalibratedSection, CountDomain, CountModel, CoverageEnvelope, IkSolver, IkStatus,
-    IkTarget, Poly27, Poly27Fit, Robot, Section, SectionLimits, THESIS_SECTION_OFFSET_RAD,
+    Arc, CalibratedSection, CountDomain, CountModel, CoverageEnvelope, IkSolver, IkStatus, IkTarget, Poly27,
+    Poly27Fit, Robot, Section, SectionLimits, THESIS_SECTION_OFFSET_RAD,
 };
 use proptest::prelude::*;
 use proptest::test_runner::{Config as ProptestConfig, RngSeed};

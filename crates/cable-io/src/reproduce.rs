@@ -4,7 +4,8 @@
 
 use std::path::Path;
 
-use cable_core::{chain_tip, poly27_exponents, Section, POLY27_TERMS, THESIS_SECTION_OFFSET_RAD};
+use cable_core::model::poly27_exponents;
+use cable_core::{chain_tip, Section, POLY27_TERMS, THESIS_SECTION_OFFSET_RAD};
 use serde::Serialize;
 
 use crate::calibrate::{fit_planar, fit_poly27, spatial_targets};

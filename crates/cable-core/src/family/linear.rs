@@ -2,6 +2,8 @@
 
 use core::fmt;
 
+use crate::dense::semidefinite_cholesky;
+
 use super::{
     Actuation, ActuationJacobian, Basis, CountDomain, Coverage, InputMap, Real, MAX_TERMS, PACKED_LEN,
 };
@@ -254,39 +256,7 @@ fn psd<T: Real>(s: &[[T; OUTPUTS]; OUTPUTS], k: usize) -> bool {
     }
     let trace = (0..k).fold(T::zero(), |a, i| a + s[i][i].abs());
     let tol = T::lit(1e-9) * trace;
-    let mut l = [[T::zero(); OUTPUTS]; OUTPUTS];
-    for j in 0..k {
-        let mut d = s[j][j];
-        for m in 0..j {
-            d -= l[j][m] * l[j][m];
-        }
-        if d < -tol {
-            return false;
-        }
-        if d <= tol {
-            // singular direction: the rest of the column must vanish too
-            for i in (j + 1)..k {
-                let mut v = s[i][j];
-                for m in 0..j {
-                    v -= l[i][m] * l[j][m];
-                }
-                if v.abs() > tol {
-                    return false;
-                }
-            }
-            continue;
-        }
-        let d = d.sqrt();
-        l[j][j] = d;
-        for i in (j + 1)..k {
-            let mut v = s[i][j];
-            for m in 0..j {
-                v -= l[i][m] * l[j][m];
-            }
-            l[i][j] = v / d;
-        }
-    }
-    true
+    semidefinite_cholesky(s, k, tol, tol).is_some()
 }
 
 impl<T: Real> BasisModel<T> {

@@ -55,8 +55,9 @@ mod basis;
 mod linear;
 pub mod predict;
 
+use super::jacobian::ActuationJacobian;
 use super::nalgebra;
-use super::{Actuation, ActuationJacobian, CountDomain, Coverage, Error, Pose, Real, Section, MAX_SECTIONS};
+use super::{Actuation, CountDomain, Coverage, Error, Pose, Real, Section, MAX_SECTIONS};
 
 pub use basis::{Basis, InputMap, KernelBasis, MonomialBasis, Warp};
 pub use linear::{

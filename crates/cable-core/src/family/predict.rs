@@ -13,6 +13,7 @@
 
 use super::nalgebra::{Matrix3, Vector3};
 use super::{BasisModel, Error, Pose, Real, Section, UncertaintyStatus, MAX_SECTIONS};
+use crate::dense::{inverse3, semidefinite_cholesky};
 
 /// A tip position with its covariance.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -36,7 +37,8 @@ impl<T: Real> TipPrediction<T> {
         if self.status != UncertaintyStatus::Bounded {
             return None;
         }
-        let inv = self.covariance.try_inverse()?;
+        let c: [[T; 3]; 3] = core::array::from_fn(|i| core::array::from_fn(|j| self.covariance[(i, j)]));
+        let inv = mat(&inverse3(&c, T::zero())?);
         Some((error.transpose() * inv * error)[(0, 0)])
     }
 }
@@ -178,31 +180,9 @@ pub fn chain_tip_prediction<T: Real>(
 /// Lower Cholesky factor of a symmetric positive semi-definite 3x3 matrix (zero columns
 /// where it is singular); `None` when it is not positive semi-definite.
 fn psd_factor<T: Real>(c: &[[T; 3]; 3]) -> Option<Matrix3<T>> {
-    let mut l = Matrix3::zeros();
     let scale = c[0][0].abs() + c[1][1].abs() + c[2][2].abs();
-    let tol = T::lit(1e-12) * scale;
-    for j in 0..3 {
-        let mut d = c[j][j];
-        for k in 0..j {
-            d -= l[(j, k)] * l[(j, k)];
-        }
-        if d < -tol || !d.is_finite() {
-            return None;
-        }
-        if d <= tol {
-            continue; // a singular direction: this column stays zero
-        }
-        let d = d.sqrt();
-        l[(j, j)] = d;
-        for i in (j + 1)..3 {
-            let mut v = c[i][j];
-            for k in 0..j {
-                v -= l[(i, k)] * l[(j, k)];
-            }
-            l[(i, j)] = v / d;
-        }
-    }
-    Some(l)
+    let l = semidefinite_cholesky(c, 3, T::lit(1e-12) * scale, T::one() / T::zero())?;
+    Some(Matrix3::from_fn(|i, j| l[i][j]))
 }
 
 /// The chain tip with section j's observed length changes replaced.

@@ -77,7 +77,7 @@ fn bases_have_the_documented_sizes() {
     assert!(MonomialBasis::total_degree(5).is_none());
     let t = MonomialBasis::tensor27();
     for k in 0..27 {
-        assert_eq!(t.exponents[k], root::poly27_exponents(k), "{k}");
+        assert_eq!(t.exponents[k], root::model::poly27_exponents(k), "{k}");
     }
     let d2 = MonomialBasis::total_degree(2).unwrap();
     assert_eq!(&d2.exponents[..4], &[[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]);
