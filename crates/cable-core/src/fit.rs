@@ -91,6 +91,51 @@ impl fmt::Display for FitError {
     }
 }
 
+/// The largest weight a determined column's unit vector may have in the numerical null
+/// space of the design ([`determined_columns`]).
+pub const NULL_SPACE_WEIGHT_TOLERANCE: f64 = 1e-6;
+
+/// The rank rule of every least-squares fit of the workspace ([`Poly27Fit`] here, the
+/// model families of `cable-calib`), so that two fits of the same 27-term model (eq. 5.38)
+/// agree about which monomials the data determine.
+///
+/// The input is a singular value decomposition of the column-normalised design (n rows,
+/// p columns, any factor with the same right singular vectors and singular values, e.g.
+/// the triangular factor of a QR): `singular_values[j]` and `right_vector(j, k)`, component
+/// k of right singular vector j, for j, k in 0..p, and the design's column norms
+/// (`column_norms.len()` = p, zero for a column that is zero). A singular value is zero
+/// when it is at most sigma_max eps max(n, p); column k is undetermined when it is zero or
+/// when its unit vector has a weight sum_j v_jk² over the zero singular values above
+/// [`NULL_SPACE_WEIGHT_TOLERANCE`]. For the thesis' middle-section data these are the
+/// eight monomials containing s1 s2 s3.
+///
+/// Writes `determined[k]` for k in 0..p (`determined` must have at least p entries) and
+/// returns how many columns are determined.
+pub fn determined_columns<T: Real>(
+    singular_values: &[T],
+    right_vector: impl Fn(usize, usize) -> T,
+    column_norms: &[T],
+    rows: usize,
+    determined: &mut [bool],
+) -> usize {
+    let p = column_norms.len();
+    let smax = singular_values.iter().fold(T::zero(), |m, &s| m.max(s));
+    let tol = smax * T::EPSILON * T::lit(rows.max(p) as f64);
+    let mut count = 0;
+    for k in 0..p {
+        let mut weight = T::zero();
+        for (j, &s) in singular_values.iter().enumerate() {
+            if s <= tol {
+                let v = right_vector(j, k);
+                weight += v * v;
+            }
+        }
+        determined[k] = column_norms[k] != T::zero() && !(weight > T::lit(NULL_SPACE_WEIGHT_TOLERANCE));
+        count += usize::from(determined[k]);
+    }
+    count
+}
+
 /// Streaming fit of the planar slopes of listings D.1-D.3.
 ///
 /// For each row (count sigma, bending angle phi >= 0, arc length s) of a single-tendon
@@ -265,22 +310,15 @@ impl<T: Real> Poly27Fit<T> {
 
         // Null space of the scaled design: which monomials are undetermined.
         let full = jacobi_svd(cols);
-        let smax = full.sigma.iter().fold(T::zero(), |m, &s| m.max(s));
-        let tol = smax * tol_factor;
-        let mut undetermined = 0u32;
         let mut retained = [true; N];
-        for k in 0..N {
-            let mut weight = T::zero();
-            for j in 0..N {
-                if full.sigma[j] <= tol {
-                    weight += full.v[j][k] * full.v[j][k];
-                }
-            }
-            if column_norm[k] == T::zero() || weight > T::lit(1e-6) {
-                undetermined |= 1 << k;
-                retained[k] = false;
-            }
-        }
+        determined_columns(
+            &full.sigma,
+            |j, k| full.v[j][k],
+            &column_norm,
+            rows,
+            &mut retained,
+        );
+        let undetermined = (0..N).filter(|&k| !retained[k]).fold(0u32, |m, k| m | (1 << k));
         if !retained.contains(&true) {
             return Err(FitError::NothingDetermined { rows: counts.len() });
         }
@@ -430,6 +468,41 @@ mod tests {
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
         ((*state >> 11) as f64) / ((1u64 << 53) as f64)
+    }
+
+    /// The rank rule on the SVD of a design with a zero fourth column: first with a
+    /// third column that is a combination of the first two (null vector
+    /// (1, 1, -sqrt 2, 0) / 2, a singular value at rounding level), so all four are
+    /// undetermined; then with three independent columns.
+    #[test]
+    fn rank_rule_flags_null_space_and_zero_columns() {
+        let h = core::f64::consts::FRAC_1_SQRT_2;
+        let norms = [1.0, 1.0, 1.0, 0.0];
+        let mut det = [true; 4];
+        let dependent = [
+            [h, -h, 0.0, 0.0],
+            [0.5, 0.5, h, 0.0],
+            [0.5, 0.5, -h, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
+        let sigma = [1.7, 1.0, 1e-17, 0.0];
+        assert_eq!(
+            determined_columns(&sigma, |j, k| dependent[j][k], &norms, 10, &mut det),
+            0
+        );
+        assert_eq!(det, [false; 4]);
+        let independent = [
+            [h, h, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [h, -h, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
+        let sigma = [1.7, 1.0, 0.6, 0.0];
+        assert_eq!(
+            determined_columns(&sigma, |j, k| independent[j][k], &norms, 10, &mut det),
+            3
+        );
+        assert_eq!(det, [true, true, true, false]);
     }
 
     #[test]
