@@ -3,8 +3,8 @@
 
 use std::hint::black_box;
 
+use cable_calib::calibrate::spatial_targets;
 use cable_core::{CountModel, Poly27Fit, Robot, Section};
-use cable_io::calibrate::spatial_targets;
 use cable_io::thesis;
 use criterion::{criterion_group, criterion_main, Criterion};
 

@@ -1,7 +1,7 @@
 //! The thesis' numbers, recomputed from `data/`: planar constants (listings D.1-D.3),
 //! Appendix C coefficients, undetermined middle monomials, and our tip errors.
 
-use cable_io::reproduce::reproduce;
+use cable_calib::reproduce::reproduce;
 
 /// Relative distance of `fit` from the printed value, in units of the printed value's
 /// last digit for 4-significant-digit (m) and 3-significant-digit (n) constants.

@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use cable_io::selection::Family;
+use cable_calib::selection::Family;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
 /// Kinematics of tendon-driven robotic cables with compressible sections.

@@ -9,7 +9,9 @@ use cable_core::{
 };
 use serde::{Deserialize, Serialize};
 
+use crate::basis_entry::{FamilySummary, KernelEntry, PolynomialEntry};
 use crate::error::{Error, Result};
+use crate::family::BasisModel;
 
 /// The `format` field of every calibration file.
 pub const FORMAT: &str = "cable-calibration";
@@ -103,9 +105,30 @@ pub enum ModelEntry {
         training_counts: Option<Vec<[f64; 3]>>,
     },
     /// A polynomial model with uncertainty (`thesis27`, `poly3`, `ridge27`, `polar3`, ...).
-    Polynomial(crate::selection::entry::PolynomialEntry),
+    Polynomial(PolynomialEntry),
     /// The kernel model with uncertainty (`kernel`, `kernel_sqrt`).
-    Kernel(crate::selection::entry::KernelEntry),
+    Kernel(KernelEntry),
+}
+
+impl ModelEntry {
+    /// The entry of a model with uncertainty: `polynomial` or `kernel` by its basis.
+    /// `family` names the family that produced it (default `polynomial` or `kernel`),
+    /// `fit` says how it was fitted, `training_counts` are the counts it was fitted on.
+    pub fn from_basis_model(
+        model: &BasisModel<f64>,
+        family: Option<&str>,
+        fit: Option<FamilySummary>,
+        training_counts: Option<Vec<[f64; 3]>>,
+    ) -> Self {
+        match PolynomialEntry::from_model(model, family.unwrap_or("polynomial"), fit.clone()) {
+            Some(e) => ModelEntry::Polynomial(PolynomialEntry { training_counts, ..e }),
+            None => {
+                let e = KernelEntry::from_model(model, family.unwrap_or("kernel"), fit)
+                    .unwrap_or_else(|| unreachable!("a basis is monomial or kernel"));
+                ModelEntry::Kernel(KernelEntry { training_counts, ..e })
+            }
+        }
+    }
 }
 
 /// How a model was fitted.
@@ -168,16 +191,15 @@ pub fn patterns_to_sets(patterns: u8) -> Vec<Vec<u8>> {
         .collect()
 }
 
-fn sets_to_patterns(sets: &[Vec<u8>], file: &str, section: &str) -> Result<u8> {
+/// 1-based channel lists as activity-pattern bits of `CountDomain`; the error names the
+/// offending channel.
+pub(crate) fn sets_to_patterns(sets: &[Vec<u8>]) -> Result<u8, String> {
     let mut bits = 0u8;
     for set in sets {
         let mut p = 0u8;
         for &c in set {
             if !(1..=3).contains(&c) {
-                return Err(Error::calibration(
-                    file,
-                    format!("section `{section}`: active_channel_sets: channel {c} is not 1, 2 or 3"),
-                ));
+                return Err(format!("active_channel_sets: channel {c} is not 1, 2 or 3"));
             }
             p |= 1 << (c - 1);
         }
@@ -206,15 +228,7 @@ impl SectionEntry {
                 m_m_per_count: p.m,
                 n_m_per_count: p.n,
             },
-            CountModel::Basis(m) => {
-                match crate::selection::entry::PolynomialEntry::from_model(&m, "polynomial", None) {
-                    Some(e) => ModelEntry::Polynomial(e),
-                    None => ModelEntry::Kernel(
-                        crate::selection::entry::KernelEntry::from_model(&m, "kernel", None)
-                            .unwrap_or_else(|| unreachable!("a basis is monomial or kernel")),
-                    ),
-                }
-            }
+            CountModel::Basis(m) => ModelEntry::from_basis_model(&m, None, None, None),
             _ => unreachable!("every CountModel family has a file form"),
         };
         Self {
@@ -312,7 +326,8 @@ impl SectionEntry {
                         ));
                     }
                 }
-                let patterns = sets_to_patterns(active_channel_sets, file, &self.name)?;
+                let patterns = sets_to_patterns(active_channel_sets)
+                    .map_err(|m| Error::calibration(file, format!("section `{}`: {m}", self.name)))?;
                 CountModel::Poly27(Poly27 {
                     coefficients,
                     domain: CountDomain {
@@ -450,7 +465,7 @@ mod tests {
     fn pattern_sets_round_trip() {
         for bits in [0u8, 1, 0b0111_1111, 0xff, 0b1000_0010] {
             let sets = patterns_to_sets(bits);
-            assert_eq!(sets_to_patterns(&sets, "f", "s").unwrap(), bits);
+            assert_eq!(sets_to_patterns(&sets).unwrap(), bits);
         }
         assert_eq!(
             patterns_to_sets(0b1000_0011),

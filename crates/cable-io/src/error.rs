@@ -45,7 +45,8 @@ pub enum Error {
         #[source]
         source: cable_core::Error,
     },
-    /// Model selection could not proceed (too few rows, no family could be fitted).
+    /// Model selection (`cable-calib`) could not proceed on a data file (too few rows, no
+    /// family could be fitted).
     #[error("{context}: {message}")]
     Selection {
         /// The data being fitted.
@@ -53,7 +54,7 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
-    /// A fit failed.
+    /// A fit of a data file (`cable-calib`) failed.
     #[error("{context}: {source}")]
     Fit {
         /// What was being fitted.
@@ -65,7 +66,8 @@ pub enum Error {
 }
 
 impl Error {
-    pub(crate) fn csv(file: &str, line: usize, column: Option<&str>, message: impl Into<String>) -> Self {
+    /// A [`Error::Csv`] naming file, 1-based line and, when one is at fault, the column.
+    pub fn csv(file: &str, line: usize, column: Option<&str>, message: impl Into<String>) -> Self {
         Error::Csv {
             file: file.to_string(),
             line,
@@ -73,7 +75,8 @@ impl Error {
             message: message.into(),
         }
     }
-    pub(crate) fn calibration(file: &str, message: impl Into<String>) -> Self {
+    /// A [`Error::Calibration`] naming the file and the field.
+    pub fn calibration(file: &str, message: impl Into<String>) -> Self {
         Error::Calibration {
             file: file.to_string(),
             message: message.into(),

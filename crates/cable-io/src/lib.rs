@@ -1,27 +1,22 @@
 //! # cable-io
 //!
-//! The files of the `cable` toolkit, shared by `cable-cli`, the Python package and the
-//! serial crate:
+//! The files of the `cable` toolkit, shared by `cable-calib`, `cable-cli`, the Python
+//! package and the serial crate. No fitting happens here: `cable-calib` fits models and
+//! writes them through these types.
 //!
 //! * [`table`]: CSV data files with units in the column names (`phi_deg`, `lambda_cm`,
 //!   `s_cm`, `theta_rad`, ...), as spreadsheets write them.
 //! * [`dataset`]: spatial (Appendix A/B-like) and planar (listing D.1-D.3-like) data sets in
 //!   SI units.
-//! * [`calibration`]: the versioned calibration JSON (`docs/calibration-format.md`).
-//! * [`calibrate`]: fitting a section with a report (RMS, rank, conditioning,
-//!   leave-one-out, tip errors).
-//! * [`ik`]: inverse kinematics set up from a calibration file (limits and coverage
-//!   envelopes).
-//! * [`thesis`]: the thesis' data and calibrations, embedded from `data/`.
-//! * [`reproduce`]: the thesis' results recomputed.
+//! * [`calibration`]: the versioned calibration JSON (`docs/calibration-format.md`), with
+//!   every model entry: `planar`, `poly27`, and the `polynomial` and `kernel` entries of
+//!   [`basis_entry`].
+//! * [`thesis`]: the thesis' data and the shipped calibrations, embedded from `data/`.
 
-pub mod calibrate;
+pub mod basis_entry;
 pub mod calibration;
 pub mod dataset;
 mod error;
-pub mod ik;
-pub mod reproduce;
-pub mod selection;
 pub mod table;
 pub mod thesis;
 

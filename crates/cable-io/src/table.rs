@@ -4,6 +4,15 @@
 //! fields in double quotes (with `""` for a quote inside). Column names are matched after
 //! trimming, case-insensitively. Quantities are named `<quantity>_<unit>`: lengths in
 //! `m`, `cm`, `mm`, angles in `rad`, `deg`; values are converted to SI on reading.
+//!
+//! Why not the `csv` crate: measured with csv 1.4.0 (`ReaderBuilder` with `flexible`
+//! and `Trim::All`), it reads `ab"c` and `"abc"def` silently as `ab"c` and `abcdef`
+//! where this reader names the malformed field, reads an unterminated quote on to the end
+//! of the file across lines, keeps a whitespace-only line as a record, trims the inside of
+//! quoted fields, and reports records of a CRLF file one line too early (lines 1, 2 for
+//! records on lines 2, 3), so errors would name the wrong line of exactly the files
+//! spreadsheets write. Keeping each behaviour would mean re-scanning every line by hand,
+//! which is what this module does in about 50 lines.
 
 use crate::error::{Error, Result};
 

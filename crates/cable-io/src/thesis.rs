@@ -6,12 +6,19 @@ use cable_core::{
     THESIS_SECTION_OFFSET_RAD,
 };
 
-use crate::calibrate::{fit_poly27, poly27_entry};
-use crate::calibration::{CalibrationFile, ModelEntry, SectionEntry, FORMAT, VERSION};
+use crate::calibration::{CalibrationFile, SectionEntry, FORMAT, VERSION};
 use crate::dataset::{PlanarData, SpatialData};
 use crate::error::Result;
-use crate::selection::{select_section, SelectionOptions};
 use crate::table::Table;
+
+/// `data/calibration/thesis_robot.json`.
+pub const THESIS_ROBOT_JSON: &str = include_str!("../../../data/calibration/thesis_robot.json");
+/// `data/calibration/thesis_robot_selected.json`.
+pub const THESIS_ROBOT_SELECTED_JSON: &str =
+    include_str!("../../../data/calibration/thesis_robot_selected.json");
+/// `data/calibration/three_section_synthetic_base.json`.
+pub const THREE_SECTION_SYNTHETIC_BASE_JSON: &str =
+    include_str!("../../../data/calibration/three_section_synthetic_base.json");
 
 /// Appendix A as shipped (`data/appendix_a_distal.csv`).
 pub const APPENDIX_A_CSV: &str = include_str!("../../../data/appendix_a_distal.csv");
@@ -113,36 +120,6 @@ pub fn appendix_c(which: &str) -> Option<[[Option<f64>; 4]; POLY27_TERMS]> {
     Some(out)
 }
 
-/// The distal section fitted by least squares to all 196 rows of Appendix A.
-pub fn distal_entry() -> Result<SectionEntry> {
-    let sec = Section::thesis_distal();
-    let data = appendix_a();
-    let (fit, report) = fit_poly27(&sec, &data)?;
-    Ok(poly27_entry(
-        "distal",
-        &sec,
-        &fit,
-        &report,
-        "data/appendix_a_distal.csv (all 196 rows)",
-        &data.sigma,
-    ))
-}
-
-/// The middle section fitted to the 124 Appendix B rows the thesis used.
-pub fn middle_entry() -> Result<SectionEntry> {
-    let sec = Section::thesis_middle();
-    let data = appendix_b().thesis_fit_rows();
-    let (fit, report) = fit_poly27(&sec, &data)?;
-    Ok(poly27_entry(
-        "middle",
-        &sec,
-        &fit,
-        &report,
-        "data/appendix_b_middle.csv (124 rows with in_thesis_fit = true)",
-        &data.sigma,
-    ))
-}
-
 /// Slope of the synthetic base model (m per count).
 pub const SYNTHETIC_BASE_SLOPE_M_PER_COUNT: f64 = -1.0e-5;
 /// Count range of the synthetic base model, per channel.
@@ -175,7 +152,9 @@ pub fn synthetic_base_entry() -> SectionEntry {
     SectionEntry::from_core("base (synthetic)", &cs, true, None)
 }
 
-fn file(name: &str, description: &str, sections: Vec<SectionEntry>) -> CalibrationFile {
+/// A calibration file of the thesis prototype: its name, description and sections (base to
+/// tip), with the prototype's section offset (eq. 5.46).
+pub fn file(name: &str, description: &str, sections: Vec<SectionEntry>) -> CalibrationFile {
     CalibrationFile {
         format: FORMAT.into(),
         version: VERSION,
@@ -186,70 +165,32 @@ fn file(name: &str, description: &str, sections: Vec<SectionEntry>) -> Calibrati
     }
 }
 
-/// The two-section cable the thesis measured (middle, distal), with our least-squares
-/// fits of Appendices B and A. Its base section is absent: the thesis has no
-/// calibration data for it.
+/// `data/calibration/thesis_robot.json` as shipped: the two-section cable the thesis
+/// measured (middle, distal), 27-term models fitted by least squares to Appendices B and A
+/// (`cable_calib::thesis_fits::robot` computes it; a test of `cable-cli` keeps the two
+/// equal). Its base section is absent: the thesis has no calibration data for it.
 pub fn robot() -> Result<CalibrationFile> {
-    Ok(file(
-        "thesis-two-section",
-        "Middle and distal sections of the thesis prototype, 27-term models fitted by least squares \
-         to Appendix B (124 rows, as the thesis) and Appendix A (196 rows). Sections base to tip.",
-        vec![middle_entry()?, distal_entry()?],
-    ))
+    CalibrationFile::parse(THESIS_ROBOT_JSON, "data/calibration/thesis_robot.json")
 }
 
-/// The two-section cable with, per section, the family that model selection picks
-/// ([`crate::selection::select_section`] with its default candidates, repeated 5-fold
-/// cross-validation over 5 seeds; leave-one-out skipped to keep generation quick): the
-/// models with the smallest held-out tip error, each prediction with a covariance.
+/// `data/calibration/thesis_robot_selected.json` as shipped: the two-section cable with,
+/// per section, the family that model selection picks, each prediction with a covariance
+/// (`cable_calib::thesis_fits::selected_robot` computes it).
 pub fn selected_robot() -> Result<CalibrationFile> {
-    let options = SelectionOptions {
-        loo: false,
-        ..SelectionOptions::default()
-    };
-    let entry = |name: &str, section: Section<f64>, data: &SpatialData, note: &str| -> Result<SectionEntry> {
-        let sel = select_section(&section, data, note, &options, &mut |_| {})?;
-        Ok(sel.section_entry(name, note))
-    };
-    let middle = entry(
-        "middle",
-        Section::thesis_middle(),
-        &appendix_b().thesis_fit_rows(),
-        "data/appendix_b_middle.csv (124 rows with in_thesis_fit = true)",
-    )?;
-    let distal = entry(
-        "distal",
-        Section::thesis_distal(),
-        &appendix_a(),
-        "data/appendix_a_distal.csv (all 196 rows)",
-    )?;
-    let family = |e: &SectionEntry| match &e.model {
-        ModelEntry::Polynomial(p) => p.name.clone(),
-        ModelEntry::Kernel(k) => k.name.clone(),
-        _ => unreachable!("selection writes polynomial or kernel entries"),
-    };
-    Ok(file(
-        "thesis-two-section-selected",
-        &format!(
-            "Middle and distal sections of the thesis prototype, each with the model family chosen by \
-             cross-validated tip error (cable-io selection, repeated 5-fold over 5 seeds): middle {}, \
-             distal {}; fitted to Appendix B (124 rows, as the thesis) and Appendix A (196 rows). \
-             Every prediction carries a covariance. Sections base to tip.",
-            family(&middle),
-            family(&distal)
-        ),
-        vec![middle, distal],
-    ))
+    CalibrationFile::parse(
+        THESIS_ROBOT_SELECTED_JSON,
+        "data/calibration/thesis_robot_selected.json",
+    )
 }
 
-/// A three-section cable: the synthetic base, then the thesis' middle and distal fits.
+/// `data/calibration/three_section_synthetic_base.json` as shipped: the synthetic base,
+/// then the thesis' middle and distal fits (`cable_calib::thesis_fits::three_section_robot`
+/// computes it). For examples and benchmarks only.
 pub fn three_section_robot() -> Result<CalibrationFile> {
-    Ok(file(
-        "thesis-three-section-synthetic-base",
-        "SYNTHETIC base (no thesis data exists for it) followed by the thesis middle and distal \
-         fits. For examples and benchmarks only.",
-        vec![synthetic_base_entry(), middle_entry()?, distal_entry()?],
-    ))
+    CalibrationFile::parse(
+        THREE_SECTION_SYNTHETIC_BASE_JSON,
+        "data/calibration/three_section_synthetic_base.json",
+    )
 }
 
 /// The planar robot with the thesis' printed constants: middle (m2, n2) then distal

@@ -1207,7 +1207,7 @@ mod tests {
     #[test]
     fn batch_ik_is_the_same_on_any_number_of_threads() {
         let file = cable_io::thesis::robot().unwrap();
-        let solver = cable_io::ik::solver(&file, "thesis").unwrap();
+        let solver = cable_calib::ik::solver(&file, "thesis").unwrap();
         let robot = *solver.robot();
         let n = 23;
         let mut targets = vec![0.0; 3 * n];

@@ -729,7 +729,7 @@ struct RobotCore {
     robot: Robot<f64>,
     /// Names the file in errors.
     source: String,
-    /// The inverse-kinematics solver (`cable_io::ik::solver`), built on first use; boxed,
+    /// The inverse-kinematics solver (`cable_calib::ik::solver`), built on first use; boxed,
     /// it is about 125 KB.
     solver: OnceLock<Box<IkSolver<f64>>>,
 }
@@ -750,7 +750,7 @@ impl RobotCore {
             return Ok(s);
         }
         let built = py
-            .detach(|| cable_io::ik::solver(&self.file, &self.source))
+            .detach(|| cable_calib::ik::solver(&self.file, &self.source))
             .map_err(io_error)?;
         Ok(self.solver.get_or_init(|| built))
     }
@@ -1232,7 +1232,7 @@ fn thesis_robot(which: &str) -> PyResult<RobotCore> {
 /// The thesis' results recomputed from the shipped data (`cable-cli reproduce`), JSON.
 #[pyfunction]
 fn reproduction_json() -> PyResult<String> {
-    let r = cable_io::reproduce::reproduce().map_err(io_error)?;
+    let r = cable_calib::reproduce::reproduce().map_err(io_error)?;
     serde_json::to_string(&r).map_err(|e| CableError::new_err((e.to_string(), None::<usize>, None::<usize>)))
 }
 

@@ -1,14 +1,14 @@
 //! `cable.fit_section`: one section's calibration by model selection
-//! ([`cable_io::selection::select_section`], the code behind `cable-cli fit --model
+//! ([`cable_calib::selection::select_section`], the code behind `cable-cli fit --model
 //! auto|FAMILY`), and the held-out predictions behind its figures.
 
+use cable_calib::selection::{
+    cross_validate, kfold, loo_folds, select_section, Family, SectionSelection, SelectionOptions, WarmStart,
+};
 use cable_core::family::UncertaintyStatus;
 use cable_core::nalgebra::Vector3;
 use cable_core::Section;
 use cable_io::dataset::SpatialData;
-use cable_io::selection::{
-    cross_validate, kfold, loo_folds, select_section, Family, SectionSelection, SelectionOptions, WarmStart,
-};
 use cable_io::CalibrationFile;
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn};
 use pyo3::prelude::*;

@@ -1,6 +1,8 @@
 //! `cable-cli calibrations`: writes the calibration files shipped in `data/calibration/`,
-//! so the shipped copies can be checked against what the code computes.
+//! so the shipped copies can be checked against what the code computes
+//! ([`cable_calib::thesis_fits`]).
 
+use cable_calib::thesis_fits;
 use cable_io::calibration::{CalibrationFile, FORMAT, VERSION};
 use cable_io::thesis;
 
@@ -24,12 +26,12 @@ pub fn files() -> CliResult<Vec<(&'static str, CalibrationFile)>> {
         sections: vec![thesis::synthetic_base_entry()],
     };
     Ok(vec![
-        ("thesis_robot.json", thesis::robot()?),
-        ("thesis_robot_selected.json", thesis::selected_robot()?),
+        ("thesis_robot.json", thesis_fits::robot()?),
+        ("thesis_robot_selected.json", thesis_fits::selected_robot()?),
         ("thesis_planar.json", thesis::planar_robot()),
         (
             "three_section_synthetic_base.json",
-            thesis::three_section_robot()?,
+            thesis_fits::three_section_robot()?,
         ),
         ("synthetic_base.json", synthetic_base),
     ])

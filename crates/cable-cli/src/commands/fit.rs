@@ -3,8 +3,8 @@
 
 use std::fmt::Write as _;
 
+use cable_calib::calibrate::{fit_planar, fit_poly27, poly27_entry, PlanarReport, Poly27Report};
 use cable_core::{CalibratedSection, CountModel, Section};
-use cable_io::calibrate::{fit_planar, fit_poly27, poly27_entry, PlanarReport, Poly27Report};
 use cable_io::calibration::SectionEntry;
 use cable_io::dataset::{is_planar, PlanarData, SpatialData};
 use cable_io::table::Table;
@@ -12,6 +12,7 @@ use cable_io::CalibrationFile;
 use serde_json::{json, Value};
 
 use crate::cli::{FitArgs, ModelFamily, ReportFormat};
+use crate::commands::fit_section::{geometry_line, section_json};
 use crate::commands::{mm, monomial_name};
 use crate::error::{CliError, CliResult};
 use crate::output::Output;
@@ -58,16 +59,6 @@ pub fn run(args: &FitArgs) -> CliResult {
     let mut out = Output::stdout();
     out.text(&report)?;
     out.finish()
-}
-
-/// The `section` object of the JSON reports.
-pub(crate) fn section_json(name: &str, section: &Section<f64>) -> Value {
-    json!({
-        "name": name,
-        "length_m": section.length(),
-        "tendon_radius_m": section.tendon_radius(),
-        "springs": section.has_springs(),
-    })
 }
 
 fn with_context(report: Value, args: &FitArgs, label: &str, section: Value) -> String {
@@ -202,20 +193,6 @@ fn rows(n: usize) -> String {
     } else {
         format!("{n} rows")
     }
-}
-
-/// The geometry line of the text reports.
-pub(crate) fn geometry_line(name: &str, section: &Section<f64>) -> String {
-    format!(
-        "section `{name}`: L0 = {} m, r = {} m, {}\n",
-        section.length(),
-        section.tendon_radius(),
-        if section.has_springs() {
-            "springs"
-        } else {
-            "no springs"
-        }
-    )
 }
 
 /// The text report of a 27-term fit.

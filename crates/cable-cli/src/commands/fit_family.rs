@@ -1,17 +1,18 @@
 //! `cable-cli fit --model auto|FAMILY`: fits the count-model families with predictive
 //! uncertainty, cross-validates each (every fold refitted, hyperparameters included),
-//! writes the chosen one and prints the comparison ([`cable_io::selection::report`]).
+//! writes the chosen one and prints the comparison ([`cable_calib::selection::report`]).
 
 use std::fmt::Write as _;
 use std::io::IsTerminal as _;
 
+use cable_calib::selection::report::INFLUENTIAL_ROWS;
+use cable_calib::selection::{select_section, Family, SectionSelection, SelectionOptions};
 use cable_core::Section;
 use cable_io::dataset::SpatialData;
-use cable_io::selection::report::INFLUENTIAL_ROWS;
-use cable_io::selection::{select_section, Family, SectionSelection, SelectionOptions};
 use serde_json::{json, Value};
 
 use crate::cli::{FitArgs, ModelFamily, ReportFormat};
+use crate::commands::fit_section::{geometry_line, section_json};
 use crate::commands::{mm, monomial_name};
 use crate::error::CliResult;
 
@@ -57,7 +58,7 @@ pub fn run(
                 map.insert("selection".into(), json!(args.model.to_string()));
                 map.insert("data".into(), json!(label));
                 map.insert("out".into(), json!(args.out.display().to_string()));
-                map.insert("section".into(), super::fit::section_json(name, section));
+                map.insert("section".into(), section_json(name, section));
             }
             let mut s =
                 serde_json::to_string_pretty(&v).unwrap_or_else(|_| unreachable!("plain data serializes"));
@@ -79,7 +80,7 @@ fn text_report(
     let best = sel.best();
     let fit = sel.fitted();
     let _ = writeln!(s, "fit --model {}: {} rows of {label}", args.model, fit.info.rows);
-    s.push_str(&super::fit::geometry_line(name, section));
+    s.push_str(&geometry_line(name, section));
     let _ = writeln!(
         s,
         "held-out tip error against the measured shapes (mm); every fold refits the family, \

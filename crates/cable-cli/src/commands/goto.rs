@@ -95,7 +95,7 @@ fn run_xyz(args: &GotoArgs, mut live: live::Live, xyz: [f64; 3]) -> CliResult {
     let solver = match &args.calibration.calib {
         Some(path) => {
             let file = cable_io::CalibrationFile::load(path)?;
-            cable_io::ik::solver(&file, &path.display().to_string())?
+            cable_calib::ik::solver(&file, &path.display().to_string())?
         }
         None => Box::new(cable_core::IkSolver::new(&robot)),
     };

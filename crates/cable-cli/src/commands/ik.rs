@@ -120,7 +120,7 @@ fn xyz(p: &[f64; 3]) -> String {
 
 fn text(calib: &CalibrationFile, source: &str, solver: &IkSolver<f64>, solved: &[Solved]) -> String {
     let names: Vec<&str> = calib.sections.iter().map(|s| s.name.as_str()).collect();
-    let enveloped = cable_io::ik::enveloped_sections(calib, solver);
+    let enveloped = cable_calib::ik::enveloped_sections(calib, solver);
     let mut t = String::new();
     let _ = writeln!(
         t,
@@ -194,7 +194,7 @@ pub fn run(args: &IkArgs) -> CliResult {
     let calib_path = &args.calibration.calib;
     let source = calib_path.display().to_string();
     let calib = CalibrationFile::load(calib_path)?;
-    let solver = cable_io::ik::solver(&calib, &source)?;
+    let solver = cable_calib::ik::solver(&calib, &source)?;
     let count_len = solver.robot().count_len();
     let sections = count_len / 3;
     let mut current = match &args.initial {

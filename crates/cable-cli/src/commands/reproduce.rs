@@ -3,7 +3,7 @@
 
 use std::fmt::Write as _;
 
-use cable_io::reproduce::{reproduce_from, Reproduction, ThesisData};
+use cable_calib::reproduce::{reproduce_from, Reproduction, ThesisData};
 
 use crate::cli::{ReportFormat, ReproduceArgs};
 use crate::commands::{mm, monomial_name};

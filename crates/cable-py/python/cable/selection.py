@@ -1,6 +1,6 @@
 """One section's calibration by model selection: :func:`fit_section`.
 
-The same code as ``cable-cli fit --model auto|FAMILY`` (``cable_io::selection``, in
+The same code as ``cable-cli fit --model auto|FAMILY`` (``cable_calib::selection``, in
 Rust, with the GIL released): every candidate family is fitted on all rows and
 cross-validated on the tip position error against the measured shapes (leave-one-out
 and repeated k-fold, every fold refitted from its own training rows, hyperparameters
@@ -36,7 +36,7 @@ from cable.errors import FitError, ShapeError, UnknownNameError
 __all__ = ["fit_section", "SectionFit", "HeldOut", "DEFAULT_FAMILIES"]
 
 #: The candidate families of ``model="auto"``, as ``cable-cli fit --model auto``
-#: (``cable_io::selection::Family::defaults``): thesis27, poly1, poly2, poly3, ridge27,
+#: (``cable_calib::selection::Family::defaults``): thesis27, poly1, poly2, poly3, ridge27,
 #: ridge3, polar3, kernel, kernel_sqrt.
 DEFAULT_FAMILIES = tuple(_cable.default_families())
 

@@ -4,8 +4,8 @@
 //!   bases, ridge with a cross-validated penalty, a cubic predicting the polar form of the
 //!   shape, the kernel model with fitted length scales, optionally on square-root-warped
 //!   counts). Each fits to a [`crate::family::BasisModel`] that `cable-core` evaluates
-//!   without allocation, with a predictive covariance; [`entry`] is its calibration-file
-//!   form.
+//!   without allocation, with a predictive covariance; `cable_io::basis_entry` is its
+//!   calibration-file form.
 //! * [`cross_validate`], [`kfold`], [`loo_folds`]: held-out tip errors and uncertainty
 //!   calibration; every fold refits from its own training rows ([`cv`]).
 //! * [`Auto`]: selection by inner repeated 5-fold cross-validation of the tip error (the
@@ -27,10 +27,8 @@
 //! held-out figure and stops cubic blow-ups just outside the data.
 
 pub mod cv;
-pub mod entry;
 pub mod fit;
 pub mod gp;
-pub mod linalg;
 pub mod report;
 
 #[cfg(test)]
@@ -45,15 +43,18 @@ pub use cv::{
 pub use fit::{fit_kernel, fit_monomials, tip_of, FamilyFitError, FitInfo, Fitted, MonomialSpec};
 pub use report::{select_section, Scored, SectionSelection, SelectionOptions};
 
-use crate::dataset::SpatialData;
 use crate::family::{MonomialBasis, Warp};
 use crate::Result;
+use cable_io::dataset::SpatialData;
 
 /// A candidate model family.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Family {
-    /// The thesis' 27-term tensor quadratic (eq. 5.38), least squares.
-    Thesis27,
+    /// The thesis' 27-term tensor quadratic (eq. 5.38), least squares, with a predictive
+    /// covariance: the model of `cable_core::Poly27` (and `calibrate::fit_poly27`, the
+    /// same monomials and rank rule), named `thesis27` in reports, files and on the
+    /// command line (`poly27` there is the covariance-free coefficient form).
+    Poly27,
     /// All monomials of total degree <= d (1 to 4), least squares.
     Poly(u8),
     /// The 27-term basis with a ridge penalty chosen by leave-one-out tip error.
@@ -71,7 +72,7 @@ impl Family {
     /// The default candidates of [`Auto`].
     pub fn defaults() -> Vec<Family> {
         vec![
-            Family::Thesis27,
+            Family::Poly27,
             Family::Poly(1),
             Family::Poly(2),
             Family::Poly(3),
@@ -86,7 +87,7 @@ impl Family {
     /// The name used in reports and on the command line.
     pub fn name(&self) -> String {
         match self {
-            Family::Thesis27 => "thesis27".into(),
+            Family::Poly27 => "thesis27".into(),
             Family::Poly(d) => format!("poly{d}"),
             Family::Ridge27 => "ridge27".into(),
             Family::RidgePoly(d) => format!("ridge{d}"),
@@ -100,7 +101,7 @@ impl Family {
     pub fn parse(name: &str) -> Option<Family> {
         let deg = |s: &str| s.parse::<u8>().ok().filter(|d| (1..=4).contains(d));
         Some(match name {
-            "thesis27" => Family::Thesis27,
+            "thesis27" => Family::Poly27,
             "ridge27" => Family::Ridge27,
             "kernel" => Family::Kernel(Warp::Identity),
             "kernel_sqrt" => Family::Kernel(Warp::Sqrt),
@@ -126,7 +127,7 @@ impl Learner for Family {
 
     fn complexity(&self) -> usize {
         match self {
-            Family::Thesis27 | Family::Ridge27 => 27,
+            Family::Poly27 | Family::Ridge27 => 27,
             Family::Poly(d) | Family::RidgePoly(d) | Family::PolarPoly(d) => {
                 MonomialBasis::total_degree(*d).map_or(0, |b| b.len)
             }
@@ -160,7 +161,7 @@ impl Learner for Family {
         let t27 = MonomialBasis::tensor27();
         let fit = |s: MonomialSpec| fit_monomials(&name, section, counts, observed, &s);
         match *self {
-            Family::Thesis27 => fit(spec(t27, None, false, false)),
+            Family::Poly27 => fit(spec(t27, None, false, false)),
             Family::Poly(d) => fit(spec(degree(d), None, true, false)),
             Family::Ridge27 => fit(spec(t27, Some(None), true, false)),
             Family::RidgePoly(d) => fit(spec(degree(d), Some(None), true, false)),
@@ -486,10 +487,11 @@ pub fn warm_starts(problem: &Problem, families: &[Family]) -> WarmStart {
 
 fn cooks(fit: &Fitted) -> Vec<f64> {
     let k = fit.model.output.len();
-    let Some(l) = linalg::Mat::from_fn(k, k, |i, j| fit.model.noise[i][j]).cholesky() else {
+    let Some(l) = nalgebra::Cholesky::new(nalgebra::DMatrix::from_fn(k, k, |i, j| fit.model.noise[i][j]))
+    else {
         return vec![f64::NAN; fit.info.rows];
     };
-    let inv = l.chol_inverse();
+    let inv = l.inverse();
     let p = fit.info.effective_parameters.max(1.0);
     fit.info
         .residuals

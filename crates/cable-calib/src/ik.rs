@@ -7,8 +7,8 @@
 
 use cable_core::{CoverageEnvelope, IkSolver};
 
-use crate::calibration::CalibrationFile;
-use crate::error::{Error, Result};
+use crate::{Error, Result};
+use cable_io::calibration::CalibrationFile;
 
 /// The leverage bound of the envelopes built here: 1, the largest leverage a training row
 /// can have ("the fit knows the model there at least as well as one measurement would").
@@ -52,10 +52,10 @@ pub fn enveloped_sections<'a>(file: &'a CalibrationFile, solver: &IkSolver<f64>)
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::calibration::ModelEntry;
-    use crate::thesis;
     use cable_core::nalgebra::Vector3;
     use cable_core::IkTarget;
+    use cable_io::calibration::ModelEntry;
+    use cable_io::thesis;
 
     #[test]
     fn shipped_robot_gets_envelopes_and_round_trips() {

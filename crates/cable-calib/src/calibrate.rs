@@ -5,9 +5,9 @@
 use cable_core::{CalibratedSection, CountModel, PlanarArc, PlanarFit, PlanarModel, Poly27Fit, Section};
 use serde::Serialize;
 
-use crate::calibration::{FitSummary, ModelEntry, OutputValues, SectionEntry};
-use crate::dataset::{PlanarData, SpatialData};
-use crate::error::{Error, Result};
+use crate::{Error, Result};
+use cable_io::calibration::{FitSummary, ModelEntry, OutputValues, SectionEntry};
+use cable_io::dataset::{PlanarData, SpatialData};
 
 /// The fit report of the 27-term model. Field names are part of `cable-cli fit
 /// --format json`.

@@ -1,9 +1,11 @@
-//! The calibration-file form of a [`BasisModel`]: two model entries, `polynomial` and
-//! `kernel`, ready to become variants of `calibration::ModelEntry`
+//! The calibration-file form of a [`BasisModel`] (a count model with a predictive
+//! covariance): two model entries, `polynomial` and `kernel`, the variants
+//! `ModelEntry::Polynomial` and `ModelEntry::Kernel` of [`crate::calibration::ModelEntry`]
 //! (`#[serde(tag = "family")]`, newtype variants around these structs).
 
 use serde::{Deserialize, Serialize};
 
+use crate::calibration::{patterns_to_sets, sets_to_patterns};
 use crate::family::{
     packed_index, Basis, BasisModel, InputMap, KernelBasis, MonomialBasis, Output, Warp, KERNEL_TREND_TERMS,
     MAX_CENTRES, MAX_TERMS, OUTPUTS, PACKED_LEN,
@@ -203,29 +205,6 @@ common_fields! {
         /// Largest distance of a training row to its nearest centre (length-scale units).
         pub max_training_distance: f64,
     }
-}
-
-/// Activity-pattern bits as 1-based channel lists.
-fn patterns_to_sets(patterns: u8) -> Vec<Vec<u8>> {
-    (0..8u8)
-        .filter(|p| patterns & (1 << p) != 0)
-        .map(|p| (0..3u8).filter(|c| p & (1 << c) != 0).map(|c| c + 1).collect())
-        .collect()
-}
-
-fn sets_to_patterns(sets: &[Vec<u8>]) -> Result<u8, String> {
-    let mut bits = 0u8;
-    for set in sets {
-        let mut p = 0u8;
-        for &c in set {
-            if !(1..=3).contains(&c) {
-                return Err(format!("active_channel_sets: channel {c} is not 1, 2 or 3"));
-            }
-            p |= 1 << (c - 1);
-        }
-        bits |= 1 << p;
-    }
-    Ok(bits)
 }
 
 fn common_of(model: &BasisModel<f64>, name: &str, fit: Option<FamilySummary>) -> CommonEntry {

@@ -13,7 +13,7 @@
 
 use std::f64::consts::LN_2;
 
-use super::linalg::Mat;
+use nalgebra::{Cholesky, DMatrix, Dyn};
 
 /// Centre of the log-normal hyperprior: log length scales (z units, z in \[0, 1\]) and log
 /// signal standard deviation (relative to the noise).
@@ -37,11 +37,11 @@ pub struct KernelHyper {
 }
 
 /// The kernel matrix without noise.
-fn kernel(z: &[[f64; 3]], theta: &[f64; 4]) -> Mat {
+fn kernel(z: &[[f64; 3]], theta: &[f64; 4]) -> DMatrix<f64> {
     let n = z.len();
     let inv: [f64; 3] = std::array::from_fn(|d| (-theta[d]).exp());
     let s2 = (2.0 * theta[3]).exp();
-    let mut k = Mat::zeros(n, n);
+    let mut k = DMatrix::zeros(n, n);
     for i in 0..n {
         for j in 0..=i {
             let mut acc = 0.0;
@@ -58,9 +58,9 @@ fn kernel(z: &[[f64; 3]], theta: &[f64; 4]) -> Mat {
 }
 
 /// The trend design: 1 and the channels listed in `trend`.
-pub fn trend_design(z: &[[f64; 3]], trend: &[bool; 3]) -> Mat {
+pub fn trend_design(z: &[[f64; 3]], trend: &[bool; 3]) -> DMatrix<f64> {
     let cols: Vec<usize> = (0..3).filter(|&d| trend[d]).collect();
-    Mat::from_fn(z.len(), 1 + cols.len(), |i, c| {
+    DMatrix::from_fn(z.len(), 1 + cols.len(), |i, c| {
         if c == 0 {
             1.0
         } else {
@@ -83,33 +83,29 @@ pub fn objective(
     for i in 0..n {
         k[(i, i)] += 1.0;
     }
-    let l = k.cholesky()?;
-    let ki = l.chol_inverse();
+    let l = Cholesky::new(k)?;
+    let ki = l.inverse();
     let h = trend_design(z, trend);
-    let q = h.cols;
+    let q = h.ncols();
     if n <= q + 1 {
         return None;
     }
-    let kih = ki.mul(&h);
-    let ah = h.tmul(&kih);
-    let lah = ah.cholesky()?;
+    let kih = &ki * &h;
+    let ah = h.tr_mul(&kih);
+    let lah = Cholesky::new(ah)?;
     // P = Ki - KiH Ah^-1 KiH^T
-    let t = lah.chol_solve(&kih.t()); // q x n
-    let mut p = ki;
-    let corr = kih.mul(&t);
-    for (a, b) in p.data.iter_mut().zip(&corr.data) {
-        *a -= b;
-    }
-    let ym = Mat::from_fn(n, 3, |i, j| y[i][j]);
-    let py = p.mul(&ym);
-    let g = ym.tmul(&py);
+    let t = lah.solve(&kih.transpose()); // q x n
+    let p = ki - &kih * t;
+    let ym = DMatrix::from_fn(n, 3, |i, j| y[i][j]);
+    let py = &p * &ym;
+    let g = ym.tr_mul(&py);
     let neff = (n - q) as f64;
-    let s = Mat::from_fn(3, 3, |i, j| 0.5 * (g[(i, j)] + g[(j, i)]) / neff);
-    let ls = s.cholesky()?;
-    let si = ls.chol_inverse();
-    let mut f = 0.5 * neff * ls.chol_logdet() + 0.5 * m * (l.chol_logdet() + lah.chol_logdet());
+    let s = DMatrix::from_fn(3, 3, |i, j| 0.5 * (g[(i, j)] + g[(j, i)]) / neff);
+    let ls = Cholesky::new(s)?;
+    let si = ls.inverse();
+    let mut f = 0.5 * neff * log_det(&ls) + 0.5 * m * (log_det(&l) + log_det(&lah));
     // W = m/2 P - 1/2 PY S^-1 PY^T ; grad_k = sum(W .* dK_k)
-    let pys = py.mul(&si);
+    let pys = &py * &si;
     let mut w = p;
     for i in 0..n {
         for j in 0..n {
@@ -125,7 +121,7 @@ pub fn objective(
     for i in 0..n {
         for j in 0..=i {
             // symmetric: off-diagonal pairs count twice
-            let wk = w.data[i * n + j] * kse.data[i * n + j] * if i == j { 1.0 } else { 2.0 };
+            let wk = w[(i, j)] * kse[(i, j)] * if i == j { 1.0 } else { 2.0 };
             if wk == 0.0 {
                 continue;
             }
@@ -145,6 +141,11 @@ pub fn objective(
         return None;
     }
     Some((f, grad))
+}
+
+/// log det A from the Cholesky factorisation of A: 2 sum log L_ii.
+fn log_det(c: &Cholesky<f64, Dyn>) -> f64 {
+    2.0 * c.l_dirty().diagonal().iter().map(|d| d.ln()).sum::<f64>()
 }
 
 /// Minimises `f` by BFGS with a backtracking line search. Returns (x, f(x), iterations).

@@ -8,10 +8,10 @@ use cable_core::{chain_tip, poly27_exponents, Section, POLY27_TERMS, THESIS_SECT
 use serde::Serialize;
 
 use crate::calibrate::{fit_planar, fit_poly27, spatial_targets};
-use crate::dataset::{PlanarData, SpatialData};
-use crate::error::{Error, Result};
-use crate::table::Table;
-use crate::thesis;
+use crate::{Error, Result};
+use cable_io::dataset::{PlanarData, SpatialData};
+use cable_io::table::Table;
+use cable_io::thesis;
 
 /// File name of Appendix A in `data/`.
 pub const APPENDIX_A_FILE: &str = "appendix_a_distal.csv";

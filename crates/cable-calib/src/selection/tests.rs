@@ -4,16 +4,17 @@ use super::*;
 
 fn thesis_problem(which: &str) -> Problem {
     match which {
-        "distal" => problem_from_data(&Section::thesis_distal(), &crate::thesis::appendix_a()).unwrap(),
+        "distal" => problem_from_data(&Section::thesis_distal(), &cable_io::thesis::appendix_a()).unwrap(),
         _ => problem_from_data(
             &Section::thesis_middle(),
-            &crate::thesis::appendix_b().thesis_fit_rows(),
+            &cable_io::thesis::appendix_b().thesis_fit_rows(),
         )
         .unwrap(),
     }
 }
 
 use cable_core::nalgebra::Vector3;
+use cable_core::POLY27_TERMS;
 
 use crate::family::{
     packed_index, section_tip_prediction, Basis, BasisModel, InputMap, KernelBasis, UncertaintyStatus,
@@ -187,7 +188,7 @@ fn selection_picks_the_true_family() {
         Family::Poly(1),
         Family::Poly(2),
         Family::Poly(3),
-        Family::Thesis27,
+        Family::Poly27,
         Family::Kernel(Warp::Identity),
     ];
     let auto = Auto {
@@ -357,10 +358,10 @@ fn folds_partition_the_rows() {
 #[test]
 fn thesis27_is_the_least_squares_poly27() {
     let sec = Section::thesis_distal();
-    let data = crate::thesis::appendix_a();
+    let data = cable_io::thesis::appendix_a();
     let (reference, _) = crate::calibrate::fit_poly27(&sec, &data).unwrap();
     let p = problem_from_data(&sec, &data).unwrap();
-    let fit = Family::Thesis27
+    let fit = Family::Poly27
         .fit(&p.section, &p.counts, &p.observed, &WarmStart::new())
         .unwrap();
     assert_eq!(fit.info.rank, 27);
@@ -374,10 +375,54 @@ fn thesis27_is_the_least_squares_poly27() {
     }
 }
 
+/// One rank rule (`cable_core::fit::determined_columns`): the core's streaming 27-term fit
+/// and the `thesis27` family agree on the rank and on which monomials the data leave
+/// undetermined, on the full data sets and on subsets where fewer monomials are
+/// determined.
+#[test]
+fn both_27_term_fits_share_the_rank_rule() {
+    let sets = [
+        (
+            Section::thesis_middle(),
+            cable_io::thesis::appendix_b().thesis_fit_rows(),
+        ),
+        (Section::thesis_distal(), cable_io::thesis::appendix_a()),
+    ];
+    let mut ranks = Vec::new();
+    for (sec, data) in &sets {
+        for rows in [12, 30, 60, data.len()] {
+            let sub = data.select(|i| i < rows);
+            let (core, _) = crate::calibrate::fit_poly27(sec, &sub).unwrap();
+            let p = problem_from_data(sec, &sub).unwrap();
+            let fit = Family::Poly27
+                .fit(&p.section, &p.counts, &p.observed, &WarmStart::new())
+                .unwrap();
+            let mut core_und: Vec<[u8; 3]> = (0..POLY27_TERMS)
+                .filter(|&k| core.undetermined & (1 << k) != 0)
+                .map(cable_core::poly27_exponents)
+                .collect();
+            let tensor = crate::family::MonomialBasis::tensor27();
+            let mut family_und: Vec<[u8; 3]> = fit
+                .info
+                .undetermined
+                .iter()
+                .map(|&k| tensor.exponents[k])
+                .collect();
+            core_und.sort_unstable();
+            family_und.sort_unstable();
+            assert_eq!(core_und, family_und, "{rows} rows");
+            assert_eq!(core.rank, fit.info.rank, "{rows} rows");
+            ranks.push(core.rank);
+        }
+    }
+    // the subsets do exercise the rule: some leave monomials undetermined, some none
+    assert!(ranks.iter().any(|&r| r < 19) && ranks.contains(&27), "{ranks:?}");
+}
+
 #[test]
 fn undetermined_directions_and_extrapolation_are_reported() {
     let p = thesis_problem("middle");
-    let fit = Family::Thesis27
+    let fit = Family::Poly27
         .fit(&p.section, &p.counts, &p.observed, &WarmStart::new())
         .unwrap();
     assert_eq!(fit.info.rank, 19);
@@ -469,7 +514,7 @@ fn thesis_figures_distal() {
         seeds: vec![],
         ..EvalOptions::default()
     };
-    let r = evaluate(&Family::Thesis27, &p, &opts, &WarmStart::new());
+    let r = evaluate(&Family::Poly27, &p, &opts, &WarmStart::new());
     let loo = r.loo.unwrap();
     assert_window("thesis27 train", r.train_rms.unwrap(), 25.6, 0.5);
     assert_window("thesis27 LOO", loo.rms, 51.2, 0.5);
@@ -501,7 +546,7 @@ fn thesis_figures_middle() {
         seeds: vec![],
         ..EvalOptions::default()
     };
-    let r = evaluate(&Family::Thesis27, &p, &opts, &WarmStart::new());
+    let r = evaluate(&Family::Poly27, &p, &opts, &WarmStart::new());
     assert_window("thesis27 train", r.train_rms.unwrap(), 13.3, 0.5);
     assert_window("thesis27 LOO", r.loo.unwrap().rms, 15.7, 0.5);
     assert_window("thesis27 LOO median", r.loo.unwrap().median, 11.8, 0.5);
@@ -659,7 +704,7 @@ fn report_thesis_tables() {
 
 #[test]
 fn models_round_trip_through_calibration_json() {
-    use super::entry::{KernelEntry, PolynomialEntry};
+    use cable_io::basis_entry::{KernelEntry, PolynomialEntry};
     /// What `calibration::ModelEntry` gets: newtype variants tagged by `family`.
     #[derive(Debug, PartialEq, serde::Serialize, serde::Deserialize)]
     #[serde(tag = "family", rename_all = "snake_case", deny_unknown_fields)]
@@ -669,7 +714,7 @@ fn models_round_trip_through_calibration_json() {
     }
     let p = thesis_problem("middle");
     for f in [
-        Family::Thesis27,
+        Family::Poly27,
         Family::Ridge27,
         Family::PolarPoly(3),
         Family::Kernel(Warp::Sqrt),

@@ -6,15 +6,15 @@
 use cable_core::{CalibratedSection, CountModel, Section};
 use serde_json::{json, Value};
 
-use super::entry::{FamilySummary, KernelEntry, PolynomialEntry};
 use super::{
     evaluate, output_rms, problem_from_data, Auto, CvResult, EvalOptions, Family, FamilyReport, Fitted,
     HeldOut, Problem, SelectionRule, WarmStart,
 };
-use crate::calibration::{ModelEntry, SectionEntry};
-use crate::dataset::SpatialData;
 use crate::family::Basis;
 use crate::{Error, Result};
+use cable_io::basis_entry::FamilySummary;
+use cable_io::calibration::{ModelEntry, SectionEntry};
+use cable_io::dataset::SpatialData;
 
 /// How many rows of largest influence (Cook's distance) the reports name.
 pub const INFLUENTIAL_ROWS: usize = 5;
@@ -267,23 +267,12 @@ impl SectionSelection {
     /// what it was fitted to.
     pub fn model_entry(&self, data: &str) -> ModelEntry {
         let best = self.best();
-        let model = &self.fitted().model;
-        let summary = best.summary(data);
-        let rows = Some(self.problem.counts.clone());
-        match PolynomialEntry::from_model(model, &best.report.family, Some(summary.clone())) {
-            Some(e) => ModelEntry::Polynomial(PolynomialEntry {
-                training_counts: rows,
-                ..e
-            }),
-            None => {
-                let e = KernelEntry::from_model(model, &best.report.family, Some(summary))
-                    .unwrap_or_else(|| unreachable!("a basis is monomial or kernel"));
-                ModelEntry::Kernel(KernelEntry {
-                    training_counts: rows,
-                    ..e
-                })
-            }
-        }
+        ModelEntry::from_basis_model(
+            &self.fitted().model,
+            Some(&best.report.family),
+            Some(best.summary(data)),
+            Some(self.problem.counts.clone()),
+        )
     }
 
     /// The section entry of the chosen model, named `name`.

@@ -5,11 +5,11 @@ use cable_core::nalgebra::Vector3;
 use cable_core::{CountDomain, Section};
 
 use super::gp::{fit_hyper, select_centres, KernelHyper};
-use super::linalg::{jacobi_svd, qr_r, Mat};
 use crate::family::{
     packed_index, Basis, BasisModel, InputMap, KernelBasis, MonomialBasis, Output, Warp, MAX_CENTRES,
     MAX_TERMS, OUTPUTS, PACKED_LEN,
 };
+use nalgebra::{Cholesky, DMatrix};
 
 /// Why a family could not be fitted.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -120,34 +120,35 @@ pub fn input_map(counts: &[[f64; 3]], warp: Warp) -> InputMap<f64> {
     }
 }
 
-fn feature_matrix(basis: &Basis<f64>, z: &[[f64; 3]]) -> Mat {
+fn feature_matrix(basis: &Basis<f64>, z: &[[f64; 3]]) -> DMatrix<f64> {
     let p = basis.len();
-    let mut x = Mat::zeros(z.len(), p);
+    let mut x = DMatrix::zeros(z.len(), p);
     let mut f = [0.0; MAX_TERMS];
     for (i, zi) in z.iter().enumerate() {
         basis.features(*zi, &mut f);
-        x.row_mut(i).copy_from_slice(&f[..p]);
+        for k in 0..p {
+            x[(i, k)] = f[k];
+        }
     }
     x
 }
 
 /// The fitting targets: the observed changes (n x 3), or their polar form (n x 4,
 /// [`crate::family::Output::Polar`]).
-pub fn targets(section: &Section<f64>, observed: &[[f64; 3]], polar: bool) -> Mat {
+pub fn targets(section: &Section<f64>, observed: &[[f64; 3]], polar: bool) -> DMatrix<f64> {
     if !polar {
-        return Mat::from_fn(observed.len(), 3, |i, j| observed[i][j]);
+        return DMatrix::from_fn(observed.len(), 3, |i, j| observed[i][j]);
     }
-    let mut y = Mat::zeros(observed.len(), 4);
+    let mut y = DMatrix::zeros(observed.len(), 4);
     for (i, o) in observed.iter().enumerate() {
         let [ux, uy, s] = section.bending_parameters(*o);
         let phi = ux.hypot(uy);
         let r = phi.sqrt();
-        let row = y.row_mut(i);
-        row[0] = s - section.length();
-        row[1] = phi;
+        y[(i, 0)] = s - section.length();
+        y[(i, 1)] = phi;
         if r > 0.0 {
-            row[2] = ux / r;
-            row[3] = uy / r;
+            y[(i, 2)] = ux / r;
+            y[(i, 3)] = uy / r;
         }
     }
     y
@@ -165,32 +166,46 @@ pub fn output_of(section: &Section<f64>, polar: bool) -> Output<f64> {
 }
 
 /// A row of outputs padded to [`OUTPUTS`].
-fn padded(y: &Mat, f: impl Fn(usize) -> f64) -> [f64; OUTPUTS] {
-    std::array::from_fn(|j| if j < y.cols { f(j) } else { 0.0 })
+fn padded(y: &DMatrix<f64>, f: impl Fn(usize) -> f64) -> [f64; OUTPUTS] {
+    std::array::from_fn(|j| if j < y.ncols() { f(j) } else { 0.0 })
 }
 
-/// The determined columns of a column-normalised design, by the null space of its SVD
-/// (as `cable_core::Poly27Fit`): a column whose unit vector has weight > 1e-6 in the null
-/// space, or that is zero, is undetermined.
-fn determined_columns(xs: &Mat, norms: &[f64]) -> Vec<bool> {
-    let p = xs.cols;
-    let r = qr_r(xs);
-    let (sigma, v) = jacobi_svd(&r);
-    let smax = sigma.iter().cloned().fold(0.0, f64::max);
-    let tol = smax * f64::EPSILON * (xs.rows.max(p) as f64);
-    (0..p)
-        .map(|k| {
-            let w: f64 = (0..p)
-                .filter(|&j| sigma[j] <= tol)
-                .map(|j| v[j][k] * v[j][k])
-                .sum();
-            norms[k] > 0.0 && w <= 1e-6
-        })
-        .collect()
+/// The triangular factor R (p x p, upper, non-negative diagonal) of a Householder QR of
+/// the n x p matrix `x`, so R^T R = X^T X (rows missing when n < p are zero).
+fn qr_r(x: &DMatrix<f64>) -> DMatrix<f64> {
+    let p = x.ncols();
+    let mut r = x.clone().qr().r().resize_vertically(p, 0.0);
+    for i in 0..p {
+        if r[(i, i)] < 0.0 {
+            r.row_mut(i).neg_mut();
+        }
+    }
+    r
 }
 
-fn condition(r: &Mat) -> f64 {
-    let (s, _) = jacobi_svd(r);
+/// The determined columns of a column-normalised design by the workspace's one rank rule,
+/// [`cable_core::fit::determined_columns`] (that of `cable_core::Poly27Fit`), on the
+/// singular value decomposition of its triangular factor.
+fn determined_columns(xs: &DMatrix<f64>, norms: &[f64]) -> Vec<bool> {
+    let p = xs.ncols();
+    let svd = qr_r(xs).svd(false, true);
+    let v_t = svd
+        .v_t
+        .as_ref()
+        .unwrap_or_else(|| unreachable!("V was requested"));
+    let mut determined = vec![false; p];
+    cable_core::fit::determined_columns(
+        svd.singular_values.as_slice(),
+        |j, k| v_t[(j, k)],
+        norms,
+        xs.nrows(),
+        &mut determined,
+    );
+    determined
+}
+
+fn condition(r: &DMatrix<f64>) -> f64 {
+    let s = r.singular_values();
     let max = s.iter().cloned().fold(0.0, f64::max);
     let min = s.iter().cloned().fold(f64::INFINITY, f64::min);
     if min > 0.0 {
@@ -205,12 +220,12 @@ struct MonomialSetup {
     input: InputMap<f64>,
     basis: Basis<f64>,
     /// Raw features (n x p).
-    x: Mat,
+    x: DMatrix<f64>,
     /// Column norms of the raw features.
     norms: Vec<f64>,
     retained: Vec<usize>,
     /// Retained columns, normalised (n x r).
-    xd: Mat,
+    xd: DMatrix<f64>,
     /// Whether retained column j is the constant (unpenalised).
     constant: Vec<bool>,
 }
@@ -220,18 +235,20 @@ fn monomial_setup(counts: &[[f64; 3]], basis: MonomialBasis, warp: Warp) -> Mono
     let z: Vec<[f64; 3]> = counts.iter().map(|c| input.map(*c).0).collect();
     let basis = Basis::Monomials(basis);
     let x = feature_matrix(&basis, &z);
-    let p = x.cols;
+    let p = x.ncols();
     let norms: Vec<f64> = (0..p)
-        .map(|k| (0..x.rows).map(|i| x[(i, k)] * x[(i, k)]).sum::<f64>().sqrt())
+        .map(|k| (0..x.nrows()).map(|i| x[(i, k)] * x[(i, k)]).sum::<f64>().sqrt())
         .collect();
-    let xs = Mat::from_fn(
-        x.rows,
-        p,
-        |i, k| if norms[k] > 0.0 { x[(i, k)] / norms[k] } else { 0.0 },
-    );
+    let xs = DMatrix::from_fn(x.nrows(), p, |i, k| {
+        if norms[k] > 0.0 {
+            x[(i, k)] / norms[k]
+        } else {
+            0.0
+        }
+    });
     let det = determined_columns(&xs, &norms);
     let retained: Vec<usize> = (0..p).filter(|&k| det[k]).collect();
-    let xd = Mat::from_fn(x.rows, retained.len(), |i, j| xs[(i, retained[j])]);
+    let xd = DMatrix::from_fn(x.nrows(), retained.len(), |i, j| xs[(i, retained[j])]);
     let Basis::Monomials(mb) = basis else {
         unreachable!()
     };
@@ -248,16 +265,14 @@ fn monomial_setup(counts: &[[f64; 3]], basis: MonomialBasis, warp: Warp) -> Mono
 }
 
 /// R of the penalised system [Xd; sqrt(lambda) P], so R^T R = Xd^T Xd + lambda P.
-fn penalised_r(xd: &Mat, constant: &[bool], lambda: f64) -> Mat {
+fn penalised_r(xd: &DMatrix<f64>, constant: &[bool], lambda: f64) -> DMatrix<f64> {
     if lambda == 0.0 {
         return qr_r(xd);
     }
-    let r = xd.cols;
-    let n = xd.rows;
-    let mut st = Mat::zeros(n + r, r);
-    for i in 0..n {
-        st.row_mut(i).copy_from_slice(xd.row(i));
-    }
+    let r = xd.ncols();
+    let n = xd.nrows();
+    let mut st = DMatrix::zeros(n + r, r);
+    st.view_mut((0, 0), (n, r)).copy_from(xd);
     for j in 0..r {
         if !constant[j] {
             st[(n + j, j)] = lambda.sqrt();
@@ -269,26 +284,24 @@ fn penalised_r(xd: &Mat, constant: &[bool], lambda: f64) -> Mat {
 /// Coefficients, leverages and residuals of the (penalised) least squares with factor R.
 struct Solved {
     /// Lower factor L = R^T of the scaled precision.
-    l: Mat,
+    l: DMatrix<f64>,
     /// Scaled coefficients (r x 3).
-    beta: Mat,
+    beta: DMatrix<f64>,
     leverage: Vec<f64>,
-    fitted: Mat,
+    fitted: DMatrix<f64>,
 }
 
-fn solve(xd: &Mat, y: &Mat, r: &Mat) -> Option<Solved> {
-    let l = r.t();
-    if (0..l.rows).any(|i| !(l[(i, i)] > 0.0)) {
+fn solve(xd: &DMatrix<f64>, y: &DMatrix<f64>, r: &DMatrix<f64>) -> Option<Solved> {
+    let l = r.transpose();
+    if (0..l.nrows()).any(|i| !(l[(i, i)] > 0.0)) {
         return None;
     }
-    let xty = xd.tmul(y);
-    let beta = l.chol_solve(&xty);
-    let fitted = xd.mul(&beta);
+    // (L L^T) beta = X^T Y
+    let beta = l.tr_solve_lower_triangular(&l.solve_lower_triangular(&xd.tr_mul(y))?)?;
+    let fitted = xd * &beta;
     // leverage h_i = |L^-1 x_i|²
-    let v = l.solve_lower(&xd.t());
-    let leverage = (0..xd.rows)
-        .map(|i| (0..v.rows).map(|k| v[(k, i)] * v[(k, i)]).sum())
-        .collect();
+    let v = l.solve_lower_triangular(&xd.transpose())?;
+    let leverage = v.column_iter().map(|c| c.norm_squared()).collect();
     Some(Solved {
         l,
         beta,
@@ -303,12 +316,12 @@ fn solve(xd: &Mat, y: &Mat, r: &Mat) -> Option<Solved> {
 fn loo_tip_rms(
     section: &Section<f64>,
     output: &Output<f64>,
-    y: &Mat,
+    y: &DMatrix<f64>,
     s: &Solved,
     tips: &[Option<Vector3<f64>>],
 ) -> f64 {
     let mut ss = 0.0;
-    for i in 0..y.rows {
+    for i in 0..y.nrows() {
         let h = s.leverage[i];
         let e = if 1.0 - h > 1e-9 {
             let pred = padded(y, |j| y[(i, j)] - (y[(i, j)] - s.fitted[(i, j)]) / (1.0 - h));
@@ -321,7 +334,7 @@ fn loo_tip_rms(
         };
         ss += e * e;
     }
-    (ss / y.rows as f64).sqrt()
+    (ss / y.nrows() as f64).sqrt()
 }
 
 /// The grid of ridge penalties (relative to unit-norm columns).
@@ -368,7 +381,7 @@ pub fn fit_monomials(
     let setup = monomial_setup(counts, basis, warp);
     let rank = setup.retained.len();
     let y = targets(section, observed, polar);
-    let k = y.cols;
+    let k = y.ncols();
     let output = output_of(section, polar);
     let numerical = |what| FamilyFitError::Numerical {
         family: name.to_string(),
@@ -422,7 +435,7 @@ pub fn fit_monomials(
         }
     }
     // raw-feature weights and precision factor (module docs of cable_core::family)
-    let p = setup.x.cols;
+    let p = setup.x.ncols();
     let mut weights = [[0.0; OUTPUTS]; MAX_TERMS];
     let mut factor = identity_packed(p);
     for (a, &ka) in setup.retained.iter().enumerate() {
@@ -522,22 +535,22 @@ pub fn fit_kernel(
     };
     let basis = Basis::Kernel(kb);
     let x = feature_matrix(&basis, &z);
-    let p = x.cols;
+    let p = x.ncols();
     let m = piv.len();
     // retained: constant, moving trend channels, all centres
     let retained: Vec<usize> = (0..p).filter(|&k| k == 0 || k >= 4 || trend[k - 1]).collect();
     let r_ = retained.len();
-    let xd = Mat::from_fn(n, r_, |i, j| x[(i, retained[j])]);
+    let xd = DMatrix::from_fn(n, r_, |i, j| x[(i, retained[j])]);
     // prior precision Kzz on the centre weights: stack [Xd; 0 | Lzz^T]
-    let mut kzz = Mat::from_fn(m, m, |a, b| x[(piv[a], 4 + b)]);
+    let mut kzz = DMatrix::from_fn(m, m, |a, b| x[(piv[a], 4 + b)]);
     for a in 0..m {
         kzz[(a, a)] += 1e-10 * hyper.signal_variance;
     }
-    let lzz = kzz.cholesky().ok_or_else(|| numerical("centre kernel matrix"))?;
-    let mut st = Mat::zeros(n + m, r_);
-    for i in 0..n {
-        st.row_mut(i).copy_from_slice(xd.row(i));
-    }
+    let lzz = Cholesky::new(kzz.clone())
+        .ok_or_else(|| numerical("centre kernel matrix"))?
+        .unpack();
+    let mut st = DMatrix::zeros(n + m, r_);
+    st.view_mut((0, 0), (n, r_)).copy_from(&xd);
     let off = r_ - m;
     for a in 0..m {
         for b in 0..m {
@@ -551,8 +564,8 @@ pub fn fit_kernel(
         .map(|i| padded(&y, |j| y[(i, j)] - s.fitted[(i, j)]))
         .collect();
     // Sigma = (R^T R + W^T Kzz W) / (n - q): the profiled maximum-likelihood estimate
-    let wz = Mat::from_fn(m, 3, |a, j| s.beta[(off + a, j)]);
-    let kw = kzz.mul(&wz);
+    let wz = DMatrix::from_fn(m, 3, |a, j| s.beta[(off + a, j)]);
+    let kw = &kzz * &wz;
     let mut noise = [[0.0; OUTPUTS]; OUTPUTS];
     let dof = (n - q) as f64;
     for a in 0..3 {

@@ -186,14 +186,10 @@ impl HeldOut {
     /// e^T C^-1 e, when bounded.
     pub fn mahalanobis_squared(&self) -> Option<f64> {
         let (e, c) = (self.error?, self.covariance?);
-        let (inv, _) = super::linalg::spd3_inverse(&c)?;
-        let mut s = 0.0;
-        for i in 0..3 {
-            for j in 0..3 {
-                s += e[i] * inv[i][j] * e[j];
-            }
-        }
-        Some(s)
+        let c = nalgebra::Matrix3::from_fn(|i, j| c[i][j]);
+        // e^T C^-1 e = |L^-1 e|² with C = L L^T
+        let l = nalgebra::Cholesky::new(c)?;
+        Some(l.l_dirty().solve_lower_triangular(&e)?.norm_squared())
     }
 }
 
