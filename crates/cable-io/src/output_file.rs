@@ -244,11 +244,16 @@ fn unregister(tmp: &Path) {
 mod tests {
     use super::*;
 
-    fn scratch(name: &str) -> PathBuf {
+    /// `remove_pending` acts on every output of the process, so the tests of this module
+    /// (threads of one process) take turns.
+    static SERIAL: Mutex<()> = Mutex::new(());
+
+    fn scratch(name: &str) -> (PathBuf, std::sync::MutexGuard<'static, ()>) {
+        let turn = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
         let dir = std::env::temp_dir().join(format!("cable-output-file-{}-{name}", std::process::id()));
         let _ = fs::remove_dir_all(&dir);
         fs::create_dir_all(&dir).unwrap();
-        dir
+        (dir, turn)
     }
 
     fn entries(dir: &Path) -> Vec<String> {
@@ -262,7 +267,7 @@ mod tests {
 
     #[test]
     fn the_target_changes_only_on_commit() {
-        let dir = scratch("commit");
+        let (dir, _turn) = scratch("commit");
         let target = dir.join("out.csv");
         fs::write(&target, "old\n").unwrap();
         let mut out = OutputFile::create(&target).unwrap();
@@ -282,7 +287,7 @@ mod tests {
 
     #[test]
     fn an_abandoned_output_leaves_the_old_contents_and_no_temporary() {
-        let dir = scratch("abandon");
+        let (dir, _turn) = scratch("abandon");
         let target = dir.join("out.csv");
         fs::write(&target, "old\n").unwrap();
         {
@@ -299,7 +304,7 @@ mod tests {
 
     #[test]
     fn remove_pending_cleans_up_uncommitted_temporaries() {
-        let dir = scratch("pending");
+        let (dir, _turn) = scratch("pending");
         let out = OutputFile::create(&dir.join("a.json")).unwrap();
         assert_eq!(entries(&dir).len(), 1);
         remove_pending();
@@ -310,7 +315,7 @@ mod tests {
     #[cfg(unix)]
     #[test]
     fn a_symlink_stays_and_its_target_is_replaced_whole() {
-        let dir = scratch("link");
+        let (dir, _turn) = scratch("link");
         let real = dir.join("real.csv");
         fs::write(&real, "old\n").unwrap();
         let link = dir.join("link.csv");
@@ -335,6 +340,7 @@ mod tests {
     #[cfg(unix)]
     #[test]
     fn a_device_is_written_in_place_and_never_removed() {
+        let _turn = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
         let null = Path::new("/dev/null");
         if !null.exists() {
             return;
@@ -349,14 +355,14 @@ mod tests {
 
     #[test]
     fn a_directory_is_refused_by_name() {
-        let dir = scratch("dir");
+        let (dir, _turn) = scratch("dir");
         let e = OutputFile::create(&dir).unwrap_err();
         assert!(e.to_string().contains("is a directory"), "{e}");
     }
 
     #[test]
     fn an_output_naming_an_input_is_refused_by_any_path() {
-        let dir = scratch("same");
+        let (dir, _turn) = scratch("same");
         let data = dir.join("d.csv");
         fs::write(&data, "sigma1\n").unwrap();
         let other = dir.join("other.csv");
