@@ -613,7 +613,7 @@ fn warm_start_reaches_the_cold_optimum() {
 }
 
 /// The comparison tables of the report (slow: every kernel fold from a cold start, and
-/// the nested leave-one-out of the selection). `cargo test -p cable-io --release --
+/// the nested leave-one-out of the selection). `cargo test -p cable-calib --release --
 /// --ignored report_thesis_tables --nocapture`.
 #[test]
 #[ignore]

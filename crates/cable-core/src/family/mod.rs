@@ -6,7 +6,7 @@
 //! tendon length changes l (m) or a polar form of the shape from which they follow
 //! ([`Output`]). What differs between families is the feature map ([`Basis`]), the
 //! outputs, and how the weights were fitted (which is the std side's business,
-//! `cable-io`):
+//! `cable-calib`):
 //!
 //! * the thesis' 27-term tensor quadratic (eq. 5.38) and reduced polynomial bases (total
 //!   degree 1..4) by least squares, or by ridge regression with a cross-validated

@@ -1,4 +1,4 @@
-//! Unit tests of the evaluation side (fitting is tested in cable-io).
+//! Unit tests of the evaluation side (fitting is tested in cable-calib).
 
 use super::super as root;
 use super::nalgebra::{Matrix3, Vector3};

@@ -1,10 +1,10 @@
 """Alternatives explored for issue 6 and not kept (numpy prototype, not part of the build).
 
 Run: python3 -m venv /tmp/v && /tmp/v/bin/pip install numpy scipy
-     OMP_NUM_THREADS=1 /tmp/v/bin/python crates/cable-io/experiments/alternatives.py
+     OMP_NUM_THREADS=1 /tmp/v/bin/python crates/cable-calib/experiments/alternatives.py
 
 Every figure is a leave-one-out RMS tip error (mm) with everything fitted inside each fold
-(the rotation offset too). The families that were kept live in crates/cable-io/src/selection.
+(the rotation offset too). The families that were kept live in crates/cable-calib/src/selection.
 """
 import csv
 import itertools
