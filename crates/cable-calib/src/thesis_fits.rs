@@ -106,3 +106,53 @@ pub fn three_section_robot() -> Result<CalibrationFile> {
         vec![synthetic_base_entry(), middle_entry()?, distal_entry()?],
     ))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shipped 27-term calibrations are what the fits compute, coefficients to a
+    /// relative 1e-9 (the last bits depend on the floating-point backend a build links).
+    #[test]
+    fn shipped_27_term_robots_are_the_fits() {
+        for (fitted, shipped) in [
+            (robot().unwrap(), cable_io::thesis::robot().unwrap()),
+            (
+                three_section_robot().unwrap(),
+                cable_io::thesis::three_section_robot().unwrap(),
+            ),
+        ] {
+            assert_eq!(fitted.name, shipped.name);
+            assert_eq!(fitted.description, shipped.description);
+            assert_eq!(fitted.sections.len(), shipped.sections.len());
+            for (f, s) in fitted.sections.iter().zip(&shipped.sections) {
+                assert_eq!(f.name, s.name);
+                let (
+                    ModelEntry::Poly27 {
+                        coefficients_m: a,
+                        training_counts: ta,
+                        ..
+                    },
+                    ModelEntry::Poly27 {
+                        coefficients_m: b,
+                        training_counts: tb,
+                        ..
+                    },
+                ) = (&f.model, &s.model)
+                else {
+                    panic!("section `{}` is not a 27-term model", f.name);
+                };
+                assert_eq!(ta, tb, "section `{}`", f.name);
+                for (ra, rb) in a.iter().zip(b) {
+                    for (x, y) in ra.iter().zip(rb) {
+                        assert!(
+                            (x - y).abs() <= 1e-9 * x.abs().max(y.abs()),
+                            "section `{}`",
+                            f.name
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
