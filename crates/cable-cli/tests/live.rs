@@ -2,6 +2,8 @@
 //! simulated boards (built-in ones, or those of a `cable-cli sim` process through
 //! `--port`) and checks the interface contract of issue 4: flags, JSON keys, CSV columns,
 //! exit statuses. Each takes a few seconds of real time.
+// The `cable-cli sim` boards run on pseudo-terminals, which only Unix systems have.
+#![cfg(unix)]
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;

@@ -11,7 +11,9 @@
 //! * [`transport`]: serial ports at 9600 8N1, port listing, and the [`Link`] trait.
 //! * [`driver`]: a [`Robot`] over several boards: samples, positions, poses through
 //!   cable-core, single moves, goto with limits and timeout, raw commands, reset.
-//! * [`sim`]: simulated boards on pseudo-terminals, with fault injection.
+//! * [`sim`]: simulated boards on pseudo-terminals (Unix; elsewhere starting one is
+//!   [`sim::SimError::Unsupported`]), with fault injection, and the in-process
+//!   [`sim::VirtualBoard`] (everywhere).
 //! * [`session`]: positions that persist between program runs.
 //! * [`recorder`]: CSV recordings flushed line by line.
 //! * [`clock`]: real or faster-than-real time for the driver and the simulator.

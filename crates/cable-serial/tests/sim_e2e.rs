@@ -4,6 +4,8 @@
 //!
 //! Checks compare the host's tracked positions with the simulator's true positions
 //! (encoder edges with their direction), which the host never sees.
+// The simulated boards run on pseudo-terminals, which only Unix systems have.
+#![cfg(unix)]
 
 use std::io::{self, Read, Write};
 use std::sync::{Arc, Mutex};

@@ -35,6 +35,7 @@
 
 pub mod firmware;
 pub mod plant;
+mod pty;
 mod virtual_board;
 
 use std::io::{Read, Write};
@@ -45,7 +46,6 @@ use std::time::Duration;
 
 use cable_core::nalgebra::Vector3;
 use cable_core::{CalibratedSection, CountDomain, CountModel, Poly27, Pose, Section, POLY27_TERMS};
-use serialport::{SerialPort, TTYPort};
 
 use crate::clock::{self, Clock};
 use crate::protocol::{Tendon, BAUD_RATE};
@@ -126,6 +126,13 @@ pub enum SimError {
         /// What the system said.
         message: String,
     },
+    /// This system has no pseudo-terminals (Windows): simulated boards behind a port
+    /// need a Unix system. The in-process [`VirtualBoard`] works everywhere.
+    #[error(
+        "simulated boards run on pseudo-terminals, which this system does not have: \
+         run them on Linux or macOS, or give --port for a real board"
+    )]
+    Unsupported,
     /// The calibration does not have one section per board.
     #[error("{boards} simulated boards need a calibration with {boards} sections, not {sections}")]
     SectionCount {
@@ -163,17 +170,7 @@ pub struct SimHandle {
 impl SimHandle {
     /// Starts one board on a new pseudo-terminal.
     pub fn spawn(config: &SimConfig, seed: u64) -> Result<SimHandle, SimError> {
-        let pty_err = |e: serialport::Error| SimError::Pty {
-            message: e.to_string(),
-        };
-        let (mut master, slave) = TTYPort::pair().map_err(pty_err)?;
-        let path = slave.name().ok_or(SimError::Pty {
-            message: "the pseudo-terminal has no name".into(),
-        })?;
-        // The board does not hold its own port open: a host opening and closing it is
-        // what the board sees (poll reports a hang-up while no host has it).
-        drop(slave);
-        master.set_timeout(Duration::from_millis(1)).map_err(pty_err)?;
+        let (master, path) = pty::open()?;
         let clock = Arc::clone(&config.clock);
         let mut fw = Firmware::new(config, seed, clock.now());
         fw.set_connected(false);
@@ -277,7 +274,7 @@ impl Drop for SimHandle {
     }
 }
 
-fn run(mut master: TTYPort, shared: &Shared, clock: &dyn Clock) {
+fn run(mut master: pty::Master, shared: &Shared, clock: &dyn Clock) {
     let mut buf = [0u8; 512];
     let mut out = Vec::with_capacity(4096);
     let mut connected = false;
