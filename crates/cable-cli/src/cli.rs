@@ -402,18 +402,47 @@ pub enum LiveFormat {
 /// Arguments of `sim`.
 #[derive(Debug, Clone, Args)]
 #[command(after_help = "\
-Each board emulates the D.9 firmware on an Arduino Uno: one-byte commands, 200 ms moves of \
-about 20 counts, CRLF count lines at 9600 baud, int16 wrap, the 64-byte receive buffer, and \
-the reset when a host opens the port. Point the other commands at it with --port PATH.")]
+builtin: each board emulates the D.9 firmware on an Arduino Uno in Rust: one-byte commands, \
+200 ms moves of about 5 counts (the median step of Appendix A), CRLF count lines at 9600 baud, \
+int16 wrap, the 64-byte receive buffer, and the reset when a host opens the port.
+thesis: each board is our D.9-compatible sketch (firmware/d9) compiled for the ATmega328P and \
+run in simavr by the harness in firmware/harness, its servos driving a tendon plant. It needs \
+the harness and the firmware built by `bash scripts/build-firmware.sh` (Debian packages gcc-avr \
+avr-libc arduino-core-avr simavr libsimavr-dev); CABLE_D9_HARNESS and CABLE_D9_FIRMWARE override \
+where they are looked for (default: target/firmware/ of this repository).
+Point the other commands at the boards with --port PATH.")]
 pub struct SimArgs {
     /// Number of boards (sections), 1 to 3.
     #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=3))]
     pub boards: u8,
+    /// Which board: the built-in simulator, or the thesis firmware in an AVR emulator.
+    #[arg(long, value_enum, default_value_t = SimFirmware::Builtin)]
+    pub firmware: SimFirmware,
+    /// The boards do not reset when a host opens their port (a rig with the reset line
+    /// cut, or a Leonardo-style board); an Uno does.
+    #[arg(long)]
+    pub no_reset_on_open: bool,
     #[command(flatten)]
     pub calibration: LiveCalibrationArgs,
     /// Stop after this many seconds [default: run until Ctrl-C].
     #[arg(long, value_name = "S", value_parser = parse_seconds)]
     pub duration: Option<f64>,
+    /// Write each board's truth, which the host never sees, to DIR/board<i>.txt every 20
+    /// ms, for tests: `p1 p2 p3 moving z1 z2 z3 e1 e2 e3`: the signed tendon positions
+    /// (net encoder edges, wind positive), whether anything moves (0 or 1), the positions
+    /// when '7' last zeroed the counters, and the edges since the counters were last
+    /// zeroed ('7' or a reset), as the int16 the firmware's counters should show.
+    #[arg(long, value_name = "DIR")]
+    pub truth: Option<PathBuf>,
+}
+
+/// The board kind of `sim --firmware`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SimFirmware {
+    /// The built-in simulator (cable-serial's `sim`).
+    Builtin,
+    /// The thesis firmware (our D.9-compatible sketch) in simavr.
+    Thesis,
 }
 
 /// Arguments of `monitor`.
@@ -687,7 +716,11 @@ mod tests {
         let Command::Sim(a) = cli.command else {
             panic!("parsed {cli:?}")
         };
-        assert_eq!((a.boards, a.duration), (1, None));
+        assert_eq!(
+            (a.boards, a.duration, a.firmware),
+            (1, None, SimFirmware::Builtin)
+        );
+        assert!(!a.no_reset_on_open);
         for bad in [
             &["sim", "--boards", "4"][..],
             &["demo", "--sections", "1"],

@@ -11,6 +11,7 @@ mod error;
 mod live;
 mod output;
 mod progress;
+mod thesis_boards;
 mod view;
 
 use std::process::ExitCode;

@@ -258,7 +258,10 @@ fn separate_invocations_continue_positions_through_the_session() {
     let out = text(&o.stdout);
     let v = json(out.lines().last().unwrap());
     let p1 = v["position"][0].as_i64().unwrap();
-    assert!((30..=50).contains(&p1), "two moves of about 20 counts, then {v}");
+    assert!(
+        (8..=15).contains(&p1),
+        "two moves of about 5 counts (and 1 of coasting), then {v}"
+    );
     assert_eq!(v["counts"][0], 0, "the counters restarted at zero: {v}");
     assert!(v.get("tip").is_none(), "no calibration, no tip: {v}");
     // goto continues from there: back to zero takes unwinding moves.
@@ -342,7 +345,7 @@ fn record_ends_with_a_complete_file_on_ctrl_c() {
 
 /// A Cartesian goto end to end: IK on the shipped calibration, then the simulated boards
 /// move to the rounded solution. The achieved tip is the model's tip at the tracked
-/// positions; with 200 ms moves of about 20 counts it lands within the move resolution.
+/// positions; with 200 ms moves of about 5 counts it lands within the move resolution.
 #[test]
 fn goto_xyz_solves_and_moves_the_simulated_cable() {
     let dir = scratch("goto_xyz");

@@ -42,14 +42,17 @@
 //! covers it: from 0.15 s after sending it (the firmware prints nothing during the 200
 //! ms move, and lines queued before it drain within ~70 ms) until 0.4 s after its end,
 //! or 40 lines after, whichever is later (coasting). Anything else is *unattributed*:
-//! reported, and not added. A move is over when the first line after it arrives; the
-//! driver keeps at most one command in flight per board and reverses a tendon only once
-//! it has stopped coasting. Increases modulo 2^16 unwrap the int16 wrap; torn reads (a
+//! reported, and not added. A move is over when the first line after its 200 ms and its
+//! silence arrives; the driver keeps at most one command in flight per board, reverses a
+//! tendon only once lines show it stopped coasting, sends '7' only to a board at rest,
+//! and [`Robot::close`] waits until every board it moved is at rest before saving the
+//! session, so that short-lived programs leave no coasting for the next one. Increases modulo 2^16 unwrap the int16 wrap; torn reads (a
 //! value off by ~256 for one line) are dropped by the decoder; any other decrease or
 //! implausible jump is reported as a typed event and never mixed into the positions. A
 //! reset the host sends re-zeroes the positions or carries them across, as the host
 //! decides; the board's reset on port open carries saved positions across as offsets
-//! ([`session`]). The full rule is in [`tracker`].
+//! ([`session`]); a first sample at or slightly above the saved counters is the same
+//! board, never a reset. The full rule is in [`tracker`].
 //!
 //! ## The simulator
 //!
@@ -57,8 +60,9 @@
 //! host opens like a real port. Each emulates the D.9 loop on an Uno: byte commands, 200
 //! ms blocking moves, both-edge counting, the UART's pace and 64-byte transmit ring, the
 //! 64-byte receive ring that drops overflow, int16 wrap, '7', the auto-reset on open,
-//! and torn reads. Its plant moves about 20 counts per move (servo 2 winds a third
-//! faster, after its trim in D.9), with 5 % speed noise and 2 counts of coasting; its
+//! and torn reads. Its plant moves about 5 counts per move (the median step of
+//! Appendix A; servo 2 winds a third faster, after its trim in D.9), with 5 % speed
+//! noise and 1 count of coasting; its
 //! true pose comes from a calibration. All defaults are in [`sim`] and configurable.
 //!
 //! ## Example

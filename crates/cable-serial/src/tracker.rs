@@ -51,9 +51,13 @@
 //!   [`TrackEvent::UnexpectedDecrease`] and the baseline moves without changing the
 //!   position: it is never mixed into the position silently.
 //! * The first sample sets the baseline. With [`Start::Resume`] (a saved session), a
-//!   first sample equal to the saved counters continues the saved positions; any other
-//!   value means the board restarted its counters (an Uno resets when a host opens its
-//!   port), and the saved positions are carried as offsets. [`TrackEvent::Started`] says
+//!   first sample at or slightly above the saved counters (every counter 0 ..=
+//!   `max_step` above, modulo 2^16) is the same board, perhaps still moving: the saved
+//!   positions continue, with the saved counters as the baseline, so the difference is
+//!   pulses (unattributed, as no move of this program caused them). A reset is counters
+//!   that went down or restarted near zero: any other first sample means the board
+//!   restarted its counters (an Uno resets when a host opens its port), and the saved
+//!   positions are carried as offsets. [`TrackEvent::Started`] says
 //!   which. Lines buffered before the port opened can arrive before that reset shows:
 //!   [`Tracker::expect_open_reset`] takes the reset that follows them as expected (carry),
 //!   and then reports [`Resumed::CarriedAsOffsets`] again.
@@ -349,7 +353,6 @@ impl Tracker {
 
     /// Takes a sample received at `t` (s) and returns the positions after it.
     pub fn observe(&mut self, t: f64, counts: [i16; 3], mut emit: impl FnMut(TrackEvent)) -> [i64; 3] {
-        let max = self.config.max_step;
         self.lines += 1;
         let move_s = self.config.move_s;
         for s in self.history.iter_mut().flatten().flatten() {
@@ -369,7 +372,16 @@ impl Tracker {
         let Some(base) = self.baseline else {
             let resumed = match self.start {
                 Start::Fresh => Resumed::Fresh,
-                Start::Resume { counts: saved, .. } if saved == counts => Resumed::Continued,
+                Start::Resume { counts: saved, .. } if self.continues(saved, counts) => {
+                    // The same board, perhaps still moving: the pulses since the save
+                    // are pulses, never a reset.
+                    self.baseline = Some(saved);
+                    emit(TrackEvent::Started(Resumed::Continued));
+                    if saved == counts {
+                        return self.position;
+                    }
+                    return self.observe_from(saved, t, counts, &mut emit);
+                }
                 Start::Resume { counts: saved, .. } => Resumed::CarriedAsOffsets {
                     saved_counts: saved,
                     first_counts: counts,
@@ -383,6 +395,26 @@ impl Tracker {
             emit(TrackEvent::Started(resumed));
             return self.position;
         };
+        self.observe_from(base, t, counts, &mut emit)
+    }
+
+    /// Whether `first` continues `saved`: every counter at or at most `max_step` above
+    /// its saved value (modulo 2^16). A reset is counters that went down or restarted
+    /// near zero; a board still coasting when the last program saved shows slightly
+    /// more.
+    fn continues(&self, saved: [i16; 3], first: [i16; 3]) -> bool {
+        let max = i32::from(self.config.max_step);
+        (0..3).all(|i| (0..=max).contains(&i32::from(first[i].wrapping_sub(saved[i]))))
+    }
+
+    fn observe_from(
+        &mut self,
+        base: [i16; 3],
+        t: f64,
+        counts: [i16; 3],
+        mut emit: impl FnMut(TrackEvent),
+    ) -> [i64; 3] {
+        let max = self.config.max_step;
         let delta = [0, 1, 2].map(|i| counts[i].wrapping_sub(base[i]));
         if let Some(r) = self.reset {
             let small = self.small(counts);
@@ -679,5 +711,57 @@ mod tests {
         );
         tr.command_sent(1.0, Command::wind(Tendon::T1));
         assert_eq!(run(&mut tr, 1.21, [20, 0, 0]).0, [0, 5, 3]);
+    }
+
+    #[test]
+    fn a_first_sample_slightly_above_the_saved_counters_is_not_a_reset() {
+        // The case: saved [123, 0, 0], the board (which does not reset on open)
+        // coasted one more pulse after the last program saved.
+        let start = Start::Resume {
+            counts: [123, 0, 0],
+            position: [123, 0, 0],
+        };
+        let mut tr = Tracker::new(TrackerConfig::default(), start);
+        tr.expect_open_reset(0.0);
+        let (p, ev) = run(&mut tr, 0.0, [124, 0, 0]);
+        assert_eq!(p, [123, 0, 0], "no move of this program: not added");
+        assert_eq!(
+            ev,
+            vec![
+                TrackEvent::Started(Resumed::Continued),
+                TrackEvent::Unattributed {
+                    channel: 0,
+                    pulses: 1
+                }
+            ]
+        );
+        assert_eq!(tr.baseline(), Some([124, 0, 0]));
+        // The counter keeps counting from there: a wind adds its pulses.
+        tr.command_sent(1.0, Command::wind(Tendon::T1));
+        assert_eq!(run(&mut tr, 1.21, [129, 0, 0]).0, [128, 0, 0]);
+        // Across the int16 wrap too.
+        let start = Start::Resume {
+            counts: [32766, 0, 0],
+            position: [7, 0, 0],
+        };
+        let mut tr = Tracker::new(TrackerConfig::default(), start);
+        let (_, ev) = run(&mut tr, 0.0, [-32767, 0, 0]);
+        assert_eq!(ev[0], TrackEvent::Started(Resumed::Continued));
+        // Counters that went down, or far above, are a restart.
+        for first in [[122, 0, 0], [0, 0, 0], [123 + 200, 0, 0]] {
+            let mut tr = Tracker::new(
+                TrackerConfig::default(),
+                Start::Resume {
+                    counts: [123, 0, 0],
+                    position: [123, 0, 0],
+                },
+            );
+            let (p, ev) = run(&mut tr, 0.0, first);
+            assert_eq!(p, [123, 0, 0]);
+            assert!(
+                matches!(ev[0], TrackEvent::Started(Resumed::CarriedAsOffsets { .. })),
+                "{first:?}: {ev:?}"
+            );
+        }
     }
 }

@@ -190,8 +190,11 @@ fn virtual_board_torn_reads_after_a_rollover_are_dropped() {
     // Counters start just below a multiple of 256, so the first moves roll the low byte
     // over and every such line is torn.
     let clock = Arc::new(VirtualClock::new());
+    // Fast moves (20 counts, four times the default) keep edges arriving when the low
+    // byte rolls over.
     let cfg = SimConfig {
         tear_probability: 1.0,
+        counts_per_move: [[20.0; 2]; 3],
         counter_origin: [250, 500, 1020],
         ..SimConfig::default()
     };

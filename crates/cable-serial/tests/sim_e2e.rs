@@ -183,7 +183,8 @@ fn goto_reaches_the_target_and_matches_the_truth() {
     let p = robot.position(1).unwrap();
     let tol = report.tolerance[1];
     for i in 0..3 {
-        assert!(tol[i] >= 10 && tol[i] <= 16, "{tol:?}");
+        // Half a move of about 5 counts (servo 2 winds 6.7), coasting included.
+        assert!(tol[i] >= 2 && tol[i] <= 5, "{tol:?}");
         assert!((p[i] - target[i]).abs() <= tol[i], "{p:?}");
     }
     assert_eq!(robot.position(0), Some([0, 0, 0]));
@@ -402,7 +403,7 @@ fn reset_rezeroes_or_carries_the_positions() {
     settle(&mut robot, &sims, 0.1);
     let p = robot.position(0).unwrap();
     assert_eq!(p[0], sims.true_positions()[0][0] - truth[0]);
-    assert!(p[0] > 10);
+    assert!(p[0] >= 3, "{p:?}");
 }
 
 #[test]

@@ -1,15 +1,62 @@
 //! `cable-cli sim`: simulated boards on pseudo-terminals, for the other commands'
-//! `--port`.
+//! `--port`: the built-in simulator, or the thesis firmware in simavr
+//! ([`crate::thesis_boards`]).
 
 use std::io::{self, Write};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use cable_serial::session::SessionStore;
 use cable_serial::sim::{self, SimConfig};
 
-use crate::cli::SimArgs;
+use crate::cli::{SimArgs, SimFirmware};
 use crate::error::{CliError, CliResult};
 use crate::live;
+use crate::thesis_boards::ThesisBoards;
+
+/// The boards of either kind, kept running while held.
+enum Boards {
+    Builtin(Box<sim::SimRobot>),
+    Thesis(ThesisBoards),
+}
+
+impl Boards {
+    fn paths(&self) -> Vec<String> {
+        match self {
+            Boards::Builtin(s) => s.paths(),
+            Boards::Thesis(t) => t.paths().to_vec(),
+        }
+    }
+}
+
+/// Writes `p1 p2 p3 moving z1 z2 z3 c1 c2 c3` for every built-in board to
+/// `dir/board<i>.txt`, replacing each file at once: the true positions, whether
+/// anything moves, the true positions when '7' last zeroed the counters, and the
+/// counters (the edges since then, as int16).
+fn write_truth(dir: &Path, sims: &sim::SimRobot) -> CliResult {
+    for (i, b) in sims.boards().iter().enumerate() {
+        let (p, z, c) = (b.true_position(), b.true_position_at_zero(), b.counters());
+        let file = dir.join(format!("board{i}.txt"));
+        let tmp = dir.join(format!("board{i}.txt.tmp"));
+        let line = format!(
+            "{} {} {} {} {} {} {} {} {} {}\n",
+            p[0],
+            p[1],
+            p[2],
+            u8::from(!b.is_idle()),
+            z[0],
+            z[1],
+            z[2],
+            c[0],
+            c[1],
+            c[2]
+        );
+        std::fs::write(&tmp, line)
+            .and_then(|()| std::fs::rename(&tmp, &file))
+            .map_err(CliError::output(file.display().to_string()))?;
+    }
+    Ok(())
+}
 
 /// Starts the boards, prints `board <i> <path>` for each (flushed), then runs until
 /// Ctrl-C or `--duration`.
@@ -25,24 +72,42 @@ pub fn run(args: &SimArgs) -> CliResult {
         Some(c) => c,
         None => sim::demo_robot(n).map_err(|e| CliError::Input(format!("--boards {n}: {e}")))?,
     };
+    if let Some(dir) = &args.truth {
+        std::fs::create_dir_all(dir).map_err(CliError::output(dir.display().to_string()))?;
+    }
     let cancel = live::cancel_flag();
-    let sims = sim::spawn_boards(n, Some(calibration), &SimConfig::default())?;
+    let reset = !args.no_reset_on_open;
+    let mut boards = match args.firmware {
+        SimFirmware::Builtin => {
+            let config = SimConfig {
+                auto_reset: reset,
+                ..SimConfig::default()
+            };
+            Boards::Builtin(Box::new(sim::spawn_boards(n, Some(calibration), &config)?))
+        }
+        SimFirmware::Thesis => Boards::Thesis(ThesisBoards::spawn(n, reset, args.truth.as_deref())?),
+    };
     // A new simulated board starts with its tendons at zero: positions saved for a board
     // that had the same pseudo-terminal path before do not apply to it.
     let store = SessionStore::from_env();
-    for path in sims.paths() {
+    for path in boards.paths() {
         store.forget(&path).map_err(cable_serial::Error::from)?;
     }
     let mut out = io::stdout().lock();
-    for (i, path) in sims.paths().iter().enumerate() {
+    for (i, path) in boards.paths().iter().enumerate() {
         writeln!(out, "board {i} {path}").map_err(CliError::output("stdout"))?;
     }
     out.flush().map_err(CliError::output("stdout"))?;
     drop(out);
+    let what = match args.firmware {
+        SimFirmware::Builtin => "the built-in D.9 simulator",
+        SimFirmware::Thesis => "the thesis firmware in simavr",
+    };
     eprintln!(
-        "{n} simulated board{} running (the D.9 firmware on an Uno, 9600 baud, about 20 counts per \
-         200 ms move); {}",
+        "{n} simulated board{} running ({what} on an Uno, 9600 baud, about 5 counts per 200 ms move, \
+         {}reset when a host opens the port); {}",
         if n == 1 { "" } else { "s" },
+        if reset { "" } else { "no " },
         match args.duration {
             Some(d) => format!("stopping after {d} s or at Ctrl-C"),
             None => "Ctrl-C stops them".into(),
@@ -50,8 +115,21 @@ pub fn run(args: &SimArgs) -> CliResult {
     );
     let start = Instant::now();
     while !live::cancelled(&cancel) && !live::expired(start, args.duration) {
+        if let Boards::Thesis(t) = &mut boards {
+            if !t.all_running() {
+                return Err(CliError::Failed(
+                    "--firmware thesis: a board's harness stopped (see its message above)".into(),
+                ));
+            }
+        }
+        if let (Boards::Builtin(sims), Some(dir)) = (&boards, &args.truth) {
+            write_truth(dir, sims)?;
+        }
         std::thread::sleep(Duration::from_millis(20));
     }
-    drop(sims);
+    if let (Boards::Builtin(sims), Some(dir)) = (&boards, &args.truth) {
+        write_truth(dir, sims)?;
+    }
+    drop(boards);
     Ok(())
 }

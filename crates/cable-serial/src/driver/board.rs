@@ -21,6 +21,18 @@ enum InFlight {
     },
 }
 
+/// A move's silence: the gap between two lines (s) that shows the board was in its
+/// `delay` (the move's 200 ms less the ~70 ms in which queued lines drain).
+const MOVE_SILENCE_S: f64 = 0.08;
+
+/// A line this long (s) after a move's 200 ms ends it even without a silence seen.
+const LATE_END_S: f64 = 0.5;
+
+/// Lines with no counter change after a tendon's last move before it may be reversed
+/// (with [`Options::reversal_settle_s`](super::Options::reversal_settle_s)): a board that
+/// runs slow is still coasting when the host's clock says it should not be.
+const REVERSAL_SETTLE_LINES: u64 = 10;
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct LastMove {
     sign: i64,
@@ -63,6 +75,12 @@ pub struct Board<L: Link> {
     stats: BoardStats,
     resumed: Option<Resumed>,
     failure: Option<Error>,
+    /// Whether this program sent the board a move.
+    moved: bool,
+    /// When a counter last changed (clock time).
+    last_change_t: f64,
+    /// Lines received since a counter last changed (or a move was sent).
+    lines_since_change: u64,
 }
 
 impl<L: Link> Board<L> {
@@ -97,6 +115,9 @@ impl<L: Link> Board<L> {
             stats: BoardStats::default(),
             resumed: None,
             failure: None,
+            moved: false,
+            last_change_t: origin,
+            lines_since_change: 0,
         }
     }
 
@@ -166,11 +187,37 @@ impl<L: Link> Board<L> {
         }
         match command {
             Command::Move { tendon, direction } => match self.last_move[tendon.index()] {
-                Some(m) if m.sign != direction.sign() => now >= m.ended + settle,
+                Some(m) if m.sign != direction.sign() => {
+                    now >= m.ended + settle && self.lines_since_change >= REVERSAL_SETTLE_LINES
+                }
                 _ => true,
             },
             Command::Reset => true,
         }
+    }
+
+    /// Whether the board is at rest at `now`: nothing in flight and, if this program
+    /// moved it, no counter change for `settle` (s) after its last move ended, over at
+    /// least `settle_lines` lines (a board that fell behind, or a host that did not read,
+    /// proves nothing by its silence). A board that failed counts as at rest (nothing
+    /// more can be learnt from it).
+    pub(crate) fn is_at_rest(&self, now: f64, settle: f64, settle_lines: u64) -> bool {
+        if self.failure.is_some() {
+            return true;
+        }
+        if self.in_flight.is_some() {
+            return false;
+        }
+        if !self.moved {
+            return true;
+        }
+        let ended = self
+            .last_move
+            .iter()
+            .flatten()
+            .map(|m| m.ended)
+            .fold(f64::NEG_INFINITY, f64::max);
+        now >= ended.max(self.last_change_t) + settle && self.lines_since_change >= settle_lines
     }
 
     /// The largest change (counts) one move of `channel` made, measured from its send to
@@ -224,6 +271,8 @@ impl<L: Link> Board<L> {
                     self.step_seen[channel] = self.step_seen[channel].max((start - prev).abs());
                 }
                 self.last_start[channel] = Some(start);
+                self.moved = true;
+                self.lines_since_change = 0;
                 self.in_flight = Some(InFlight::Move {
                     command,
                     channel,
@@ -343,6 +392,13 @@ impl<L: Link> Board<L> {
                     }
                     out.push(Update::Tracking { t: rel, board, event });
                 }
+                let gap = t - self.last_line_t;
+                if self.counts.is_some_and(|c| c != s.counts) {
+                    self.last_change_t = t;
+                    self.lines_since_change = 0;
+                } else {
+                    self.lines_since_change += 1;
+                }
                 self.counts = Some(s.counts);
                 self.last_line_t = t;
                 self.bytes_since_line = 0;
@@ -362,7 +418,17 @@ impl<L: Link> Board<L> {
                     start,
                 }) = self.in_flight
                 {
-                    if t >= t0 + self.tracker.config().move_s {
+                    // The move is over at the first line after it: received after
+                    // its 200 ms, and after the silence of the move (lines queued
+                    // before the move drain within ~70 ms, then the board prints
+                    // nothing until the move ends). Judging by the silence as well as
+                    // by the clock keeps a board that runs slower than the host's
+                    // clock (an emulator on a busy machine) or a host that reads late
+                    // from taking a line queued before the move for its end; a line
+                    // long after the move ends it in any case.
+                    let move_s = self.tracker.config().move_s;
+                    let after_silence = gap >= MOVE_SILENCE_S || t >= t0 + move_s + LATE_END_S;
+                    if t >= t0 + move_s && after_silence {
                         self.in_flight = None;
                         self.last_move[channel] = Some(LastMove { sign, ended: t });
                         self.zero_moves[channel] = if position[channel] == start {

@@ -53,6 +53,16 @@ pub struct Options {
     /// A tendon is not reversed until this long (s) after its previous move ended, so
     /// that coasting pulses are not counted the wrong way.
     pub reversal_settle_s: f64,
+    /// A board this robot moved is at rest when no counter changed for this long (s)
+    /// after its last move ended; [`Robot::settle`] (and so [`Robot::close`]) waits for
+    /// it, so that the session saved holds the counters of a board at rest and the next
+    /// program does not take the coasting of this one for a reset or for a hand.
+    pub settle_s: f64,
+    /// ...and over at least this many lines with no counter change.
+    pub settle_lines: u64,
+    /// [`Robot::settle`] gives up after this long (s): an encoder that chatters forever
+    /// must not hang the program.
+    pub settle_timeout_s: f64,
     /// Where positions persist between runs (None: nowhere).
     pub session: Option<SessionStore>,
     /// Count limits per board and tendon, `[min, max]`, overriding the calibration's
@@ -71,6 +81,9 @@ impl Default for Options {
             open_timeout_s: 3.0,
             silence_timeout_s: 1.0,
             reversal_settle_s: 0.15,
+            settle_s: 0.25,
+            settle_lines: 20,
+            settle_timeout_s: 5.0,
             session: None,
             limits: None,
         }
@@ -191,10 +204,11 @@ pub struct GotoOptions {
     pub stall_moves: u32,
 }
 
-/// The tolerance of a tendon before any of its moves was seen: half of the ~20 counts
-/// one move makes with the simulator's defaults (a train of equal steps cannot in
-/// general stop closer than half a step to a target).
-pub const DEFAULT_TOLERANCE: i64 = 10;
+/// The tolerance of a tendon before any of its moves was seen: half of the ~5 counts
+/// one move of the distal section makes (the median step of Appendix A, the
+/// simulator's default), rounded up: a train of equal steps cannot in general stop
+/// closer than half a step to a target.
+pub const DEFAULT_TOLERANCE: i64 = 3;
 
 impl Default for GotoOptions {
     fn default() -> Self {

@@ -401,8 +401,32 @@ impl<L: Link> Robot<L> {
         self.options.session.as_ref()
     }
 
-    /// Saves the session and closes the ports.
-    pub fn close(self) -> Result<(), Error> {
+    /// Waits until every board this robot moved is at rest: the move in flight ends
+    /// (Ctrl-C does not cut it short), then no counter changes for
+    /// [`Options::settle_s`] and [`Options::settle_lines`] after the last move's end (at most
+    /// [`Options::settle_timeout_s`]). The updates meanwhile go to `obs`, so that
+    /// coasting pulses are attributed to the move that caused them before the program
+    /// ends.
+    pub fn settle(&mut self, obs: &mut dyn Observer) {
+        let clock = Arc::clone(&self.options.clock);
+        let deadline = clock.now() + self.options.settle_timeout_s;
+        loop {
+            let now = clock.now();
+            let (settle, lines) = (self.options.settle_s, self.options.settle_lines);
+            if now >= deadline || self.boards.iter().all(|b| b.is_at_rest(now, settle, lines)) {
+                return;
+            }
+            self.pump();
+            while let Some(u) = self.queue.pop_front() {
+                obs.update(&u);
+            }
+        }
+    }
+
+    /// Waits for every board it moved to be at rest ([`Robot::settle`]), saves the
+    /// session and closes the ports.
+    pub fn close(mut self) -> Result<(), Error> {
+        self.settle(&mut super::Quiet);
         self.save_session()
         // Drop saves again; harmless.
     }
@@ -517,6 +541,19 @@ impl<L: Link> Robot<L> {
                 return Err(Error::Cancelled);
             }
             self.step(obs)?;
+        }
+        if command == Command::Reset {
+            // Zero the counters of a board at rest: a tendon still coasting would put
+            // its last pulses on either side of the new origin, by chance.
+            let clock = Arc::clone(&self.options.clock);
+            let deadline = clock.now() + self.options.settle_timeout_s;
+            let (settle, lines) = (self.options.settle_s, self.options.settle_lines);
+            while clock.now() < deadline && !self.boards[board].is_at_rest(clock.now(), settle, lines) {
+                if self.cancelled() {
+                    return Err(Error::Cancelled);
+                }
+                self.step(obs)?;
+            }
         }
         if self.cancelled() {
             return Err(Error::Cancelled);
@@ -759,7 +796,10 @@ impl<L: Link> Iterator for Updates<'_, L> {
 
 impl<L: Link> Drop for Robot<L> {
     fn drop(&mut self) {
-        // Best effort: the state is also saved after every command.
+        // Best effort: the state is also saved after every command. A robot dropped
+        // without `close` (an error ended the program) still waits for its boards to
+        // come to rest first.
+        self.settle(&mut super::Quiet);
         let _ = self.save_session();
     }
 }

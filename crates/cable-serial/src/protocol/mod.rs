@@ -54,7 +54,7 @@ pub const MAX_VALID_LINE_LEN: usize = 23;
 /// consecutive lines that is taken at face value (counts).
 ///
 /// A line follows the previous one by a few milliseconds, or by one 200 ms move (the
-/// firmware prints nothing during a move), during which a servo makes about 20 counts
-/// (the simulator's default; the thesis' data sets move by at most about 40 counts per
-/// step). A torn read is off by 255 or 256. 128 sits between the two.
+/// firmware prints nothing during a move), during which a servo makes about 5 counts
+/// (the simulator's default, from Appendix A; the thesis' data sets move by at most
+/// about 40 counts per step). A torn read is off by 255 or 256. 128 sits between the two.
 pub const DEFAULT_MAX_STEP: u16 = 128;

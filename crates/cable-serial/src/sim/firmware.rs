@@ -105,6 +105,8 @@ pub(crate) struct Firmware {
     log: Option<Vec<[i16; 3]>>,
     connected: bool,
     stats: SimStats,
+    /// The true positions when '7' last zeroed the counters.
+    position_at_zero: [i64; 3],
 }
 
 impl Firmware {
@@ -142,6 +144,7 @@ impl Firmware {
             log: config.log_lines.then(Vec::new),
             connected: true,
             stats: SimStats::default(),
+            position_at_zero: [0; 3],
         }
     }
 
@@ -265,6 +268,11 @@ impl Firmware {
         self.counters
     }
 
+    /// The true positions when '7' last zeroed the counters (zero before any).
+    pub(crate) fn true_position_at_zero(&self) -> [i64; 3] {
+        self.position_at_zero
+    }
+
     pub(crate) fn true_position(&self) -> [i64; 3] {
         [0, 1, 2].map(|i| self.plants[i].position())
     }
@@ -311,6 +319,7 @@ impl Firmware {
                             Some(Command::Reset) => {
                                 self.sync();
                                 self.counters = self.origin;
+                                self.position_at_zero = self.true_position();
                                 self.stats.counter_resets += 1;
                             }
                             None => {}
@@ -429,8 +438,11 @@ mod tests {
     use super::*;
     use crate::protocol::{Decoder, DecoderConfig, Event};
 
+    /// Exact moves of 20 counts (servo 2 winds 26.7), larger than the default so that
+    /// the wrap and reset tests need few of them.
     fn quiet() -> SimConfig {
         SimConfig {
+            counts_per_move: [[20.0, 20.0], [20.0 * 4.0 / 3.0, 20.0], [20.0, 20.0]],
             speed_noise: 0.0,
             coast_counts: 0.0,
             tear_probability: 0.0,

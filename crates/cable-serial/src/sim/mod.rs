@@ -9,16 +9,16 @@
 //!
 //! # Defaults ([`SimConfig::default`])
 //!
-//! The thesis gives no encoder resolution or counts per move; the defaults are chosen to
-//! look like its data (Appendices A and B move by 1 to 40 counts per step, up to ~100):
+//! The thesis gives no encoder resolution or counts per move; its data do (see
+//! [`COUNTS_PER_MOVE_DISTAL`] for the derivation from Appendices A and B):
 //!
 //! | setting | default | why |
 //! |---|---|---|
 //! | `baud` | 9600 | `Serial.begin(9600)`: 960 bytes/s, one line per its length in bytes |
 //! | `move_s` | 0.2 s | `servotime = 200` |
-//! | `counts_per_move` | wind 20, 26.7, 20; unwind 20, 20, 20 | about 20 counts per move, scaled by each servo's trim offset in D.9 (servo 2 winds at 87 against a stop of 91: 4 steps, the others 3) |
+//! | `counts_per_move` | wind 5, 6.7, 5; unwind 5, 5, 5 | the median step of Appendix A ([`COUNTS_PER_MOVE_DISTAL`]; the one-board robot is the distal section), scaled by each servo's trim offset in D.9 (servo 2 winds at 87 against a stop of 91: 4 steps, the others 3) |
 //! | `speed_noise` | 0.05 | relative standard deviation of a move's speed |
-//! | `coast_counts`, `coast_tau_s` | 2 counts, 0.03 s | the servo runs on briefly after it is stopped |
+//! | `coast_counts`, `coast_tau_s` | 1 count, 0.03 s | the servo runs on briefly after it is stopped (a fifth of a move's counts: the speed times the time constant of a small servo's run-down) |
 //! | `chatter_hz` | 0 | an encoder resting on an edge can chatter (pairs of edges) |
 //! | `tear_probability` | 0.05 | chance that a line read while edges arrive just after a low-byte rollover is torn |
 //! | `auto_reset`, `reset_silence_s` | on, 0.5 s | an Uno resets when the port is opened |
@@ -53,6 +53,20 @@ use crate::transport::is_no_data;
 use firmware::Firmware;
 pub use firmware::SimStats;
 pub use virtual_board::VirtualBoard;
+
+/// Encoder counts of one 200 ms move of the distal section: 5, the median over
+/// Appendix A (`data/appendix_a_distal.csv`) of the increase of each tendon that moved
+/// between consecutive rows of one theta series (178 row pairs, 36 % of the increases
+/// 1-3 counts, mean 5.4). The thesis does not say how many key presses lie between two
+/// rows; taking one row per move gives the smallest steps the data allow, so a
+/// simulated move is no larger than the rig's. Computed again by the test
+/// `counts_per_move_defaults_follow_the_appendices`.
+pub const COUNTS_PER_MOVE_DISTAL: f64 = 5.0;
+
+/// The same for the middle section (Appendix B, `data/appendix_b_middle.csv`, 107 row
+/// pairs): a median of 8.5, taken as 8 (the middle servos are the ones D.9's active
+/// trims belong to; the `--counts-per-move` of the thesis-firmware harness uses it).
+pub const COUNTS_PER_MOVE_MIDDLE: f64 = 8.0;
 
 /// Settings of a simulated board. See the [module documentation](self) for the defaults.
 #[derive(Debug, Clone)]
@@ -99,9 +113,13 @@ impl Default for SimConfig {
             clock: clock::real(),
             baud: BAUD_RATE,
             move_s: 0.2,
-            counts_per_move: [[20.0, 20.0], [20.0 * 4.0 / 3.0, 20.0], [20.0, 20.0]],
+            counts_per_move: [
+                [COUNTS_PER_MOVE_DISTAL, COUNTS_PER_MOVE_DISTAL],
+                [COUNTS_PER_MOVE_DISTAL * 4.0 / 3.0, COUNTS_PER_MOVE_DISTAL],
+                [COUNTS_PER_MOVE_DISTAL, COUNTS_PER_MOVE_DISTAL],
+            ],
             speed_noise: 0.05,
-            coast_counts: 2.0,
+            coast_counts: 1.0,
             coast_tau_s: 0.03,
             chatter_hz: 0.0,
             tear_probability: 0.05,
@@ -203,6 +221,13 @@ impl SimHandle {
     /// The true signed tendon positions (encoder edges, wind positive).
     pub fn true_position(&self) -> [i64; 3] {
         self.shared.fw().true_position()
+    }
+
+    /// The true signed positions when '7' last zeroed the counters (zero before any):
+    /// what a host that re-zeroes its positions at '7' should read is
+    /// `true_position() - true_position_at_zero()`.
+    pub fn true_position_at_zero(&self) -> [i64; 3] {
+        self.shared.fw().true_position_at_zero()
     }
 
     /// The firmware's counters now.
@@ -476,6 +501,40 @@ mod tests {
         }
         assert!(demo_robot(0).is_err());
         assert!(demo_robot(4).is_err());
+    }
+
+    /// The median increase of a tendon that moved between consecutive rows of one theta
+    /// series (rows where a counter went down start a new series of pulls).
+    fn median_step(csv: &str) -> f64 {
+        let mut steps = Vec::new();
+        let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+        for w in rows.windows(2) {
+            if w[0][6] != w[1][6] {
+                continue;
+            }
+            let d: Vec<i64> = (1..=3)
+                .map(|k| w[1][k].parse::<i64>().unwrap() - w[0][k].parse::<i64>().unwrap())
+                .collect();
+            if d.iter().any(|&x| x < 0) {
+                continue;
+            }
+            steps.extend(d.into_iter().filter(|&x| x > 0));
+        }
+        steps.sort_unstable();
+        let n = steps.len();
+        (steps[(n - 1) / 2] + steps[n / 2]) as f64 / 2.0
+    }
+
+    #[test]
+    fn counts_per_move_defaults_follow_the_appendices() {
+        let distal = median_step(include_str!("../../../../data/appendix_a_distal.csv"));
+        let middle = median_step(include_str!("../../../../data/appendix_b_middle.csv"));
+        assert_eq!(distal, 5.0);
+        assert_eq!(middle, 8.5);
+        assert_eq!(COUNTS_PER_MOVE_DISTAL, distal);
+        assert_eq!(COUNTS_PER_MOVE_MIDDLE, middle.floor());
+        let c = SimConfig::default();
+        assert_eq!(c.counts_per_move[0], [distal, distal]);
     }
 
     #[test]

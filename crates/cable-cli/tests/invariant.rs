@@ -1,0 +1,302 @@
+//! The position invariant across many short-lived invocations (issue 13): a scripted
+//! session of separate `cable-cli` processes (send with random command strings, `7`
+//! included, goto, monitor, record, in random order, some interrupted by SIGINT) against
+//! one `cable-cli sim` board, after which every tendon's signed position, as the session
+//! saved it, equals the net signed pulses the plant made since the last `7` (the
+//! simulator's truth, which the host never sees), and the saved counters equal the
+//! edges since the counters were last zeroed.
+//!
+//! Four configurations: the built-in board and the thesis firmware in simavr, each with
+//! and without the reset when a host opens the port. The thesis-firmware tests need the
+//! harness and firmware built (`bash scripts/build-firmware.sh`); without them they say
+//! so and pass, unless `CABLE_TEST_THESIS=1` (as `.ci/run` sets), which makes a missing
+//! build a failure. They run one at a time (each emulator wants a core).
+// The boards run on pseudo-terminals and are interrupted with kill -INT: Unix only.
+#![cfg(unix)]
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use cable_serial::session::SessionStore;
+use common::{p, scratch, BIN};
+
+/// Invocations per session (the issue asks for at least 50).
+const INVOCATIONS: usize = 52;
+
+static THESIS: Mutex<()> = Mutex::new(());
+
+/// A small reproducible generator (xorshift64*).
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+}
+
+/// The truth line of `sim --truth`.
+#[derive(Debug, Clone, Copy)]
+struct Truth {
+    position: [i64; 3],
+    moving: bool,
+    at_zero: [i64; 3],
+    counters: [i16; 3],
+}
+
+fn read_truth(file: &Path) -> Truth {
+    let deadline = Instant::now() + Duration::from_secs(5);
+    loop {
+        if let Ok(text) = std::fs::read_to_string(file) {
+            let v: Vec<i64> = text.split_whitespace().filter_map(|f| f.parse().ok()).collect();
+            if v.len() == 10 {
+                return Truth {
+                    position: [v[0], v[1], v[2]],
+                    moving: v[3] != 0,
+                    at_zero: [v[4], v[5], v[6]],
+                    counters: [v[7] as i16, v[8] as i16, v[9] as i16],
+                };
+            }
+        }
+        assert!(Instant::now() < deadline, "no truth in {}", file.display());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// The truth once the plant is at rest (the commands leave it at rest; this only waits
+/// out the truth file's 20 ms period).
+fn truth_at_rest(file: &Path) -> Truth {
+    let deadline = Instant::now() + Duration::from_secs(5);
+    loop {
+        let t = read_truth(file);
+        if !t.moving {
+            std::thread::sleep(Duration::from_millis(60));
+            let again = read_truth(file);
+            if !again.moving && again.position == t.position {
+                return again;
+            }
+        }
+        assert!(Instant::now() < deadline, "the plant never came to rest");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+struct Sim {
+    child: Child,
+    port: String,
+    truth: PathBuf,
+}
+
+impl Drop for Sim {
+    fn drop(&mut self) {
+        interrupt(&self.child);
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while matches!(self.child.try_wait(), Ok(None)) && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn interrupt(child: &Child) {
+    let _ = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status();
+}
+
+fn start_sim(dir: &Path, firmware: &str, reset: bool) -> Sim {
+    let truth_dir = dir.join("truth");
+    let mut args = vec!["sim", "--firmware", firmware, "--truth", p(&truth_dir)];
+    if !reset {
+        args.push("--no-reset-on-open");
+    }
+    let mut child = Command::new(BIN)
+        .args(&args)
+        .env("CABLE_STATE_DIR", dir.join("state"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start cable-cli sim");
+    let out = child.stdout.take().unwrap();
+    let mut line = String::new();
+    BufReader::new(out).read_line(&mut line).unwrap();
+    let port = line
+        .strip_prefix("board 0 ")
+        .unwrap_or_else(|| panic!("sim printed {line:?}"))
+        .trim()
+        .to_string();
+    Sim {
+        child,
+        port,
+        truth: truth_dir.join("board0.txt"),
+    }
+}
+
+/// One invocation: its arguments, and after how long (s) it gets SIGINT, if at all.
+fn script(rng: &mut Rng, port: &str, dir: &Path, n: usize) -> (Vec<String>, Option<f64>) {
+    let own = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let bytes = b"zxcasd7";
+    match rng.below(10) {
+        // send: 1 to 4 random commands, '7' among them at random.
+        0..=3 => {
+            let len = 1 + rng.below(4) as usize;
+            let s: String = (0..len).map(|_| bytes[rng.below(7) as usize] as char).collect();
+            (own(&["send", "--port", port, &s]), None)
+        }
+        // send, interrupted: a long string cut short by Ctrl-C.
+        4 => {
+            let s: String = (0..8).map(|_| bytes[rng.below(6) as usize] as char).collect();
+            let after = 0.6 + rng.below(60) as f64 / 100.0;
+            (own(&["send", "--port", port, &s]), Some(after))
+        }
+        // goto a random target near the origin, sometimes interrupted.
+        5 | 6 => {
+            let t: Vec<String> = (0..3).map(|_| (rng.below(21) as i64 - 10).to_string()).collect();
+            let target = t.join(",");
+            let cut = (rng.below(3) == 0).then(|| 0.7 + rng.below(80) as f64 / 100.0);
+            (
+                own(&["goto", "--port", port, "--target", &target, "--timeout", "20"]),
+                cut,
+            )
+        }
+        7 | 8 => (
+            own(&[
+                "monitor",
+                "--port",
+                port,
+                "--format",
+                "jsonl",
+                "--duration",
+                "0.5",
+            ]),
+            None,
+        ),
+        _ => {
+            let out = dir.join(format!("rec{n}.csv"));
+            (
+                own(&["record", "--port", port, "--out", p(&out), "--duration", "0.5"]),
+                None,
+            )
+        }
+    }
+}
+
+/// Runs the session and returns the largest and the final drift (counts, summed over
+/// the three tendons) of the saved positions against the truth.
+fn session(name: &str, firmware: &str, reset: bool, seed: u64) -> (i64, i64) {
+    let dir = scratch(name);
+    let sim = start_sim(&dir, firmware, reset);
+    let store = SessionStore::new(dir.join("state"));
+    let mut rng = Rng(seed | 1);
+    let (mut worst, mut last) = (0i64, 0i64);
+    let mut interrupted = 0;
+    let mut sevens = 0;
+    for n in 0..INVOCATIONS {
+        let (args, cut) = script(&mut rng, &sim.port, &dir, n);
+        sevens += usize::from(args[0] == "send" && args[3].contains('7'));
+        let child = Command::new(BIN)
+            .args(&args)
+            .env("CABLE_STATE_DIR", dir.join("state"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        if let Some(after) = cut {
+            std::thread::sleep(Duration::from_secs_f64(after));
+            interrupt(&child);
+            interrupted += 1;
+        }
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        // An interrupted goto reports "cancelled" (status 1); everything else succeeds.
+        if cut.is_none() {
+            assert!(out.status.success(), "{name} #{n} {args:?}: {err}");
+        }
+        assert!(
+            !err.contains("with no move in flight"),
+            "{name} #{n} {args:?}: {err}"
+        );
+        let truth = truth_at_rest(&sim.truth);
+        let saved = store
+            .load(&sim.port)
+            .unwrap()
+            .unwrap_or_else(|| panic!("{name} #{n} {args:?}: no session saved: {err}"));
+        let expected: Vec<i64> = (0..3).map(|i| truth.position[i] - truth.at_zero[i]).collect();
+        let drift: i64 = (0..3).map(|i| (saved.position[i] - expected[i]).abs()).sum();
+        worst = worst.max(drift);
+        last = drift;
+        assert_eq!(
+            saved.counts, truth.counters,
+            "{name} #{n} {args:?}: the saved counters are the edges since the last zeroing: {err}"
+        );
+        if drift != 0 {
+            eprintln!(
+                "{name} #{n} {args:?}: position {:?}, truth {expected:?} (drift {drift}): {err}",
+                saved.position
+            );
+        }
+    }
+    eprintln!(
+        "{name}: {INVOCATIONS} invocations ({interrupted} interrupted, {sevens} with '7'): largest drift \
+         {worst} counts, final drift {last} counts"
+    );
+    assert!(
+        interrupted >= 3 && sevens >= 3,
+        "{interrupted} interrupted, {sevens} with 7"
+    );
+    (worst, last)
+}
+
+fn thesis_built() -> bool {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/firmware");
+    let harness = std::env::var_os("CABLE_D9_HARNESS").map_or(dir.join("cable-d9-harness"), PathBuf::from);
+    let firmware = std::env::var_os("CABLE_D9_FIRMWARE").map_or(dir.join("d9.elf"), PathBuf::from);
+    let built = harness.is_file() && firmware.is_file();
+    if !built {
+        assert!(
+            std::env::var("CABLE_TEST_THESIS").as_deref() != Ok("1"),
+            "CABLE_TEST_THESIS=1 but the thesis firmware is not built: bash scripts/build-firmware.sh"
+        );
+        eprintln!("thesis firmware not built (bash scripts/build-firmware.sh): skipped");
+    }
+    built
+}
+
+#[test]
+fn builtin_board_that_resets_on_open_keeps_exact_positions() {
+    assert_eq!(session("builtin-reset", "builtin", true, 11), (0, 0));
+}
+
+#[test]
+fn builtin_board_without_reset_keeps_exact_positions() {
+    assert_eq!(session("builtin-noreset", "builtin", false, 12), (0, 0));
+}
+
+#[test]
+fn thesis_firmware_that_resets_on_open_keeps_exact_positions() {
+    if thesis_built() {
+        let _one = THESIS.lock().unwrap_or_else(|e| e.into_inner());
+        assert_eq!(session("thesis-reset", "thesis", true, 13), (0, 0));
+    }
+}
+
+#[test]
+fn thesis_firmware_without_reset_keeps_exact_positions() {
+    if thesis_built() {
+        let _one = THESIS.lock().unwrap_or_else(|e| e.into_inner());
+        assert_eq!(session("thesis-noreset", "thesis", false, 14), (0, 0));
+    }
+}

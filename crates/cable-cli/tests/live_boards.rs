@@ -1,0 +1,134 @@
+//! The live commands end to end against boards behind ports started by `cable-cli sim`:
+//! send, monitor, goto, record, and the session between them, with the positions checked
+//! against the simulator's truth at the end.
+//!
+//! Which boards: `CABLE_TEST_SIM_FIRMWARE` (`builtin`, the default, or `thesis`: our
+//! D.9-compatible sketch in simavr, built by `bash scripts/build-firmware.sh`) and
+//! `CABLE_TEST_SIM_NO_RESET=1` for boards that do not reset when their port opens.
+//! `.ci/run` runs this file for all four combinations.
+// The boards run on pseudo-terminals: Unix only.
+#![cfg(unix)]
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+
+use cable_serial::session::SessionStore;
+use common::{json, p, scratch, BIN};
+
+fn cli(dir: &Path, args: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .env("CABLE_STATE_DIR", dir.join("state"))
+        .output()
+        .expect("run cable-cli")
+}
+
+fn ok(dir: &Path, args: &[&str]) -> String {
+    let o = cli(dir, args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{args:?}: {err}");
+    assert!(!err.contains("no move in flight"), "{args:?}: {err}");
+    String::from_utf8(o.stdout).unwrap()
+}
+
+struct Sim(Child);
+
+impl Drop for Sim {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn live_commands_against_simulated_boards_behind_ports() {
+    let firmware = std::env::var("CABLE_TEST_SIM_FIRMWARE").unwrap_or_else(|_| "builtin".into());
+    let reset = std::env::var("CABLE_TEST_SIM_NO_RESET").as_deref() != Ok("1");
+    let d = scratch(&format!("{firmware}-{reset}"));
+    let truth_dir = d.join("truth");
+    let mut args = vec!["sim", "--firmware", &firmware, "--truth", p(&truth_dir)];
+    if !reset {
+        args.push("--no-reset-on-open");
+    }
+    let mut child = Command::new(BIN)
+        .args(&args)
+        .env("CABLE_STATE_DIR", d.join("state"))
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let _sim = Sim(child);
+    let port = line.strip_prefix("board 0 ").expect(&line).trim().to_string();
+    let port = port.as_str();
+
+    // send: raw commands, then the position they made.
+    let out = ok(&d, &["send", "--port", port, "zzx"]);
+    assert!(out.contains("sent zzx (3 commands)"), "{out}");
+
+    // monitor: the JSON-lines contract, and the positions carried over from send.
+    let o = cli(
+        &d,
+        &[
+            "monitor",
+            "--port",
+            port,
+            "--format",
+            "jsonl",
+            "--duration",
+            "1.5",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    if reset {
+        assert!(err.contains("carried across as offsets"), "{err}");
+    } else {
+        assert!(err.contains("positions continue from the saved session"), "{err}");
+    }
+    let text = String::from_utf8(o.stdout).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert!(lines.len() > 20, "{} lines", lines.len());
+    for l in &lines {
+        let v = json(l);
+        for k in v.as_object().unwrap().keys() {
+            assert!(["t", "board", "counts", "position"].contains(&k.as_str()), "{l}");
+        }
+    }
+    let last = json(lines.last().unwrap());
+    let p1 = last["position"][0].as_i64().unwrap();
+    assert!((6..=15).contains(&p1), "two winds of about 5 counts: {last}");
+
+    // goto: back to a target, reached within its tolerance.
+    let v = json(
+        ok(
+            &d,
+            &["goto", "--port", port, "--target", "3,0,0", "--format", "json"],
+        )
+        .trim(),
+    );
+    assert_eq!(v["reached"], true, "{v}");
+
+    // record: the CSV contract.
+    let f = d.join("rec.csv");
+    ok(&d, &["record", "--port", port, "--out", p(&f), "--duration", "1"]);
+    let csv = std::fs::read_to_string(&f).unwrap();
+    let mut rows = csv.lines();
+    assert_eq!(rows.next(), Some("t_s,board,c1,c2,c3,p1,p2,p3,x_m,y_m,z_m"));
+    assert!(rows.count() > 20);
+
+    // The saved positions are the plant's net pulses, exactly.
+    std::thread::sleep(std::time::Duration::from_millis(100));
+    let truth: Vec<i64> = std::fs::read_to_string(truth_dir.join("board0.txt"))
+        .unwrap()
+        .split_whitespace()
+        .map(|x| x.parse().unwrap())
+        .collect();
+    let saved = SessionStore::new(d.join("state")).load(port).unwrap().unwrap();
+    assert_eq!(saved.position, [truth[0], truth[1], truth[2]], "truth {truth:?}");
+}
