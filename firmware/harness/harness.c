@@ -64,7 +64,11 @@
 #define IO_CYCLES 16000        /* terminal poll and pacing: 1 ms */
 #define PULSE_TIMEOUT_S 0.030  /* no pulse this long: the servo stops */
 #define BOOT_SILENCE_S 0.5     /* the Uno's bootloader after a reset */
-#define DEADBAND_US 4.0        /* a width this close to the stop does not turn the servo */
+/* A width this close to the stop does not turn the servo: the deadband of a
+ * continuous-rotation servo. It covers the 1500 us that Servo.attach sends until the
+ * loop's first write of the stop (13, 18 and 2 us from D.9's stops), which would
+ * otherwise nudge the tendons at every reset; a move is 30-41 us off its stop. */
+#define DEADBAND_US 20.0
 
 /* The trimmed stops of D.9's active (middle-section) values, as pulse widths:
  * 544 + value * (2400 - 544) / 180 in integer arithmetic, as Servo.write computes. */
@@ -163,7 +167,7 @@ static void write_pulses(int final) {
 		return;
 	int moving = 0;
 	for (int i = 0; i < 3; i++)
-		moving |= fabs(h.t[i].v) > 0.05;
+		moving |= h.t[i].v != 0.0;
 	fprintf(f, "%lld %lld %lld %d %lld %lld %lld %d %d %d\n", h.t[0].pulses, h.t[1].pulses, h.t[2].pulses,
 		moving && !final, h.t[0].pulses_at_zero, h.t[1].pulses_at_zero, h.t[2].pulses_at_zero,
 		(int16_t)(uint16_t)h.t[0].edges, (int16_t)(uint16_t)h.t[1].edges, (int16_t)(uint16_t)h.t[2].edges);
@@ -184,6 +188,8 @@ static void drive_encoder(struct tendon *t, int bit, int level) {
 }
 
 static const int servo_bit[3] = {3, 5, 6}, encoder_bit[3] = {2, 4, 7};
+#define ENCODER_MASK ((1u << 2) | (1u << 4) | (1u << 7))
+#define PIND_ADDR 0x29 /* PIND in the ATmega328P's data space */
 
 static void plant_step(double dt, double t_now) {
 	for (int i = 0; i < 3; i++) {
@@ -195,7 +201,9 @@ static void plant_step(double dt, double t_now) {
 				cmd = h.gain * d;
 		}
 		t->v += (cmd - t->v) * (1.0 - exp(-dt / h.tau));
-		if (cmd == 0.0 && fabs(t->v) < 0.01)
+		/* The servo stops in finite time: below 2 counts/s (about 100 ms after a move,
+		 * 0.08 counts short of the exponential's limit) it stands still. */
+		if (cmd == 0.0 && fabs(t->v) < 2.0)
 			t->v = 0.0;
 		double x0 = t->x;
 		t->x += t->v * dt;
@@ -225,9 +233,12 @@ static void reset_board(double t_now) {
 	for (int i = 0; i < 3; i++) {
 		h.t[i].high = 0;
 		h.t[i].width_us = 0;
-		/* The encoders stay where they are. */
-		drive_encoder(&h.t[i], encoder_bit[i], (int)((long long)floor(h.t[i].x) & 1));
 	}
+	/* The encoders stay where they are, and on a real AVR PIND shows them through a
+	 * reset. simavr's reset clears PIND while the pins' IRQs keep their levels (so
+	 * raising them again is filtered out): put the levels back, or the sketch would
+	 * read a wrong initial state and miss the next edge of a pin that was high. */
+	h.avr->data[PIND_ADDR] = (uint8_t)((h.avr->data[PIND_ADDR] & ~ENCODER_MASK) | (encoder_levels & ENCODER_MASK));
 }
 
 static void poll_stdin(void) {
@@ -385,7 +396,8 @@ int main(int argc, char **argv) {
 	fflush(stdout);
 
 	double wall0 = wall_s();
-	avr_cycle_count_t next_plant = 0, next_io = 0;
+	avr_cycle_count_t next_plant = 0, next_io = 0, next_plant_wall = 0;
+	double next_poll_wall = 0.0;
 	h.next_rx = 0;
 	while (!stop_requested) {
 		avr_cycle_count_t c = now_cycles();
@@ -425,9 +437,19 @@ int main(int argc, char **argv) {
 			memmove(h.rx, h.rx + 1, --h.rx_len);
 			h.next_rx = c + BYTE_CYCLES;
 		}
+		if (c >= next_plant_wall) {
+			/* The terminal is watched by the wall clock, so that a host closing the
+			 * port and the next one opening it are told apart even when emulation
+			 * runs behind. */
+			next_plant_wall = c + PLANT_CYCLES;
+			double w = wall_s();
+			if (w >= next_poll_wall) {
+				next_poll_wall = w + 0.0005;
+				poll_terminal(t);
+			}
+		}
 		if (c >= next_io) {
 			next_io = c + IO_CYCLES;
-			poll_terminal(t);
 			if (h.watch_stdin)
 				poll_stdin();
 			if (t >= h.next_report) {

@@ -29,9 +29,23 @@ fn cli(dir: &Path, args: &[&str]) -> Output {
 fn ok(dir: &Path, args: &[&str]) -> String {
     let o = cli(dir, args);
     let err = String::from_utf8_lossy(&o.stderr);
+    eprintln!("{args:?}: {err}");
     assert!(o.status.success(), "{args:?}: {err}");
     assert!(!err.contains("no move in flight"), "{args:?}: {err}");
     String::from_utf8(o.stdout).unwrap()
+}
+
+/// The saved positions equal the plant's net pulses since the last '7', exactly.
+fn check(d: &Path, port: &str, step: &str) {
+    std::thread::sleep(std::time::Duration::from_millis(100));
+    let truth: Vec<i64> = std::fs::read_to_string(d.join("truth/board0.txt"))
+        .unwrap()
+        .split_whitespace()
+        .map(|x| x.parse().unwrap())
+        .collect();
+    let expected = [0, 1, 2].map(|i| truth[i] - truth[4 + i]);
+    let saved = SessionStore::new(d.join("state")).load(port).unwrap().unwrap();
+    assert_eq!(saved.position, expected, "after {step}: truth {truth:?}, saved {saved:?}");
 }
 
 struct Sim(Child);
@@ -70,6 +84,7 @@ fn live_commands_against_simulated_boards_behind_ports() {
     // send: raw commands, then the position they made.
     let out = ok(&d, &["send", "--port", port, "zzx"]);
     assert!(out.contains("sent zzx (3 commands)"), "{out}");
+    check(&d, port, "send");
 
     // monitor: the JSON-lines contract, and the positions carried over from send.
     let o = cli(
@@ -101,6 +116,7 @@ fn live_commands_against_simulated_boards_behind_ports() {
         }
     }
     let last = json(lines.last().unwrap());
+    check(&d, port, "monitor");
     let p1 = last["position"][0].as_i64().unwrap();
     assert!((6..=15).contains(&p1), "two winds of about 5 counts: {last}");
 
@@ -113,22 +129,17 @@ fn live_commands_against_simulated_boards_behind_ports() {
         .trim(),
     );
     assert_eq!(v["reached"], true, "{v}");
+    eprintln!("goto: {v}");
+    check(&d, port, "goto");
 
     // record: the CSV contract.
     let f = d.join("rec.csv");
     ok(&d, &["record", "--port", port, "--out", p(&f), "--duration", "1"]);
     let csv = std::fs::read_to_string(&f).unwrap();
     let mut rows = csv.lines();
-    assert_eq!(rows.next(), Some("t_s,board,c1,c2,c3,p1,p2,p3,x_m,y_m,z_m"));
+    // No calibration: no tip columns.
+    assert_eq!(rows.next(), Some("t_s,board,c1,c2,c3,p1,p2,p3"));
     assert!(rows.count() > 20);
 
-    // The saved positions are the plant's net pulses, exactly.
-    std::thread::sleep(std::time::Duration::from_millis(100));
-    let truth: Vec<i64> = std::fs::read_to_string(truth_dir.join("board0.txt"))
-        .unwrap()
-        .split_whitespace()
-        .map(|x| x.parse().unwrap())
-        .collect();
-    let saved = SessionStore::new(d.join("state")).load(port).unwrap().unwrap();
-    assert_eq!(saved.position, [truth[0], truth[1], truth[2]], "truth {truth:?}");
+    check(&d, port, "record");
 }

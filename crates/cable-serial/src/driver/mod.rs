@@ -82,7 +82,7 @@ impl Default for Options {
             silence_timeout_s: 1.0,
             reversal_settle_s: 0.15,
             settle_s: 0.25,
-            settle_lines: 20,
+            settle_lines: 40,
             settle_timeout_s: 5.0,
             session: None,
             limits: None,
