@@ -45,7 +45,10 @@ fn check(d: &Path, port: &str, step: &str) {
         .collect();
     let expected = [0, 1, 2].map(|i| truth[i] - truth[4 + i]);
     let saved = SessionStore::new(d.join("state")).load(port).unwrap().unwrap();
-    assert_eq!(saved.position, expected, "after {step}: truth {truth:?}, saved {saved:?}");
+    assert_eq!(
+        saved.position, expected,
+        "after {step}: truth {truth:?}, saved {saved:?}"
+    );
 }
 
 struct Sim(Child);
