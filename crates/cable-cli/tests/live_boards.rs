@@ -146,3 +146,24 @@ fn live_commands_against_simulated_boards_behind_ports() {
 
     check(&d, port, "record");
 }
+
+#[test]
+fn thesis_firmware_without_its_build_exits_2_naming_the_debian_packages() {
+    let d = scratch("thesis-missing");
+    let o = Command::new(BIN)
+        .args(["sim", "--firmware", "thesis", "--duration", "1"])
+        .env("CABLE_STATE_DIR", d.join("state"))
+        .env("CABLE_D9_HARNESS", d.join("no-such-harness"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.starts_with("error: --firmware thesis"), "{err}");
+    assert!(
+        err.contains("gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev")
+            && err.contains("scripts/build-firmware.sh")
+            && err.contains("CABLE_D9_HARNESS"),
+        "{err}"
+    );
+    assert!(o.stdout.is_empty(), "no board lines");
+}
