@@ -52,9 +52,6 @@ $(BUILD)/core/%.cpp.o: $(CORE)/%.cpp
 $(BUILD)/core/%.S.o: $(CORE)/%.S
 	@mkdir -p $(dir $@)
 	$(AVR_CC) $(AVR_FLAGS) -x assembler-with-cpp -c $< -o $@
-$(BUILD)/lib/%.o: $(ROOT)/lib/%/%.cpp
-	@mkdir -p $(dir $@)
-	$(AVR_CXX) $(AVR_CXXFLAGS) -c $< -o $@
 $(BUILD)/lib/Servo.o: $(ROOT)/lib/Servo/Servo.cpp $(ROOT)/lib/Servo/Servo.h
 	@mkdir -p $(dir $@)
 	$(AVR_CXX) $(AVR_CXXFLAGS) -c $< -o $@
