@@ -4,6 +4,13 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+echo "== the thesis firmware in the loop (Debian packages when root, then the build)"
+bash scripts/firmware-setup.sh
+if [ -x target/firmware/cable-d9-harness ] && [ -f target/firmware/d9.elf ]; then
+    # Built: the emulator tests must run, not skip.
+    export CABLE_TEST_THESIS=1
+fi
+
 echo "== Rust: cargo test --workspace"
 cargo test --workspace --locked
 
