@@ -1,6 +1,6 @@
 //! Batch tip positions: the plain scalar loop (one configuration at a time through
 //! `Robot::tip`, libm, the formulas as written) against the batch kernel on the portable
-//! baseline, with AVX2/FMA or AVX-512 chosen at run time, and on two threads; full
+//! baseline, with AVX2/FMA chosen at run time, and on two threads; full
 //! frames; small batches on one thread, two threads and the automatic choice; and the
 //! single-configuration latency. One run, so the ratios compare like with like.
 
@@ -62,7 +62,7 @@ fn bench(c: &mut Criterion) {
             }
         })
     });
-    for isa in [Isa::Portable, Isa::Avx2Fma, Isa::Avx512] {
+    for isa in [Isa::Portable, Isa::Avx2Fma] {
         if !isa.supported() {
             continue;
         }

@@ -20,7 +20,7 @@
 //!   R = I - V [u u^T, 0; 0, w] + P [0, u; -u^T, 0] and t = s (V u, P). [`arc_factors`]
 //!   evaluates P and V from w with a polynomial (no sqrt, no division); straight sections
 //!   (w = 0) give P = 1, V = 1/2, R = I and t = (0, 0, s) with no special case (the
-//!   steps and constants of [`cable_core::arc_factors`], here with fused multiply-adds);
+//!   one implementation in `cable-core`, here on lanes with fused multiply-adds);
 //! * a tip-only chain applies R p + t without forming R.
 //!
 //! Rows the polynomial does not cover (a section bent beyond [`PHI_MAX`]), rows that fail
@@ -29,66 +29,22 @@
 //! path's answer or its error.
 //!
 //! The kernel is generic over the lane type ([`Simd`]); [`crate`] instantiates it
-//! inside `#[target_feature]` functions for AVX2/FMA (and AVX-512 CPUs), and for the
-//! portable baseline.
+//! inside a `#[target_feature]` function for AVX2/FMA, and for the portable baseline.
 
+use crate::error::{BatchError, Result};
 use crate::simd::Simd;
-use cable_core::{Error, Pose, Quantity, Robot, MAX_SECTIONS, POLY27_TERMS};
+use cable_core::tip::arc_factors;
+use cable_core::{Error, Pose, Robot, MAX_SECTIONS, POLY27_TERMS};
 
 /// The largest number of configurations processed together (lanes of a [`Simd`]
 /// type); threads split batches into multiples of it.
 pub const LANES: usize = 8;
 
 /// The largest bending angle per section (rad) [`arc_factors`] covers: one full turn
-/// (as [`cable_core::arc_factors`]). Sections bent further (only far outside any
+/// (as [`cable_core::tip::arc_factors`]). Sections bent further (only far outside any
 /// calibration) go through the scalar path.
-pub const PHI_MAX: f64 = cable_core::ARC_FACTORS_PHI_MAX;
+pub const PHI_MAX: f64 = cable_core::tip::ARC_FACTORS_PHI_MAX;
 const W_MAX: f64 = cable_core::tip::ARC_FACTORS_W_MAX;
-const S: [f64; 6] = cable_core::tip::ARC_SIN_COEFFICIENTS;
-const C: [f64; 6] = cable_core::tip::ARC_COS_COEFFICIENTS;
-
-/// The arc factors of eq. 5.45 from w = phi^2, phi in [0, [`PHI_MAX`]]:
-/// (P, V, cos phi) with P = sin(phi) / phi and V = (1 - cos phi) / phi^2.
-///
-/// sin(r) / r and cos(r) at r = phi / 8 (in [0, pi/4]) come from the Cephes minimax
-/// polynomials in r^2 = w / 64; two double-angle steps (sinc(2r) = sinc(r) cos(r),
-/// cos(2r) = 1 - 2 r^2 sinc(r)^2) give sinc and cos of h = phi / 2, and then
-/// P = sinc(h) cos(h), V = sinc(h)^2 / 2, cos phi = 1 - V w.
-///
-/// Error bound (tested in `arc_factors_error_bound` against libm on 10^6 points, with
-/// and without FMA): |P - P*| <= 5e-16, |V - V*| <= 5e-16 and |cos phi - cos* phi| <=
-/// 2e-15 (absolute) over the whole range; relative, P within 4 ulp for phi <= pi/2 and
-/// V within 4 ulp for phi <= pi. In the tip of a section of arc length s <= 0.5 m this
-/// is below s (phi |dV| + |dP|) + |dcos| |p| < 1e-14 m for |p| < 2 m.
-#[inline(always)]
-pub fn arc_factors<S: Simd>(w: S) -> (S, S, S) {
-    let k = S::splat;
-    let z = w * k(1.0 / 64.0);
-    let ps = k(S[0])
-        .mul_add(z, k(S[1]))
-        .mul_add(z, k(S[2]))
-        .mul_add(z, k(S[3]))
-        .mul_add(z, k(S[4]))
-        .mul_add(z, k(S[5]));
-    let pc = k(C[0])
-        .mul_add(z, k(C[1]))
-        .mul_add(z, k(C[2]))
-        .mul_add(z, k(C[3]))
-        .mul_add(z, k(C[4]))
-        .mul_add(z, k(C[5]));
-    let one = k(1.0);
-    // sinc and cos of r = phi / 8
-    let s1 = z.mul_add(ps, one);
-    let c1 = (z * z).mul_add(pc, k(-0.5).mul_add(z, one));
-    // of 2r (r^2 = z) and of 4r = h ((2r)^2 = 4z)
-    let s2 = s1 * c1;
-    let c2 = (k(-2.0) * z * s1).mul_add(s1, one);
-    let sh = s2 * c2;
-    let ch = (k(-8.0) * z * s2).mul_add(s2, one);
-    let p = sh * ch;
-    let v = k(0.5) * sh * sh;
-    (p, v, (-v).mul_add(w, one))
-}
 
 /// How a section's counts become (s, u): the three folded outputs of every family the
 /// kernel has a form for.
@@ -121,28 +77,6 @@ pub struct BatchRobot {
     len: usize,
     /// Some section's model has no kernel form: every row takes the scalar path.
     scalar_only: bool,
-}
-
-/// Why a configuration failed in the batch path.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum BatchFault {
-    /// `counts` is not a whole number of rows of `3 * sections`, or the output does not
-    /// match it.
-    Shape,
-    /// A count was NaN or infinite.
-    NonFiniteCount,
-    /// The model gave a non-physical shape (arc length <= 0) or a non-finite one.
-    NonPhysical,
-}
-
-impl From<Error> for BatchFault {
-    fn from(e: Error) -> Self {
-        match e {
-            Error::NonFinite(Quantity::Count) => BatchFault::NonFiniteCount,
-            Error::CountsLength | Error::OutputLength => BatchFault::Shape,
-            _ => BatchFault::NonPhysical,
-        }
-    }
 }
 
 /// Which frames [`poses`] writes.
@@ -238,7 +172,8 @@ struct Terms<V> {
 /// sum_i a^i sum_j b^j sum_k c^k coef[9 i + 3 j + k].
 #[inline(always)]
 fn horner27<V: Simd>(k: &[[f64; 4]; POLY27_TERMS], a: V, b: V, c: V) -> V {
-    let (s, r) = (V::splat, V::splat4);
+    let t = a.token();
+    let (s, r) = (|x| V::splat(t, x), |x| V::splat4(t, x));
     let mut mid = [s(0.0); 3];
     for (i, m) in mid.iter_mut().enumerate() {
         let mut q = [s(0.0); 3];
@@ -255,11 +190,11 @@ fn horner27<V: Simd>(k: &[[f64; 4]; POLY27_TERMS], a: V, b: V, c: V) -> V {
 /// `rows[l * stride + ch]`); clears the bits of `ok` for lanes the kernel cannot vouch
 /// for (arc length not in (0, inf), w not in [0, W_MAX], NaN).
 #[inline(always)]
-fn section_terms<V: Simd>(p: &Prepared, rows: &[f64], stride: usize, ok: &mut u32) -> Terms<V> {
+fn section_terms<V: Simd>(t: V::Token, p: &Prepared, rows: &[f64], stride: usize, ok: &mut u32) -> Terms<V> {
     let (a, b, c) = (
-        V::gather(rows, stride),
-        V::gather(&rows[1..], stride),
-        V::gather(&rows[2..], stride),
+        V::gather(t, rows, stride),
+        V::gather(t, &rows[1..], stride),
+        V::gather(t, &rows[2..], stride),
     );
     let (s, ux, uy) = match p.kind {
         Kind::Quadratic => (
@@ -268,8 +203,8 @@ fn section_terms<V: Simd>(p: &Prepared, rows: &[f64], stride: usize, ok: &mut u3
             horner27(&p.coef[2], a, b, c),
         ),
         Kind::Linear => {
-            let (k, r) = (V::splat, V::splat4);
-            let mut out = [k(0.0); 3];
+            let r = |x| V::splat4(t, x);
+            let mut out = [V::splat(t, 0.0); 3];
             for (o, q) in out.iter_mut().zip(&p.coef) {
                 *o = r(&q[9]).mul_add(a, r(&q[3]).mul_add(b, r(&q[1]).mul_add(c, r(&q[0]))));
             }
@@ -293,15 +228,20 @@ fn section_terms<V: Simd>(p: &Prepared, rows: &[f64], stride: usize, ok: &mut u3
 /// Tip positions of one block of `V::N` rows (`rows`: `N * 3 S` counts, `tips`:
 /// `N * 3`); returns a bit per lane, set where the lane is valid.
 #[inline(always)]
-fn tip_block<V: Simd, const SECS: usize>(secs: &[Prepared; SECS], rows: &[f64], tips: &mut [f64]) -> u32 {
+fn tip_block<V: Simd, const SECS: usize>(
+    tk: V::Token,
+    secs: &[Prepared; SECS],
+    rows: &[f64],
+    tips: &mut [f64],
+) -> u32 {
     let stride = 3 * SECS;
     assert!(rows.len() == V::N * stride && tips.len() == V::N * 3);
     let mut ok = u32::MAX;
     // tip-to-base: p <- R_j p + t_j (eq. 5.46 with the offsets folded into u)
-    let zero = V::splat(0.0);
+    let zero = V::splat(tk, 0.0);
     let (mut x, mut y, mut z) = (zero, zero, zero);
     for j in (0..SECS).rev() {
-        let t: Terms<V> = section_terms(&secs[j], &rows[3 * j..], stride, &mut ok);
+        let t: Terms<V> = section_terms(tk, &secs[j], &rows[3 * j..], stride, &mut ok);
         if j == SECS - 1 {
             // p = 0: the section's own tip t = s (V u, P)
             let sv = t.s * t.v;
@@ -325,6 +265,7 @@ fn tip_block<V: Simd, const SECS: usize>(secs: &[Prepared; SECS], rows: &[f64], 
 /// `N * 16 S`) or of the last (`Frames::Tip`, `N * 16`), 4x4 row-major.
 #[inline(always)]
 fn pose_block<V: Simd, const SECS: usize>(
+    tk: V::Token,
     secs: &[Prepared; SECS],
     rows: &[f64],
     frames: Frames,
@@ -333,13 +274,13 @@ fn pose_block<V: Simd, const SECS: usize>(
     let stride = 3 * SECS;
     let per_row = frames.per_row(SECS);
     assert!(rows.len() == V::N * stride && out.len() == V::N * per_row);
-    let one = V::splat(1.0);
-    let zero = V::splat(0.0);
+    let one = V::splat(tk, 1.0);
+    let zero = V::splat(tk, 0.0);
     let mut ok = u32::MAX;
     // the accumulated frame T_1 T_2' .. T_j' (offsets folded into u), rows of [R | t]
     let mut fr = [[zero; 4]; 3];
     for j in 0..SECS {
-        let t: Terms<V> = section_terms(&secs[j], &rows[3 * j..], stride, &mut ok);
+        let t: Terms<V> = section_terms(tk, &secs[j], &rows[3 * j..], stride, &mut ok);
         // eq. 5.45: R = I - V [u u^T, 0; 0, w] + P [0, u; -u^T, 0], t = s (V u, P)
         let (vx, vy) = (t.v * t.ux, t.v * t.uy);
         let a01 = -(vx * t.uy);
@@ -362,7 +303,7 @@ fn pose_block<V: Simd, const SECS: usize>(
         }
         if frames == Frames::Sections || j == SECS - 1 {
             // the frame is F_j R_z(j a): undo the folding on the rotation's columns
-            let (co, so) = (V::splat(secs[j].cos_off), V::splat(secs[j].sin_off));
+            let (co, so) = (V::splat(tk, secs[j].cos_off), V::splat(tk, secs[j].sin_off));
             let slot = if frames == Frames::Sections { 16 * j } else { 0 };
             let o = &mut out[slot..];
             for r in 0..3 {
@@ -381,7 +322,8 @@ fn pose_block<V: Simd, const SECS: usize>(
     ok
 }
 
-fn write_pose(p: &Pose<f64>, out: &mut [f64]) {
+/// Writes a pose as a row-major 4x4 homogeneous matrix (16 values).
+pub(crate) fn write_pose(p: &Pose<f64>, out: &mut [f64]) {
     for r in 0..3 {
         for c in 0..3 {
             out[4 * r + c] = p.rotation[(r, c)];
@@ -397,11 +339,12 @@ trait Output {
     fn width(&self, sections: usize) -> usize;
     fn block<V: Simd, const SECS: usize>(
         &self,
+        t: V::Token,
         secs: &[Prepared; SECS],
         rows: &[f64],
         out: &mut [f64],
     ) -> u32;
-    fn scalar(&self, robot: &Robot<f64>, counts: &[f64], out: &mut [f64]) -> Result<(), Error>;
+    fn scalar(&self, robot: &Robot<f64>, counts: &[f64], out: &mut [f64]) -> core::result::Result<(), Error>;
 }
 
 struct Tips;
@@ -412,13 +355,14 @@ impl Output for Tips {
     #[inline(always)]
     fn block<V: Simd, const SECS: usize>(
         &self,
+        t: V::Token,
         secs: &[Prepared; SECS],
         rows: &[f64],
         out: &mut [f64],
     ) -> u32 {
-        tip_block::<V, SECS>(secs, rows, out)
+        tip_block::<V, SECS>(t, secs, rows, out)
     }
-    fn scalar(&self, robot: &Robot<f64>, counts: &[f64], out: &mut [f64]) -> Result<(), Error> {
+    fn scalar(&self, robot: &Robot<f64>, counts: &[f64], out: &mut [f64]) -> core::result::Result<(), Error> {
         out.copy_from_slice(robot.tip(counts)?.as_slice());
         Ok(())
     }
@@ -431,13 +375,14 @@ impl Output for Frames {
     #[inline(always)]
     fn block<V: Simd, const SECS: usize>(
         &self,
+        t: V::Token,
         secs: &[Prepared; SECS],
         rows: &[f64],
         out: &mut [f64],
     ) -> u32 {
-        pose_block::<V, SECS>(secs, rows, *self, out)
+        pose_block::<V, SECS>(t, secs, rows, *self, out)
     }
-    fn scalar(&self, robot: &Robot<f64>, counts: &[f64], out: &mut [f64]) -> Result<(), Error> {
+    fn scalar(&self, robot: &Robot<f64>, counts: &[f64], out: &mut [f64]) -> core::result::Result<(), Error> {
         match self {
             Frames::Tip => write_pose(&robot.pose(counts)?, out),
             Frames::Sections => {
@@ -455,31 +400,32 @@ impl Output for Frames {
 /// All rows of one output kind for a robot of `SECS` sections.
 #[inline(always)]
 fn run_secs<V: Simd, O: Output, const SECS: usize>(
+    t: V::Token,
     robot: &BatchRobot,
     o: &O,
     counts: &[f64],
     out: &mut [f64],
-) -> Result<(), (usize, BatchFault)> {
+) -> Result<()> {
     let secs: &[Prepared; SECS] = robot.sections[..SECS].try_into().expect("SECS = len");
     let (stride, width) = (3 * SECS, o.width(SECS));
     let n = counts.len() / stride;
     const { assert!(V::N <= LANES) };
     let n_l = V::N;
     let full = n / n_l * n_l;
-    let mut first: Option<(usize, BatchFault)> = None;
+    let mut first: Option<(usize, Error)> = None;
     let mut redo = |row: usize, out: &mut [f64]| {
         if let Err(e) = o.scalar(
             &robot.robot,
             &counts[row * stride..(row + 1) * stride],
             &mut out[row * width..(row + 1) * width],
         ) {
-            first = first.or(Some((row, e.into())));
+            first = first.or(Some((row, e)));
         }
     };
     let all = (1u32 << n_l) - 1;
     for b in 0..full / n_l {
         let rows = &counts[b * n_l * stride..(b + 1) * n_l * stride];
-        let ok = o.block::<V, SECS>(secs, rows, &mut out[b * n_l * width..(b + 1) * n_l * width]);
+        let ok = o.block::<V, SECS>(t, secs, rows, &mut out[b * n_l * width..(b + 1) * n_l * width]);
         if ok & all != all {
             for l in 0..n_l {
                 if ok & (1 << l) == 0 {
@@ -493,33 +439,30 @@ fn run_secs<V: Simd, O: Output, const SECS: usize>(
         let rest = n - full;
         let mut c = [0.0f64; LANES * 3 * MAX_SECTIONS];
         c[..rest * stride].copy_from_slice(&counts[full * stride..]);
-        let mut t = [0.0f64; LANES * 16 * MAX_SECTIONS];
-        let ok = o.block::<V, SECS>(secs, &c[..n_l * stride], &mut t[..n_l * width]);
-        out[full * width..n * width].copy_from_slice(&t[..rest * width]);
+        let mut buf = [0.0f64; LANES * 16 * MAX_SECTIONS];
+        let ok = o.block::<V, SECS>(t, secs, &c[..n_l * stride], &mut buf[..n_l * width]);
+        out[full * width..n * width].copy_from_slice(&buf[..rest * width]);
         for l in 0..rest {
             if ok & (1 << l) == 0 {
                 redo(full + l, out);
             }
         }
     }
-    match first {
-        None => Ok(()),
-        Some(e) => Err(e),
-    }
+    first.map_or(Ok(()), |(row, error)| Err(BatchError::row(row, error)))
 }
 
 #[inline(always)]
 fn run<V: Simd, O: Output>(
+    t: V::Token,
     robot: &BatchRobot,
     o: &O,
     counts: &[f64],
     out: &mut [f64],
-) -> Result<(), (usize, BatchFault)> {
+) -> Result<()> {
     let stride = 3 * robot.len;
     let n = counts.len() / stride;
-    if counts.len() != n * stride || out.len() != n * o.width(robot.len) {
-        return Err((0, BatchFault::Shape));
-    }
+    crate::error::check_len("counts", counts.len(), n * stride)?;
+    crate::error::check_len("out", out.len(), n * o.width(robot.len))?;
     if robot.scalar_only {
         let width = o.width(robot.len);
         let mut first = None;
@@ -529,20 +472,20 @@ fn run<V: Simd, O: Output>(
             .enumerate()
         {
             if let Err(e) = o.scalar(&robot.robot, c, d) {
-                first = first.or(Some((i, e.into())));
+                first = first.or(Some((i, e)));
             }
         }
-        return first.map_or(Ok(()), Err);
+        return first.map_or(Ok(()), |(row, error)| Err(BatchError::row(row, error)));
     }
     match robot.len {
-        1 => run_secs::<V, O, 1>(robot, o, counts, out),
-        2 => run_secs::<V, O, 2>(robot, o, counts, out),
-        3 => run_secs::<V, O, 3>(robot, o, counts, out),
-        4 => run_secs::<V, O, 4>(robot, o, counts, out),
-        5 => run_secs::<V, O, 5>(robot, o, counts, out),
-        6 => run_secs::<V, O, 6>(robot, o, counts, out),
-        7 => run_secs::<V, O, 7>(robot, o, counts, out),
-        _ => run_secs::<V, O, MAX_SECTIONS>(robot, o, counts, out),
+        1 => run_secs::<V, O, 1>(t, robot, o, counts, out),
+        2 => run_secs::<V, O, 2>(t, robot, o, counts, out),
+        3 => run_secs::<V, O, 3>(t, robot, o, counts, out),
+        4 => run_secs::<V, O, 4>(t, robot, o, counts, out),
+        5 => run_secs::<V, O, 5>(t, robot, o, counts, out),
+        6 => run_secs::<V, O, 6>(t, robot, o, counts, out),
+        7 => run_secs::<V, O, 7>(t, robot, o, counts, out),
+        _ => run_secs::<V, O, MAX_SECTIONS>(t, robot, o, counts, out),
     }
 }
 
@@ -550,15 +493,17 @@ fn run<V: Simd, O: Output>(
 /// (base to tip); `tips` row-major `n x 3` (m). Agrees with [`Robot::tip`] and
 /// [`Robot::pose`] to 1e-12 m.
 ///
-/// Every row is computed. On failure the first faulty row is returned with its fault;
-/// the other rows' outputs are still valid.
+/// `t` is the lane type's proof of its CPU feature (`()` for baseline types). Every row
+/// is computed. On failure the first faulty row is returned with the scalar path's error
+/// ([`BatchError::Row`], no section); the other rows' outputs are still valid.
 #[inline(always)]
 pub fn tip_positions<V: Simd>(
+    t: V::Token,
     robot: &BatchRobot,
     counts: &[f64],
     tips: &mut [f64],
-) -> Result<(), (usize, BatchFault)> {
-    run::<V, Tips>(robot, &Tips, counts, tips)
+) -> Result<()> {
+    run::<V, Tips>(t, robot, &Tips, counts, tips)
 }
 
 /// Frames for `n` configurations as row-major 4x4 homogeneous matrices: the tip frame
@@ -567,12 +512,13 @@ pub fn tip_positions<V: Simd>(
 /// Errors as [`tip_positions`].
 #[inline(always)]
 pub fn poses<V: Simd>(
+    t: V::Token,
     robot: &BatchRobot,
     counts: &[f64],
     frames: Frames,
     out: &mut [f64],
-) -> Result<(), (usize, BatchFault)> {
-    run::<V, Frames>(robot, &frames, counts, out)
+) -> Result<()> {
+    run::<V, Frames>(t, robot, &frames, counts, out)
 }
 
 #[cfg(test)]

@@ -14,6 +14,7 @@
 use crate::model::{CountModel, POLY27_TERMS};
 use crate::robot::CalibratedSection;
 use crate::Real;
+use core::ops::{Add, Mul, Sub};
 
 /// The largest bending angle per section (rad) [`arc_factors`] covers: one full turn.
 pub const ARC_FACTORS_PHI_MAX: f64 = 2.0 * core::f64::consts::PI;
@@ -45,35 +46,58 @@ pub const ARC_COS_COEFFICIENTS: [f64; 6] = [
     4.166_666_666_666_659_292_18e-2,
 ];
 
+/// The arithmetic [`arc_factors`] runs on: a float ([`Real`], multiply-add unfused) or
+/// a SIMD lane of floats (`cable-batch`'s lane types, multiply-add fused where the CPU
+/// has FMA), so one implementation serves the scalar tip path and the batch kernel.
+pub trait ArcLane: Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> {
+    /// `x` in every lane of a value of this type (`self` only vouches for the lane
+    /// type, e.g. carries a SIMD type's proof of its CPU feature; its value is unused).
+    fn lit_like(self, x: f64) -> Self;
+    /// `self * b + c`, fused where the type is for FMA hardware.
+    fn mul_add(self, b: Self, c: Self) -> Self;
+}
+
+impl<T: Real> ArcLane for T {
+    #[inline(always)]
+    fn lit_like(self, x: f64) -> Self {
+        T::lit(x)
+    }
+    #[inline(always)]
+    fn mul_add(self, b: Self, c: Self) -> Self {
+        self * b + c
+    }
+}
+
 /// The factors of eq. 5.45 from w = phi^2, phi in [0, [`ARC_FACTORS_PHI_MAX`]]:
 /// (P, V, cos phi) with P = sin(phi) / phi and V = (1 - cos phi) / phi^2.
 ///
 /// sin(r) / r and cos(r) at r = phi / 8 (in [0, pi/4]) come from the Cephes polynomials
-/// in r^2 = w / 64; two double-angle steps (sinc(2r) = sinc(r) cos(r),
-/// cos(2r) = 1 - 2 r^2 sinc(r)^2) give h = phi / 2, then P = sinc(h) cos(h),
-/// V = sinc(h)^2 / 2 and cos phi = 1 - V w. No square root, division or libm call, and
-/// the straight section (w = 0) gives P = 1, V = 1/2 exactly. In f64 within 5e-16 (P, V)
-/// and 2e-15 (cos phi) of libm over the whole range (tested below). `cable-batch`
-/// evaluates the same steps on SIMD lanes with fused multiply-adds.
-#[inline]
-pub fn arc_factors<T: Real>(w: T) -> (T, T, T) {
-    let z = w * T::lit(1.0 / 64.0);
-    // Estrin's scheme: a short dependency chain for one configuration at a time
+/// in r^2 = w / 64 (Estrin's scheme: a short dependency chain); two double-angle steps
+/// (sinc(2r) = sinc(r) cos(r), cos(2r) = 1 - 2 r^2 sinc(r)^2) give h = phi / 2, then
+/// P = sinc(h) cos(h), V = sinc(h)^2 / 2 and cos phi = 1 - V w. No square root, division
+/// or libm call, and the straight section (w = 0) gives P = 1, V = 1/2 exactly. In f64
+/// within 5e-16 (P, V) and 2e-15 (cos phi) of libm over the whole range (tested below;
+/// `cable-batch` tests the same bound with fused multiply-adds on its SIMD lanes).
+#[inline(always)]
+pub fn arc_factors<T: ArcLane>(w: T) -> (T, T, T) {
+    let k = |x: f64| w.lit_like(x);
+    let z = w * k(1.0 / 64.0);
     let (z2, z4) = (z * z, z * z * (z * z));
-    let poly = |k: &[f64; 6]| {
-        let l = |a: usize| T::lit(k[a]) * z + T::lit(k[a + 1]);
-        l(0) * z4 + (l(2) * z2 + l(4))
+    let poly = |c: &[f64; 6]| {
+        let l = |a: usize| k(c[a]).mul_add(z, k(c[a + 1]));
+        l(0).mul_add(z4, l(2).mul_add(z2, l(4)))
     };
     let (ps, pc) = (poly(&ARC_SIN_COEFFICIENTS), poly(&ARC_COS_COEFFICIENTS));
-    let one = T::one();
-    let s1 = z * ps + one;
-    let c1 = z2 * pc + (one - T::lit(0.5) * z);
+    let one = k(1.0);
+    // sinc and cos of r = phi / 8, then of 2r (r^2 = z) and of 4r = h ((2r)^2 = 4z)
+    let s1 = z.mul_add(ps, one);
+    let c1 = z2.mul_add(pc, k(-0.5).mul_add(z, one));
     let s2 = s1 * c1;
-    let c2 = one - T::lit(2.0) * z * s1 * s1;
+    let c2 = (k(-2.0) * z * s1).mul_add(s1, one);
     let sh = s2 * c2;
-    let ch = one - T::lit(8.0) * z * s2 * s2;
-    let v = T::lit(0.5) * sh * sh;
-    (sh * ch, v, one - v * w)
+    let ch = (k(-8.0) * z * s2).mul_add(s2, one);
+    let v = k(0.5) * sh * sh;
+    (sh * ch, v, (k(0.0) - v).mul_add(w, one))
 }
 
 /// One section's arc as three polynomials in its counts (eq. 5.38 folded through

@@ -13,10 +13,9 @@ use cable_io::CalibrationFile;
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 
-use crate::{
-    bool_array, c_order, core_error, geometry, len_of, new_array, rows_of, DomainError, F64Array, FitError,
-    NonFiniteError, ShapeError, UnknownNameError,
-};
+use crate::arrays::{bool_array, c_order, len_of, new_array, rows_of, F64Array};
+use crate::errors::{core_error, DomainError, FitError, NonFiniteError, ShapeError, UnknownNameError};
+use crate::shape::geometry;
 
 fn no_row() -> Option<usize> {
     None

@@ -1,5 +1,6 @@
 use super::*;
 use crate::simd::{Pair, Sse2};
+use cable_core::Quantity;
 use cable_core::{CalibratedSection, CountDomain, CountModel, PlanarModel, Poly27, Section};
 
 fn lcg(state: &mut u64) -> f64 {
@@ -64,7 +65,7 @@ pub(crate) fn check_arc_factors(f: impl Fn(f64) -> (f64, f64, f64)) -> [f64; 5] 
 fn arc_factors_error_bound() {
     check_arc_factors(arc_factors::<f64>);
     check_arc_factors(|w| {
-        let (p, v, c) = arc_factors(Sse2::splat(w));
+        let (p, v, c) = arc_factors(Sse2::splat((), w));
         let mut o = [0.0; 6];
         p.scatter(&mut o, 3);
         v.scatter(&mut o[1..], 3);
@@ -151,13 +152,13 @@ fn agrees_with_the_scalar_path() {
     let n = 203; // not a multiple of LANES
     let c = counts(n, 9, 120, 99);
     let mut tips = vec![0.0f64; n * 3];
-    tip_positions::<Sse2>(&b, &c, &mut tips).unwrap();
+    tip_positions::<Sse2>((), &b, &c, &mut tips).unwrap();
     let e = worst_tip_error(&r, &c, &tips);
     assert!(e < 1e-12, "{e}");
-    tip_positions::<f64>(&b, &c, &mut tips).unwrap();
+    tip_positions::<f64>((), &b, &c, &mut tips).unwrap();
     let e = worst_tip_error(&r, &c, &tips);
     assert!(e < 1e-12, "{e}");
-    tip_positions::<Pair<Pair<Sse2>>>(&b, &c, &mut tips).unwrap();
+    tip_positions::<Pair<Pair<Sse2>>>((), &b, &c, &mut tips).unwrap();
     let e = worst_tip_error(&r, &c, &tips);
     assert!(e < 1e-12, "{e}");
     // straight rows are exactly the stacked lengths, like the scalar path
@@ -182,11 +183,11 @@ fn one_to_eight_sections() {
         let n = 37;
         let c = counts(n, 3 * s, 60, s as u64);
         let mut tips = vec![0.0; n * 3];
-        tip_positions::<Pair<Sse2>>(&b, &c, &mut tips).unwrap();
+        tip_positions::<Pair<Sse2>>((), &b, &c, &mut tips).unwrap();
         let e = worst_tip_error(&r, &c, &tips);
         assert!(e < 1e-12, "{s} sections: {e}");
         let mut frames = vec![0.0; n * 16];
-        poses::<Pair<Sse2>>(&b, &c, Frames::Tip, &mut frames).unwrap();
+        poses::<Pair<Sse2>>((), &b, &c, Frames::Tip, &mut frames).unwrap();
         for (row, f) in c.chunks_exact(3 * s).zip(frames.chunks_exact(16)) {
             let want = r.pose(row).unwrap().translation;
             for k in 0..3 {
@@ -217,7 +218,7 @@ fn rows_beyond_a_full_turn_use_the_scalar_path() {
         .count();
     assert!(beyond > 5 && beyond < n, "{beyond}");
     let mut tips = vec![0.0; n * 3];
-    tip_positions::<Sse2>(&b, &c, &mut tips).unwrap();
+    tip_positions::<Sse2>((), &b, &c, &mut tips).unwrap();
     let e = worst_tip_error(&r, &c, &tips);
     assert!(e < 1e-12, "{e}");
 }
@@ -232,22 +233,26 @@ fn reports_the_first_bad_row_and_keeps_the_rest() {
     c[17 * 9 + 1] = 1e9; // non-physical: huge compression
     let mut tips = vec![0.0f64; 60];
     assert_eq!(
-        tip_positions::<Sse2>(&b, &c, &mut tips),
-        Err((13, BatchFault::NonFiniteCount))
+        tip_positions::<Sse2>((), &b, &c, &mut tips),
+        Err(BatchError::row(13, Error::NonFinite(Quantity::Count)))
     );
     let want = r.tip(&c[..9]).unwrap();
     assert!((tips[0] - want[0]).abs() < 1e-12);
     assert_eq!(
-        tip_positions::<Sse2>(&b, &c[16 * 9..], &mut tips[..12]),
-        Err((1, BatchFault::NonPhysical))
+        tip_positions::<Sse2>((), &b, &c[16 * 9..], &mut tips[..12]),
+        Err(BatchError::row(1, r.tip(&c[17 * 9..18 * 9]).unwrap_err()))
     );
     assert_eq!(
-        tip_positions::<Sse2>(&b, &c[15 * 9..16 * 9], &mut tips[..3]),
-        Err((0, BatchFault::NonFiniteCount))
+        tip_positions::<Sse2>((), &b, &c[15 * 9..16 * 9], &mut tips[..3]),
+        Err(BatchError::row(0, Error::NonFinite(Quantity::Count)))
     );
     assert_eq!(
-        tip_positions::<Sse2>(&b, &c[..10], &mut tips),
-        Err((0, BatchFault::Shape))
+        tip_positions::<Sse2>((), &b, &c[..10], &mut tips),
+        Err(BatchError::Length {
+            what: "counts",
+            expected: 9,
+            found: 10
+        })
     );
 }
 
@@ -263,20 +268,20 @@ fn scalar_only_robots_give_the_scalar_answer() {
     let n = 21;
     let mut c = counts(n, 9, 120, 5);
     let mut tips = vec![0.0; n * 3];
-    tip_positions::<Sse2>(&b, &c, &mut tips).unwrap();
+    tip_positions::<Sse2>((), &b, &c, &mut tips).unwrap();
     for (row, t) in c.chunks_exact(9).zip(tips.chunks_exact(3)) {
         assert_eq!(t, r.tip(row).unwrap().as_slice());
     }
     let mut frames = vec![0.0; n * 48];
-    poses::<Sse2>(&b, &c, Frames::Sections, &mut frames).unwrap();
+    poses::<Sse2>((), &b, &c, Frames::Sections, &mut frames).unwrap();
     assert_eq!(
         frames[48 * 20 + 32 + 3],
         r.pose(&c[20 * 9..]).unwrap().translation.x
     );
     c[9 * 5] = f64::NAN;
     assert_eq!(
-        tip_positions::<Sse2>(&b, &c, &mut tips),
-        Err((5, BatchFault::NonFiniteCount))
+        tip_positions::<Sse2>((), &b, &c, &mut tips),
+        Err(BatchError::row(5, Error::NonFinite(Quantity::Count)))
     );
 }
 
@@ -288,8 +293,8 @@ fn frames_agree_with_the_scalar_path() {
     let c = counts(n, 9, 120, 17);
     let mut all = vec![0.0; n * 48];
     let mut tip = vec![0.0; n * 16];
-    poses::<f64>(&b, &c, Frames::Sections, &mut all).unwrap();
-    poses::<Sse2>(&b, &c, Frames::Tip, &mut tip).unwrap();
+    poses::<f64>((), &b, &c, Frames::Sections, &mut all).unwrap();
+    poses::<Sse2>((), &b, &c, Frames::Tip, &mut tip).unwrap();
     let mut want = [Pose::identity(); MAX_SECTIONS];
     let mut worst = 0.0f64;
     for i in 0..n {

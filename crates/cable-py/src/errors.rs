@@ -1,0 +1,63 @@
+//! The one place where Rust errors become the Python exceptions of `cable.errors` (one
+//! hierarchy rooted at `cable.CableError`).
+
+use cable_batch::BatchError;
+use cable_core::{Error, FitError as CoreFitError};
+use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyPermissionError};
+use pyo3::prelude::*;
+
+// The exception classes live in Python (`cable/errors.py`) so that they can inherit
+// from both `CableError` and `ValueError` / `TypeError`; they are imported on first use.
+pyo3::import_exception!(cable.errors, CableError);
+pyo3::import_exception!(cable.errors, ShapeError);
+pyo3::import_exception!(cable.errors, NonFiniteError);
+pyo3::import_exception!(cable.errors, DomainError);
+pyo3::import_exception!(cable.errors, GeometryError);
+pyo3::import_exception!(cable.errors, CoverageError);
+pyo3::import_exception!(cable.errors, FitError);
+pyo3::import_exception!(cable.errors, CalibrationError);
+pyo3::import_exception!(cable.errors, UnknownNameError);
+
+pub(crate) fn core_error(error: Error, message: String, row: Option<usize>, section: Option<usize>) -> PyErr {
+    let args = (message, row, section);
+    match error {
+        Error::NonFinite(_) => NonFiniteError::new_err(args),
+        Error::DegenerateTendonLayout => GeometryError::new_err(args),
+        Error::CountsLength | Error::OutputLength => ShapeError::new_err(args),
+        _ => DomainError::new_err(args),
+    }
+}
+
+pub(crate) fn batch_error(e: BatchError) -> PyErr {
+    let message = e.to_string();
+    match e {
+        BatchError::Row { row, section, error } => core_error(error, message, Some(row), section),
+        BatchError::Argument(error) => core_error(error, message, None, None),
+        BatchError::NonFiniteTarget { row } => NonFiniteError::new_err((message, Some(row), None::<usize>)),
+        BatchError::Coverage { row, section, .. } => {
+            CoverageError::new_err((message, Some(row), Some(section)))
+        }
+        BatchError::Fit(f) => match f {
+            CoreFitError::NonFiniteCount { row, .. } | CoreFitError::NonFiniteTarget { row, .. } => {
+                NonFiniteError::new_err((message, Some(row), None::<usize>))
+            }
+            CoreFitError::DegeneratePlanarData { row } if row != usize::MAX => {
+                DomainError::new_err((message, Some(row), None::<usize>))
+            }
+            _ => FitError::new_err((message, None::<usize>, None::<usize>)),
+        },
+        _ => ShapeError::new_err((message, None::<usize>, None::<usize>)),
+    }
+}
+
+pub(crate) fn io_error(e: cable_io::Error) -> PyErr {
+    let message = e.to_string();
+    match &e {
+        cable_io::Error::Io { source, .. } => match source.kind() {
+            std::io::ErrorKind::NotFound => PyFileNotFoundError::new_err(message),
+            std::io::ErrorKind::PermissionDenied => PyPermissionError::new_err(message),
+            _ => PyOSError::new_err(message),
+        },
+        _ => CalibrationError::new_err((message, None::<usize>, None::<usize>)),
+    }
+}
