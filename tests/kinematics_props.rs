@@ -250,7 +250,7 @@ fn tip_of_basis_family_sections_equals_the_formulas_as_written() {
     let (mut worst, mut checked) = (0.0f64, 0);
     for j in 0..2 {
         for (i, r) in rows[j].iter().enumerate() {
-            let other = if i % 2 == 0 {
+            let other = if i.is_multiple_of(2) {
                 [0.0; 3]
             } else {
                 rows[1 - j][i % rows[1 - j].len()]

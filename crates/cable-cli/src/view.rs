@@ -86,7 +86,7 @@ impl View {
 
     /// Draws when something changed and the period has passed (always with `force`).
     pub fn draw(&mut self, out: &mut impl Write, force: bool) -> io::Result<()> {
-        let due = self.last.map_or(true, |t| t.elapsed() >= self.period);
+        let due = self.last.is_none_or(|t| t.elapsed() >= self.period);
         if !(self.changed && (due || force)) {
             return Ok(());
         }

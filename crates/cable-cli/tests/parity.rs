@@ -58,7 +58,7 @@ fn counts(sections: usize, beyond: bool) -> Vec<Vec<f64>> {
     for i in 0..n {
         let mut r = Vec::new();
         for j in 0..sections {
-            let src = if (i + j) % 2 == 0 { &a.sigma } else { &b.sigma };
+            let src = if (i + j).is_multiple_of(2) { &a.sigma } else { &b.sigma };
             r.extend_from_slice(&src[(i + 3 * j) % src.len()]);
         }
         rows.push(r);
@@ -71,7 +71,7 @@ fn counts(sections: usize, beyond: bool) -> Vec<Vec<f64>> {
             r.extend([
                 (g * 13.0) % 45.0,
                 (g * 29.0) % 45.0,
-                if k % 3 == 0 { 0.0 } else { (g * 7.0) % 45.0 },
+                if k.is_multiple_of(3) { 0.0 } else { (g * 7.0) % 45.0 },
             ]);
         }
         rows.push(r);

@@ -346,7 +346,7 @@ impl<T: Real> CoverageEnvelope<T> {
                         .map(|s| dist(s, c))
                         .fold(T::one() / T::zero(), |m, d| m.min(d));
                     if d > T::zero()
-                        && best.map_or(true, |(_, bd)| d > bd)
+                        && best.is_none_or(|(_, bd)| d > bd)
                         && env.leverage(*c) <= max_leverage
                     {
                         best = Some((*c, d));
@@ -844,7 +844,7 @@ impl<T: Real> IkSolver<T> {
             && self.limits[section].contains(counts)
             && self.envelopes[section]
                 .as_ref()
-                .map_or(true, |e| e.contains(counts))
+                .is_none_or(|e| e.contains(counts))
     }
 
     /// The coverage envelope of section `section`, if one is set.
@@ -1342,7 +1342,7 @@ impl<T: Real> IkSolver<T> {
 
     fn inside_envelopes(&self, x: &[T; MAX_COUNTS]) -> bool {
         (0..self.robot.len()).all(|j| {
-            self.envelopes[j].as_ref().map_or(true, |e| {
+            self.envelopes[j].as_ref().is_none_or(|e| {
                 // mask 0: the value only, skipping the monomials of channels at 0
                 e.leverage_with_gradient_masked([x[3 * j], x[3 * j + 1], x[3 * j + 2]], 0)
                     .0

@@ -327,7 +327,7 @@ impl Tracker {
         let in_time = t < stroke.t0 + c.move_s + c.coast_grace_s;
         let in_lines = stroke
             .end_line
-            .map_or(true, |e| self.lines - e <= u64::from(c.coast_lines));
+            .is_none_or(|e| self.lines - e <= u64::from(c.coast_lines));
         (in_time || in_lines).then_some(stroke.sign)
     }
 

@@ -119,7 +119,7 @@ fn counts(n: usize, stride: usize, max: u64, seed: u64) -> Vec<f64> {
     (0..n * stride)
         .map(|i| {
             let u = lcg(&mut state);
-            if (i / stride) % 7 == 0 {
+            if (i / stride).is_multiple_of(7) {
                 0.0
             } else {
                 (u * max as f64).floor()
@@ -172,7 +172,7 @@ fn one_to_eight_sections() {
     for s in 1..=MAX_SECTIONS {
         let sec = CalibratedSection {
             section: Section::thesis_distal(),
-            model: if s % 2 == 0 {
+            model: if s.is_multiple_of(2) {
                 poly()
             } else {
                 CountModel::Planar(PlanarModel::thesis_distal())

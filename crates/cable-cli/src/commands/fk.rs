@@ -408,7 +408,7 @@ fn stream(args: &FkArgs, robot: &Robot<f64>, names: &[String], out: &mut Output)
         .map_err(e)?;
         rows += 1;
         if let Some(b) = &bar {
-            if rows % PROGRESS_EVERY == 0 {
+            if rows.is_multiple_of(PROGRESS_EVERY) {
                 b.set_position(consumed);
             }
         }

@@ -253,7 +253,7 @@ pub fn fit_hyper(
     let mut best: Option<([f64; 4], f64, usize)> = None;
     for s in starts {
         if let Some(r) = bfgs(|t| objective(z, y, trend, t), s, 200) {
-            if best.as_ref().map_or(true, |b| r.1 < b.1) {
+            if best.as_ref().is_none_or(|b| r.1 < b.1) {
                 best = Some(r);
             }
         }
