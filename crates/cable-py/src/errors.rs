@@ -46,7 +46,9 @@ pub(crate) fn batch_error(e: BatchError) -> PyErr {
             }
             _ => FitError::new_err((message, None::<usize>, None::<usize>)),
         },
-        _ => ShapeError::new_err((message, None::<usize>, None::<usize>)),
+        BatchError::ThreadCount { .. } => DomainError::new_err((message, None::<usize>, None::<usize>)),
+        BatchError::Length { .. } => ShapeError::new_err((message, None::<usize>, None::<usize>)),
+        _ => CableError::new_err((message, None::<usize>, None::<usize>)),
     }
 }
 

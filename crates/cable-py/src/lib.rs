@@ -10,7 +10,7 @@
 //! `cable.errors` (one hierarchy rooted at `cable.CableError`), all in [`errors`].
 //!
 //! Modules by domain: [`shape`] (one section's shapes and actuation), [`poly`] (count
-//! models), [`robot`] (calibrated robots), [`selection`] (model selection), [`thesis`]
+//! models), [`calibration`] (a file's sections, typed), [`robot`] (calibrated robots), [`selection`] (model selection), [`thesis`]
 //! (shipped data), with [`arrays`] and [`errors`] at the boundary.
 
 use cable_core::{
@@ -20,6 +20,7 @@ use cable_core::{
 use pyo3::prelude::*;
 
 mod arrays;
+mod calibration;
 mod errors;
 mod poly;
 mod robot;
@@ -56,6 +57,8 @@ fn _cable(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(reproduction_json, m)?)?;
     m.add_class::<PolyCore>()?;
     m.add_class::<RobotCore>()?;
+    m.add_class::<calibration::SectionCore>()?;
+    m.add_class::<calibration::BasisCore>()?;
     m.add_class::<selection::SelectionCore>()?;
     m.add_function(wrap_pyfunction!(selection::default_families, m)?)?;
     Ok(())

@@ -58,6 +58,43 @@ pub(crate) struct PolyCore {
 }
 
 impl PolyCore {
+    /// A model from the `model` entry of a calibration-file section (family poly27),
+    /// validated through the file code path with a placeholder geometry.
+    pub(crate) fn from_entry(entry: ModelEntry) -> PyResult<Self> {
+        let (summary, training_counts) = match &entry {
+            ModelEntry::Poly27 {
+                fit, training_counts, ..
+            } => (fit.as_ref().map(Summary::from), training_counts.clone()),
+            _ => {
+                return Err(CalibrationError::new_err((
+                    "model: expected family `poly27`".to_string(),
+                    None::<usize>,
+                    None::<usize>,
+                )))
+            }
+        };
+        let cs = SectionEntry {
+            name: "model".into(),
+            length_m: 1.0,
+            tendon_radius_m: 0.001,
+            tendon_angles_rad: DEFAULT_TENDON_ANGLES_RAD,
+            springs: true,
+            synthetic: false,
+            model: entry,
+        }
+        .to_core("<model>")
+        .map_err(io_error)?;
+        match cs.model {
+            cable_core::CountModel::Poly27(model) => Ok(Self {
+                model,
+                fit: None,
+                summary,
+                training_counts,
+            }),
+            _ => unreachable!("family checked above"),
+        }
+    }
+
     pub(crate) fn need_fit(&self) -> PyResult<&Poly27Fit<f64>> {
         self.fit.as_deref().ok_or_else(|| {
             FitError::new_err((
@@ -145,55 +182,11 @@ impl PolyCore {
         })
     }
 
-    /// from_entry_json(text)
-    /// --
-    ///
-    /// A model from the `model` object of a calibration-file section (family poly27).
-    #[staticmethod]
-    fn from_entry_json(text: &str) -> PyResult<Self> {
-        let entry: ModelEntry = serde_json::from_str(text)
-            .map_err(|e| CalibrationError::new_err((format!("model: {e}"), None::<usize>, None::<usize>)))?;
-        let (summary, training_counts) = match &entry {
-            ModelEntry::Poly27 {
-                fit, training_counts, ..
-            } => (fit.as_ref().map(Summary::from), training_counts.clone()),
-            _ => {
-                return Err(CalibrationError::new_err((
-                    "model: expected family `poly27`".to_string(),
-                    None::<usize>,
-                    None::<usize>,
-                )))
-            }
-        };
-        // Validate through the file code path, with a placeholder geometry.
-        let cs = SectionEntry {
-            name: "model".into(),
-            length_m: 1.0,
-            tendon_radius_m: 0.001,
-            tendon_angles_rad: DEFAULT_TENDON_ANGLES_RAD,
-            springs: true,
-            synthetic: false,
-            model: entry,
-        }
-        .to_core("<model>")
-        .map_err(io_error)?;
-        match cs.model {
-            cable_core::CountModel::Poly27(model) => Ok(Self {
-                model,
-                fit: None,
-                summary,
-                training_counts,
-            }),
-            _ => unreachable!("family checked above"),
-        }
-    }
-
-    /// entry_json()
-    /// --
-    ///
-    /// The calibration-file `model` object (JSON text).
-    fn entry_json(&self) -> String {
-        serde_json::to_string(&self.entry()).unwrap_or_else(|_| unreachable!("plain data serializes"))
+    /// The number of fitted rows whose counts the model stores (the file's
+    /// `training_counts`, which inverse kinematics uses), or None.
+    #[getter]
+    fn training_rows(&self) -> Option<usize> {
+        self.training_counts.as_ref().map(Vec::len)
     }
 
     /// Coefficients (27, 4), Appendix C order, columns c, l1, l2, l3 (m per count^p).

@@ -14,6 +14,7 @@ use numpy::{PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
 use crate::arrays::*;
+use crate::calibration::SectionCore;
 use crate::errors::*;
 
 /// A calibrated multi-section cable and the calibration file it came from. Private: use
@@ -93,6 +94,52 @@ impl RobotCore {
     /// The calibration file as pretty JSON text.
     fn to_json(&self) -> String {
         self.file.to_json()
+    }
+
+    /// from_sections(sections, section_offset, name=None, description=None)
+    /// --
+    ///
+    /// A robot from `SectionCore`s, base to tip, validated as a file would be.
+    #[staticmethod]
+    #[pyo3(signature = (sections, section_offset, name=None, description=None))]
+    fn from_sections(
+        py: Python<'_>,
+        sections: Vec<PyRef<'_, SectionCore>>,
+        section_offset: f64,
+        name: Option<String>,
+        description: Option<String>,
+    ) -> PyResult<Self> {
+        let file = CalibrationFile {
+            format: cable_io::calibration::FORMAT.to_string(),
+            version: 1,
+            name,
+            description,
+            section_offset_rad: Some(section_offset),
+            sections: sections.iter().map(|s| s.to_entry(py)).collect(),
+        };
+        Self::from_file(file, "<Robot.from_sections>")
+    }
+
+    /// The file's name field, or None.
+    #[getter]
+    fn name(&self) -> Option<String> {
+        self.file.name.clone()
+    }
+
+    /// The file's description field, or None.
+    #[getter]
+    fn description(&self) -> Option<String> {
+        self.file.description.clone()
+    }
+
+    /// The sections of the file, base to tip (new `SectionCore`s).
+    #[getter]
+    fn section_entries(&self, py: Python<'_>) -> PyResult<Vec<SectionCore>> {
+        self.file
+            .sections
+            .iter()
+            .map(|e| SectionCore::from_entry(py, e))
+            .collect()
     }
 
     #[getter]
@@ -271,7 +318,7 @@ impl RobotCore {
     /// --
     ///
     /// Inverse kinematics of (N, 3) target tip positions (m), each row started from its row
-    /// of `initial` (N, 3 S) (zeros when None), on `threads` threads (0: all cores):
+    /// of `initial` (N, 3 S) (zeros when None), on `threads` threads (0: CABLE_NUM_THREADS, else all cores):
     /// (counts (N, 3 S), residual (N,) in m, converged (N,) bool).
     #[pyo3(signature = (targets, initial=None, threads=0))]
     fn ik<'py>(

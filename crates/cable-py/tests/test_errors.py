@@ -28,6 +28,7 @@ def test_hierarchy():
     for cls, builtin in [
         (e.ShapeError, ValueError),
         (e.DtypeError, TypeError),
+        (e.ArgumentTypeError, TypeError),
         (e.NonFiniteError, ValueError),
         (e.DomainError, ValueError),
         (e.GeometryError, ValueError),
@@ -207,3 +208,34 @@ def test_file_errors_are_oserrors(tmp_path):
         cable.Robot.load(tmp_path / "nope.json")
     with pytest.raises(OSError):
         thesis.robot().save(tmp_path / "missing-dir" / "x.json")
+
+
+def test_arguments_of_the_wrong_kind_are_cable_errors(robot):
+    """The plain TypeErrors that used to escape the hierarchy: each is an
+    ArgumentTypeError, still a TypeError for code written against the built-ins."""
+    d = cable.datasets.appendix_a()
+    calls = [
+        lambda: cable.fit_section(d, model="poly1", folds=2.5),
+        lambda: cable.fit_section(d, model="poly1", repeats="3"),
+        lambda: robot.backbone(np.zeros(robot.count_len), points_per_section=2.5),
+        lambda: robot.ik(np.array([0.0, 0.0, 0.7]), threads=1.5),
+        lambda: cable.Section(0.3, 0.002, "not a model"),
+        lambda: cable.Robot.from_sections(["not a section"]),
+        lambda: cable.Robot(None),
+        lambda: cable.BasisModel({"family": "kernel"}),
+    ]
+    for call in calls:
+        with pytest.raises(cable.ArgumentTypeError) as e:
+            call()
+        assert isinstance(e.value, TypeError) and isinstance(e.value, cable.CableError)
+
+
+def test_an_invalid_thread_count_in_the_environment_is_reported(robot, monkeypatch):
+    target = robot.tip(np.zeros(robot.count_len))
+    monkeypatch.setenv("CABLE_NUM_THREADS", "two")
+    with pytest.raises(cable.DomainError, match="CABLE_NUM_THREADS"):
+        robot.ik(target)
+    monkeypatch.setenv("CABLE_NUM_THREADS", "1")
+    counts, residual, converged = robot.ik(target)
+    assert bool(converged) and float(residual) < 1e-6
+

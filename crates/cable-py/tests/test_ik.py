@@ -244,7 +244,7 @@ def test_training_counts_survive_the_python_round_trip(two):
     # a model fitted in Python stores its rows too
     a = datasets.appendix_a()
     m = cable.PolyModel.fit(a["counts"], a.targets())
-    assert "training_counts" in m._entry()
+    assert m._core.training_rows == len(a["counts"])
 
 
 @pytest.mark.parametrize(

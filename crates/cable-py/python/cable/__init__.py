@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from cable._cable import __version__
 from cable.errors import (
+    ArgumentTypeError,
     CableError,
     CalibrationError,
     CoverageError,
@@ -41,6 +42,7 @@ from cable import datasets, thesis  # noqa: E402  (submodules, after the names t
 
 __all__ = [
     "__version__",
+    "ArgumentTypeError",
     "CableError",
     "CalibrationError",
     "CoverageError",

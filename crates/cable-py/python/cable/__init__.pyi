@@ -1,5 +1,6 @@
 from cable import datasets as datasets, thesis as thesis
 from cable.errors import (
+    ArgumentTypeError as ArgumentTypeError,
     CableError as CableError,
     CalibrationError as CalibrationError,
     CoverageError as CoverageError,
@@ -34,6 +35,7 @@ from cable.shape import (
 __version__: str
 __all__ = [
     "__version__",
+    "ArgumentTypeError",
     "CableError",
     "CalibrationError",
     "CoverageError",

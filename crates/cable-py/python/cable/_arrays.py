@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cable.errors import DtypeError, ShapeError
+from cable.errors import ArgumentTypeError, DtypeError, ShapeError
 
 _REAL_KINDS = "fiu"
 
@@ -72,3 +72,16 @@ def angles(x):
     if a.shape != (3,):
         raise ShapeError(f"tendon_angles: expected shape (3,), got shape {a.shape}")
     return [float(v) for v in a]
+
+
+def integer(x, name):
+    """A Python int from an integral number (``2`` or ``2.0``, not ``2.5`` or ``"2"``)."""
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
+        raise ArgumentTypeError(f"{name}: expected an integer, got {type(x).__name__}")
+    try:
+        i = int(x)
+    except (OverflowError, ValueError):
+        raise ArgumentTypeError(f"{name}: expected an integer, got {x!r}") from None
+    if i != x:
+        raise ArgumentTypeError(f"{name}: expected an integer, got {x!r}")
+    return i

@@ -18,6 +18,7 @@ __all__ = [
     "CableError",
     "ShapeError",
     "DtypeError",
+    "ArgumentTypeError",
     "NonFiniteError",
     "DomainError",
     "GeometryError",
@@ -51,6 +52,11 @@ class ShapeError(CableError, ValueError):
 
 class DtypeError(CableError, TypeError):
     """An array is not of a real numeric dtype (float, signed or unsigned integer)."""
+
+
+class ArgumentTypeError(CableError, TypeError):
+    """An argument is of the wrong kind: a float where an integer is needed, an object
+    of the wrong class, or arguments that do not go together."""
 
 
 class NonFiniteError(CableError, ValueError):

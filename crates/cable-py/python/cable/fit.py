@@ -9,12 +9,11 @@ compression c and the modeled length changes l1, l2, l3, in metres.
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
 from cable import _cable
 from cable._arrays import rows, scalar, vectors
+from cable.errors import ArgumentTypeError
 
 __all__ = ["PolyModel", "PlanarModel", "BasisModel", "fit_planar", "COVERED", "OUTSIDE_RANGE", "UNSEEN_PATTERN", "BEYOND_DATA"]
 
@@ -67,7 +66,7 @@ class PolyModel:
 
     def __init__(self, core):
         if not isinstance(core, _cable.PolyCore):
-            raise TypeError("use PolyModel.fit(counts, targets) to make a model")
+            raise ArgumentTypeError("use PolyModel.fit(counts, targets) to make a model")
         self._core = core
 
     @classmethod
@@ -95,12 +94,8 @@ class PolyModel:
         t, _ = rows(targets, "targets", 4)
         return cls(_cable.PolyCore.fit(c, t))
 
-    @classmethod
-    def _from_entry(cls, entry):
-        return cls(_cable.PolyCore.from_entry_json(json.dumps(entry)))
-
-    def _entry(self):
-        return json.loads(self._core.entry_json())
+    def _core_model(self):
+        return self._core
 
     @property
     def coefficients(self):
@@ -239,8 +234,8 @@ class PlanarModel:
         out[:, 1:] = self.m * c
         return out
 
-    def _entry(self):
-        return {"family": "planar", "m_m_per_count": self.m, "n_m_per_count": self.n}
+    def _core_model(self):
+        return (self.m, self.n)
 
     def __repr__(self):
         return f"PlanarModel(m={self.m!r}, n={self.n!r})"
@@ -269,35 +264,30 @@ class BasisModel:
             ``effective_parameters``, ``tip_rms_m``, ``tip_cv_rms_m``, ...), or None.
     """
 
-    __slots__ = ("_e",)
+    __slots__ = ("_core",)
 
     def __init__(self, entry):
-        if not isinstance(entry, dict) or entry.get("family") not in ("polynomial", "kernel"):
-            raise TypeError("use cable.fit_section to make a BasisModel")
-        self._e = json.loads(json.dumps(entry))
+        if not isinstance(entry, _cable.BasisCore):
+            raise ArgumentTypeError("use cable.fit_section to make a BasisModel")
+        self._core = entry
 
-    @classmethod
-    def _from_entry(cls, entry):
-        return cls(entry)
-
-    def _entry(self):
-        return json.loads(json.dumps(self._e))
+    def _core_model(self):
+        return self._core
 
     @property
     def family(self):
         """The calibration-file family: ``"polynomial"`` or ``"kernel"``."""
-        return self._e["family"]
+        return self._core.family
 
     @property
     def name(self):
         """The family that fitted the model (``poly3``, ``kernel_sqrt``, ...)."""
-        return self._e.get("name", self._e["family"])
+        return self._core.name
 
     @property
     def fit(self):
         """The fit summary stored in the file (a new dict), or None."""
-        f = self._e.get("fit")
-        return None if f is None else dict(f)
+        return self._core.fit
 
     def __repr__(self):
         return f"BasisModel(family={self.family!r}, name={self.name!r})"

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from cable._arrays import as_f64
-from cable.errors import ShapeError
+from cable._arrays import as_f64, integer
+from cable.errors import DomainError, ShapeError
 
 __all__ = ["plot_backbone", "plot_robot", "set_equal_3d"]
 
@@ -27,7 +27,7 @@ def _axes3d(ax):
         fig = plt.figure(figsize=(6, 6))
         ax = fig.add_subplot(projection="3d")
     elif getattr(ax, "name", None) != "3d":
-        raise ValueError("ax: expected a 3D axes (fig.add_subplot(projection='3d'))")
+        raise DomainError("ax: expected a 3D axes (fig.add_subplot(projection='3d'))")
     return ax
 
 
@@ -78,7 +78,10 @@ def plot_backbone(points, ax=None, sections=None, colors=None, label=None, **lin
     ax = _axes3d(ax)
     n, m, _ = p.shape
     if sections is not None:
-        k, rem = divmod(m - 1, int(sections))
+        sections = integer(sections, "sections")
+        if sections < 1:
+            raise DomainError(f"sections: expected >= 1, got {sections}")
+        k, rem = divmod(m - 1, sections)
         if rem or k < 1:
             raise ShapeError(f"points: {m} points do not split into 1 + {sections} k")
     for i in range(n):
@@ -86,7 +89,7 @@ def plot_backbone(points, ax=None, sections=None, colors=None, label=None, **lin
             c = None if colors is None else colors[i % len(colors)]
             ax.plot(p[i, :, 0], p[i, :, 1], p[i, :, 2], color=c, label=label if i == 0 else None, **line_kwargs)
             continue
-        for j in range(int(sections)):
+        for j in range(sections):
             seg = p[i, j * k : (j + 1) * k + 1]
             c = None if colors is None else colors[j % len(colors)]
             ax.plot(

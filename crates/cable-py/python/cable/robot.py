@@ -12,15 +12,14 @@ crates and ``cable-cli`` (``docs/calibration-format.md``).
 
 from __future__ import annotations
 
-import json
 import math
 import os
 
 import numpy as np
 
 from cable import _cable
-from cable._arrays import angles, as_f64, rows, scalar
-from cable.errors import CalibrationError, DomainError, ShapeError
+from cable._arrays import angles, as_f64, integer, rows, scalar
+from cable.errors import ArgumentTypeError, CalibrationError, DomainError, ShapeError
 from cable.fit import BasisModel, PlanarModel, PolyModel
 from cable.shape import Shapes
 
@@ -60,7 +59,7 @@ class Section:
         synthetic=False,
     ):
         if not isinstance(model, (PolyModel, PlanarModel, BasisModel)):
-            raise TypeError("model: expected a cable.PolyModel, cable.PlanarModel or cable.BasisModel")
+            raise ArgumentTypeError("model: expected a cable.PolyModel, cable.PlanarModel or cable.BasisModel")
         self.length = scalar(length, "length")
         self.tendon_radius = scalar(tendon_radius, "tendon_radius")
         self.model = model
@@ -70,36 +69,34 @@ class Section:
         self.name = str(name)
         self.synthetic = bool(synthetic)
 
-    def _entry(self):
-        e = {
-            "name": self.name,
-            "length_m": self.length,
-            "tendon_radius_m": self.tendon_radius,
-            "tendon_angles_rad": list(self.tendon_angles),
-            "springs": self.springs,
-            "model": self.model._entry(),
-        }
-        if self.synthetic:
-            e["synthetic"] = True
-        return e
+    def _core_section(self):
+        """The typed section for :meth:`Robot.from_sections` (validated there)."""
+        return _cable.SectionCore(
+            self.name,
+            self.length,
+            self.tendon_radius,
+            tuple(float(a) for a in self.tendon_angles),
+            self.springs,
+            self.synthetic,
+            self.model._core_model(),
+        )
 
     @classmethod
-    def _from_entry(cls, e):
-        m = e["model"]
-        if m["family"] == "planar":
-            model = PlanarModel(m["m_m_per_count"], m["n_m_per_count"])
-        elif m["family"] in ("polynomial", "kernel"):
-            model = BasisModel._from_entry(m)
+    def _from_core(cls, c):
+        if c.family == "planar":
+            model = PlanarModel(*c.planar)
+        elif c.family == "poly27":
+            model = PolyModel(c.poly)
         else:
-            model = PolyModel._from_entry(m)
+            model = BasisModel(c.basis)
         return cls(
-            e["length_m"],
-            e["tendon_radius_m"],
+            c.length_m,
+            c.tendon_radius_m,
             model,
-            springs=e["springs"],
-            tendon_angles=e.get("tendon_angles_rad"),
-            name=e["name"],
-            synthetic=e.get("synthetic", False),
+            springs=c.springs,
+            tendon_angles=c.tendon_angles_rad,
+            name=c.name,
+            synthetic=c.synthetic,
         )
 
     def __repr__(self):
@@ -123,13 +120,12 @@ class Robot:
     (:class:`cable.CoverageError`); by default the models extrapolate.
     """
 
-    __slots__ = ("_core", "_file", "_sections")
+    __slots__ = ("_core", "_sections")
 
     def __init__(self, core):
         if not isinstance(core, _cable.RobotCore):
-            raise TypeError("use Robot.load, Robot.from_json or Robot.from_sections")
+            raise ArgumentTypeError("use Robot.load, Robot.from_json or Robot.from_sections")
         self._core = core
-        self._file = json.loads(core.to_json())
         self._sections = None
 
     # -- files ------------------------------------------------------------------------
@@ -179,18 +175,18 @@ class Robot:
         sections = list(sections)
         for s in sections:
             if not isinstance(s, Section):
-                raise TypeError("sections: expected cable.Section objects")
+                raise ArgumentTypeError("sections: expected cable.Section objects")
         offset = scalar(section_offset, "section_offset")
         if not math.isfinite(offset):
             raise CalibrationError("section_offset_rad: not finite")
-        f = {"format": "cable-calibration", "version": 1}
-        if name is not None:
-            f["name"] = str(name)
-        if description is not None:
-            f["description"] = str(description)
-        f["section_offset_rad"] = offset
-        f["sections"] = [s._entry() for s in sections]
-        return cls.from_json(json.dumps(f), "<Robot.from_sections>")
+        return cls(
+            _cable.RobotCore.from_sections(
+                [s._core_section() for s in sections],
+                offset,
+                None if name is None else str(name),
+                None if description is None else str(description),
+            )
+        )
 
     # -- properties -------------------------------------------------------------------
 
@@ -198,7 +194,7 @@ class Robot:
     def sections(self):
         """The sections, base to tip (a new list of :class:`Section`)."""
         if self._sections is None:
-            self._sections = [Section._from_entry(e) for e in self._file["sections"]]
+            self._sections = [Section._from_core(c) for c in self._core.section_entries]
         return list(self._sections)
 
     @property
@@ -219,18 +215,18 @@ class Robot:
     @property
     def name(self):
         """The file's name field, or None."""
-        return self._file.get("name")
+        return self._core.name
 
     @property
     def description(self):
         """The file's description field, or None."""
-        return self._file.get("description")
+        return self._core.description
 
     def __len__(self):
         return self._core.sections
 
     def __repr__(self):
-        names = ", ".join(e["name"] for e in self._file["sections"])
+        names = ", ".join(s.name for s in self.sections)
         return f"Robot(name={self.name!r}, sections=[{names}], section_offset={self.section_offset!r})"
 
     # -- batches ----------------------------------------------------------------------
@@ -325,9 +321,7 @@ class Robot:
         Raises:
             DomainError: ``points_per_section`` < 1.
         """
-        k = int(points_per_section)
-        if k != points_per_section:
-            raise TypeError("points_per_section: expected an integer")
+        k = integer(points_per_section, "points_per_section")
         if k < 1:
             raise DomainError(f"points_per_section: expected >= 1, got {k}")
         c, single = self._counts(counts)
@@ -408,7 +402,8 @@ class Robot:
             targets: (N, 3) target tip positions x, y, z (m) in the base frame; or (3,).
             initial: counts to start from and stay close to, (N, 3 S), or (3 S,) for every
                 row; default all zeros (the straight, slack configuration).
-            threads: worker threads (>= 1); default all available cores.
+            threads: worker threads (>= 1); default ``CABLE_NUM_THREADS`` (capped at the
+                available cores), else all available cores.
 
         Returns:
             ``(counts, residual, converged)``: counts (N, 3 S) float64, sections base to
@@ -422,7 +417,7 @@ class Robot:
         Raises:
             ShapeError: targets not (N, 3), or initial not (N, 3 S) / (3 S,).
             NonFiniteError: NaN/inf in a target or initial row (``row`` says which).
-            DomainError: threads < 1.
+            DomainError: threads < 1, or ``CABLE_NUM_THREADS`` not a positive integer.
             CalibrationError: the calibration's stored training counts are unusable.
         """
         t, single = rows(targets, "targets", 3, single=True)
@@ -445,9 +440,7 @@ class Robot:
         if threads is None:
             nthreads = 0
         else:
-            nthreads = int(threads)
-            if nthreads != threads:
-                raise TypeError("threads: expected an integer")
+            nthreads = integer(threads, "threads")
             if nthreads < 1:
                 raise DomainError(f"threads: expected >= 1, got {nthreads}")
         counts, residual, converged = self._core.ik(t, init, nthreads)

@@ -30,8 +30,8 @@ from typing import NamedTuple
 import numpy as np
 
 from cable import _cable
-from cable._arrays import angles, as_f64, rows, scalar, vectors
-from cable.errors import FitError, ShapeError, UnknownNameError
+from cable._arrays import angles, as_f64, integer, rows, scalar, vectors
+from cable.errors import ArgumentTypeError, FitError, ShapeError, UnknownNameError
 
 __all__ = ["fit_section", "SectionFit", "HeldOut", "DEFAULT_FAMILIES"]
 
@@ -93,7 +93,7 @@ class SectionFit:
 
     def __init__(self, core, name, data_note, model_arg):
         if not isinstance(core, _cable.SelectionCore):
-            raise TypeError("use cable.fit_section to make a SectionFit")
+            raise ArgumentTypeError("use cable.fit_section to make a SectionFit")
         self._core = core
         self.report = json.loads(core.report_json())
         self.name = str(name)
@@ -194,7 +194,7 @@ class SectionFit:
             UnknownNameError: unknown family or method.
         """
         fam = self.family if family is None else str(family)
-        measured, predicted, cov, extrapolated = self._core.held_out(fam, str(method), int(seed))
+        measured, predicted, cov, extrapolated = self._core.held_out(fam, str(method), integer(seed, "seed"))
         return HeldOut(np.asarray(self._core.rows, dtype=np.int64), measured, predicted, cov, extrapolated)
 
     def __repr__(self):
@@ -270,19 +270,19 @@ def fit_section(
         UnknownNameError: an unknown family name.
         FitError: no family could be fitted, fewer rows than folds, folds < 2,
             repeats < 1, no candidates.
-        TypeError: both ``data`` and arrays given, or arguments missing.
+        ArgumentTypeError: both ``data`` and arrays given, or arguments missing.
     """
     arrays = {"counts": counts, "phi": phi, "theta": theta, "arc_length": arc_length}
     row_labels = None
     if data is not None:
         given = [k for k, v in arrays.items() if v is not None]
         if given:
-            raise TypeError(f"fit_section: give either data or arrays, not both (got data and {', '.join(given)})")
+            raise ArgumentTypeError(f"fit_section: give either data or arrays, not both (got data and {', '.join(given)})")
         if not isinstance(data, Mapping):
-            raise TypeError("data: expected a cable.datasets.Dataset or a mapping of arrays")
+            raise ArgumentTypeError("data: expected a cable.datasets.Dataset or a mapping of arrays")
         missing = [k for k in ("counts", "phi", "theta") if k not in data]
         if missing or ("lambda_" not in data and "s" not in data):
-            raise TypeError(
+            raise ArgumentTypeError(
                 "data: expected fields counts, phi, theta and lambda_ or s; missing "
                 + ", ".join(missing + ([] if ("lambda_" in data or "s" in data) else ["lambda_/s"]))
             )
@@ -303,21 +303,21 @@ def fit_section(
         keep = None
         if thesis_rows:
             if "in_thesis_fit" not in data:
-                raise TypeError("thesis_rows: the data set has no in_thesis_fit field")
+                raise ArgumentTypeError("thesis_rows: the data set has no in_thesis_fit field")
             keep = np.asarray(data["in_thesis_fit"], dtype=bool)
     else:
         missing = [k for k, v in arrays.items() if v is None]
         if missing:
-            raise TypeError(f"fit_section: give data, or counts, phi, theta and arc_length (missing {', '.join(missing)})")
+            raise ArgumentTypeError(f"fit_section: give data, or counts, phi, theta and arc_length (missing {', '.join(missing)})")
         if thesis_rows:
-            raise TypeError("thesis_rows: needs a data set with an in_thesis_fit field")
+            raise ArgumentTypeError("thesis_rows: needs a data set with an in_thesis_fit field")
         c, _ = rows(counts, "counts", 3)
         p, t, arc = vectors(["phi", "theta", "arc_length"], phi, theta, arc_length)
         radius = None
         source = "<arrays>"
         keep = None
     if length is None or tendon_radius is None:
-        raise TypeError("fit_section: length and tendon_radius are needed (the data set has none)")
+        raise ArgumentTypeError("fit_section: length and tendon_radius are needed (the data set has none)")
     n = c.shape[0]
     if p.shape[0] != n:
         raise ShapeError(f"phi: expected shape ({n},) to match counts, got shape {p.shape}")
@@ -342,7 +342,7 @@ def fit_section(
         fams = list(DEFAULT_FAMILIES) if families is None else [str(f) for f in families]
     else:
         if families is not None:
-            raise TypeError(f"families: only with model='auto' (got model={model!r})")
+            raise ArgumentTypeError(f"families: only with model='auto' (got model={model!r})")
         if model in ("poly27", "planar"):
             raise UnknownNameError(
                 f"model: `{model}` has no predictive uncertainty and is not a selection family; use "
@@ -350,9 +350,7 @@ def fit_section(
                 "its covariance)"
             )
         fams = [model]
-    folds_i, repeats_i = int(folds), int(repeats)
-    if folds_i != folds or repeats_i != repeats:
-        raise TypeError("folds, repeats: expected integers")
+    folds_i, repeats_i = integer(folds, "folds"), integer(repeats, "repeats")
     if folds_i < 2 or repeats_i < 1:
         raise FitError(f"folds must be >= 2 and repeats >= 1 (got {folds_i} and {repeats_i})")
     ang = angles(tendon_angles)
