@@ -7,11 +7,11 @@
 //! Every batch function here is a thin wrapper: it checks the shapes of its
 //! `float64` arrays, releases the GIL (`Python::detach`), runs a slice function of
 //! `cable-batch` and returns new arrays. Errors become the Python exceptions of
-//! `cable.errors` (one hierarchy rooted at `cable.CableError`), all in [`errors`].
+//! `cable.errors` (one hierarchy rooted at `cable.CableError`), all in `errors`.
 //!
-//! Modules by domain: [`shape`] (one section's shapes and actuation), [`poly`] (count
-//! models), [`calibration`] (a file's sections, typed), [`robot`] (calibrated robots), [`selection`] (model selection), [`thesis`]
-//! (shipped data), with [`arrays`] and [`errors`] at the boundary.
+//! Modules by domain: `shape` (one section's shapes and actuation), `poly` (count
+//! models), `calibration` (a file's sections, typed), `robot` (calibrated robots), `selection` (model selection), `thesis`
+//! (shipped data), with `arrays` and `errors` at the boundary.
 
 use cable_core::{
     DEFAULT_TENDON_ANGLES_RAD, THESIS_BASE_LENGTH_M, THESIS_DISTAL_LENGTH_M, THESIS_MIDDLE_LENGTH_M,
