@@ -367,6 +367,17 @@ pub struct PortArgs {
     /// per section of --calib, else 1].
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=3))]
     pub sim_boards: Option<u8>,
+    /// A board that sends no valid line for this many seconds has stopped talking (an
+    /// error). A board is silent for about 0.22 s during a move; raise it for a slow
+    /// link or an emulated board that runs slower than real time.
+    #[arg(
+        long = "silence-timeout",
+        value_name = "S",
+        env = "CABLE_SILENCE_TIMEOUT_S",
+        default_value_t = 1.0,
+        value_parser = parse_seconds
+    )]
+    pub silence_timeout_s: f64,
 }
 
 /// `--calib FILE` of the live commands: optional.

@@ -87,6 +87,7 @@ pub fn open(ports: &PortArgs, calib: &LiveCalibrationArgs, cancel: Arc<AtomicBoo
     let options = Options {
         cancel,
         session: Some(SessionStore::from_env()),
+        silence_timeout_s: ports.silence_timeout_s,
         ..Options::default()
     };
     let robot = Robot::open(&ports.ports, calibration, options)?;

@@ -116,6 +116,9 @@ fn interrupt(child: &Child) {
         .status();
 }
 
+/// `--silence-timeout` of the commands under test (s).
+const SILENCE_TIMEOUT_S: &str = "5";
+
 fn start_sim(dir: &Path, firmware: &str, reset: bool) -> Sim {
     let truth_dir = dir.join("truth");
     let mut args = vec!["sim", "--firmware", firmware, "--truth", p(&truth_dir)];
@@ -209,6 +212,10 @@ fn session(name: &str, firmware: &str, reset: bool, seed: u64) -> (i64, i64) {
         let child = Command::new(BIN)
             .args(&args)
             .env("CABLE_STATE_DIR", dir.join("state"))
+            // An emulated Uno runs slower than real time on a loaded machine: what is
+            // tested here is the positions, not the silence watchdog (cable-serial's
+            // tests cover that).
+            .env("CABLE_SILENCE_TIMEOUT_S", SILENCE_TIMEOUT_S)
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()

@@ -22,6 +22,9 @@ fn cli(dir: &Path, args: &[&str]) -> Output {
     Command::new(BIN)
         .args(args)
         .env("CABLE_STATE_DIR", dir.join("state"))
+        // An emulated Uno runs slower than real time on a loaded machine; the silence
+        // watchdog has its own tests in cable-serial.
+        .env("CABLE_SILENCE_TIMEOUT_S", "5")
         .output()
         .expect("run cable-cli")
 }
