@@ -96,7 +96,9 @@ fn synthetic_base() -> CalibratedSection<f64> {
 /// A robot with its solver and the training counts of each section (None: synthetic).
 struct Bench {
     name: &'static str,
-    solver: IkSolver<f64>,
+    /// Boxed: a solver is about 270 KB (f64), three of them do not fit a test thread's
+    /// stack while the array is built.
+    solver: Box<IkSolver<f64>>,
     data: Vec<Option<Data>>,
 }
 
@@ -113,7 +115,7 @@ fn bench(sections: usize) -> Bench {
         ),
     };
     let robot = Robot::new(&secs, THESIS_SECTION_OFFSET_RAD).unwrap();
-    let mut solver = IkSolver::new(&robot);
+    let mut solver = Box::new(IkSolver::new(&robot));
     for (j, d) in data.iter().enumerate() {
         if let Some(d) = d {
             solver
