@@ -21,7 +21,13 @@ fn quantile(sorted: &[f64], p: f64) -> f64 {
 fn main() {
     let n: usize = std::env::args().nth(1).map_or(10_000, |a| a.parse().expect("N"));
     for (name, file) in ik_robots() {
-        let solver = cable_io::ik::solver(&file, name).expect("solver");
+        let mut solver = cable_io::ik::solver(&file, name).expect("solver");
+        if let Some(k) = std::env::var("IK_GOALS_STARTS").ok().and_then(|v| v.parse().ok()) {
+            solver.options.max_starts = k;
+        }
+        if let Some(k) = std::env::var("IK_GOALS_ITER").ok().and_then(|v| v.parse().ok()) {
+            solver.options.max_iterations = k;
+        }
         let w = solver.robot().count_len();
         let problems = in_coverage_targets(&solver, &file, n, 14);
         // one forward tip evaluation, amortised over all the targets' counts
@@ -37,19 +43,68 @@ fn main() {
         let mut times = Vec::with_capacity(n);
         let mut within = 0;
         let mut worst: f64 = 0.0;
+        let mut starts = [0usize; 17];
+        let mut iters = Vec::with_capacity(n);
         let t_all = Instant::now();
-        for (p, _) in &problems {
+        for (p, truth) in &problems {
             let t = Instant::now();
             let sol = solver
                 .solve(black_box(&IkTarget::position(*p)), black_box(&zeros))
                 .unwrap();
             times.push(t.elapsed().as_secs_f64() * 1e6);
             let err = (solver.robot().tip(sol.counts()).unwrap() - p).norm();
+            starts[sol.starts.min(16)] += 1;
+            if std::env::var_os("IK_GOALS_FAILS").is_some() && !sol.converged {
+                println!(
+                    "  miss: status {:?} residual {:.3} mm iterations {}",
+                    sol.status,
+                    sol.residual * 1e3,
+                    sol.iterations
+                );
+                println!(
+                    "    truth {truth:?} h {:?}",
+                    solver
+                        .envelope(0)
+                        .map(|e| e.leverage([truth[0], truth[1], truth[2]]))
+                );
+                println!(
+                    "    got   {:?} h {:?}",
+                    sol.counts(),
+                    solver.envelope(0).map(|e| e.leverage([
+                        sol.counts()[0],
+                        sol.counts()[1],
+                        sol.counts()[2]
+                    ]))
+                );
+                let t = solver.seeds();
+                let mut d: Vec<(f64, usize)> = (0..t.len())
+                    .map(|i| ((t.get(i).unwrap().1 - p).norm(), i))
+                    .collect();
+                d.sort_by(|a, b| a.0.total_cmp(&b.0));
+                for &(dd, i) in &d[..4] {
+                    println!(
+                        "    seed {i} at {:.2} mm: {:?}",
+                        dd * 1e3,
+                        &t.get(i).unwrap().0[..w]
+                    );
+                }
+            }
+            iters.push(sol.iterations);
             worst = worst.max(err);
             within += (err <= 1e-4 && solver.is_supported(sol.counts())) as usize;
         }
         let total = t_all.elapsed().as_secs_f64();
         times.sort_by(f64::total_cmp);
+        iters.sort();
+        if std::env::var_os("IK_GOALS_DETAIL").is_some() {
+            println!(
+                "  starts histogram {:?}; iterations median {}, p99 {}, max {}",
+                &starts[1..],
+                iters[n / 2],
+                iters[(n - 1) * 99 / 100],
+                iters[n - 1]
+            );
+        }
         let (med, p99, max) = (
             quantile(&times, 0.5),
             quantile(&times, 0.99),

@@ -1,6 +1,9 @@
 //! `cable-cli ik`: inverse kinematics of a calibrated cable, for one target tip position
-//! or a CSV of them. Each target of a file is warm-started from the previous solution, so
-//! a sequence of nearby targets gives a continuous sequence of counts. A target the
+//! or a CSV of them. A target of a file within [`WARM_START_RADIUS_M`] of the previous
+//! one is warm-started from (and regularised towards) the previous solution, so a
+//! sequence of nearby targets gives a continuous sequence of counts; a farther target
+//! starts from `--initial` (zeros by default), and the solver then starts from the
+//! configurations of its seed table nearest the target. A target the
 //! calibrated region cannot reach is not an input error: the closest configuration is
 //! reported with `converged = false` and a warning on stderr.
 
@@ -20,6 +23,10 @@ use crate::output::{write_num, Output};
 
 /// How many unreached targets the warning lists by line.
 const LISTED_ROWS: usize = 5;
+
+/// A target at most this far from the previous target (m) starts from the previous
+/// solution.
+pub const WARM_START_RADIUS_M: f64 = 0.01;
 
 /// One target and where it came from.
 #[derive(Debug, Clone)]
@@ -197,7 +204,7 @@ pub fn run(args: &IkArgs) -> CliResult {
     let solver = cable_io::ik::solver(&calib, &source)?;
     let count_len = solver.robot().count_len();
     let sections = count_len / 3;
-    let mut current = match &args.initial {
+    let initial = match &args.initial {
         Some(v) if v.len() != count_len => {
             return Err(CliError::Input(format!(
                 "--initial: expected {count_len} counts (3 per section, {sections} section{}), found {}",
@@ -218,18 +225,25 @@ pub fn run(args: &IkArgs) -> CliResult {
         (None, None) => unreachable!("clap requires --target or --targets"),
     };
 
-    let mut solved = Vec::with_capacity(goals.len());
+    let mut solved: Vec<Solved> = Vec::with_capacity(goals.len());
     for goal in goals {
         let target = IkTarget::position(Vector3::from(goal.position));
+        let current = match solved.last() {
+            Some(prev)
+                if (Vector3::from(prev.goal.position) - target.position).norm() <= WARM_START_RADIUS_M =>
+            {
+                prev.solution.counts()
+            }
+            _ => &initial[..],
+        };
         let at = || goal.origin.clone().unwrap_or_else(|| "--target".into());
         let solution = solver
-            .solve(&target, &current)
+            .solve(&target, current)
             .map_err(|e| CliError::Input(format!("{}: {e}", at())))?;
         let tip = solver
             .robot()
             .tip(solution.counts())
             .map_err(|e| CliError::Input(format!("{}: {e}", at())))?;
-        current.copy_from_slice(solution.counts());
         solved.push(Solved {
             goal,
             solution,

@@ -42,24 +42,32 @@
 //! # Algorithm
 //!
 //! Levenberg-Marquardt on the residual (tip - target, w_t (tangent - target tangent))
-//! with the analytic Jacobian of [`Robot::tip_jacobian`], in counts scaled by their
+//! with the analytic Jacobian of [`crate::Robot::tip_jacobian`], in counts scaled by their
 //! ranges; bounds by projection of each trial point with the variables at a bound whose
 //! gradient points outwards removed from the step (active set); envelopes as above.
 //! Redundancy (more counts than constraints, e.g. the base's common mode) is resolved by
 //! the regularisation mu² |D (sigma - sigma_current)|² (D = 1 / count range,
 //! mu = 1e-4 m); once the target error is below 100 tolerances mu is cut 100-fold, so
 //! its bias on the residual (which scales with mu²) is negligible while directions the
-//! target hardly sees stay anchored to the current configuration. Starts, in a fixed
-//! order (the same inputs give the same answer): the current configuration on its own
-//! faces; the two configurations of a precomputed seed table (envelope training rows
-//! combined across sections, their tips cached) whose tips are nearest the target; the
-//! current configuration with each multi-face section on each other face; further seeds
-//! by distance. The nearest seed goes first when its tip is less than a quarter as far
-//! from the target as the current tip. The first start that reaches the tolerance wins;
-//! otherwise the result with the smallest target error is returned as
-//! [`IkStatus::Unreachable`] (or [`IkStatus::IterationLimit`]), always inside the
-//! supported region and finite. Cartesian paths ([`IkSolver::path`]) solve each step
-//! locally from the previous one instead, for continuity.
+//! target hardly sees stay anchored to the current configuration.
+//!
+//! # Starts
+//!
+//! A solver keeps a [`SeedTable`], built once (and again when limits or envelopes
+//! change), of fixed capacity: per section the training rows its envelope keeps and a
+//! grid over each supported face of its count box inside the envelope; robot
+//! configurations combining them (all combinations when they fit in [`SEED_TABLE`],
+//! else a fixed hash-mixed selection), each with its tip. In a fixed order, so the same
+//! inputs give the same answer, a solve tries: the current configuration, first, only
+//! when its tip is at least as near the target as the nearest seed's; the seeds by tip
+//! distance to the target, skipping those within 2% of every count range of a start
+//! already tried; then the current configuration and its face switches. The first
+//! start that reaches the tolerance wins; otherwise, after [`IkOptions::max_starts`]
+//! starts, the result with the smallest target error is returned as
+//! [`IkStatus::Unreachable`] (or [`IkStatus::IterationLimit`]) with the closest point
+//! found ([`IkSolution::tip`]) and its distance ([`IkSolution::residual`]), always
+//! inside the supported region and finite. Cartesian paths ([`IkSolver::path`]) solve
+//! each step locally from the previous one instead, for continuity.
 
 // Dense fixed-size numerical kernels: index loops read like the formulas, and the
 // negated comparisons are deliberate (NaN fails them, i.e. counts as "not inside").

@@ -3,7 +3,7 @@
 
 use nalgebra::Vector3;
 
-use super::starts::{SeedTable, MAX_STARTS};
+use super::starts::{SeedTable, MAX_STARTS, NEAREST_SEEDS};
 use super::{CoverageEnvelope, IkOptions, IkSolution, IkStatus, IkTarget, SectionLimits};
 use crate::dense::cholesky_solve;
 use crate::error::{Error, Quantity};
@@ -106,7 +106,10 @@ enum Start {
 
 /// The longest start sequence: the current configuration, every other face of every
 /// section, and the nearest seeds.
-const MAX_SEQUENCE: usize = 1 + 7 * MAX_SECTIONS + MAX_STARTS;
+const MAX_SEQUENCE: usize = 1 + 7 * MAX_SECTIONS + NEAREST_SEEDS;
+/// A seed within this fraction of every channel's range of a start already tried is
+/// skipped.
+const DISTINCT_START: f64 = 0.02;
 
 /// Inverse kinematics for a [`Robot`] (module docs). Build it once per robot; `solve`
 /// takes `&self`, so one solver serves many threads.
@@ -809,7 +812,7 @@ impl<T: Real> IkSolver<T> {
         goal: &Goal<T>,
         reference: &[T; MAX_COUNTS],
         faces0: &[u8; MAX_SECTIONS],
-        nearest: &[T; MAX_STARTS],
+        nearest: &[T; NEAREST_SEEDS],
         local: bool,
     ) -> ([Start; MAX_SEQUENCE], usize) {
         let mut seq = [Start::Current; MAX_SEQUENCE];
@@ -874,7 +877,7 @@ impl<T: Real> IkSolver<T> {
         };
         let faces0 = faces_of(reference);
         let (nearest, dist) = if local {
-            ([usize::MAX; MAX_STARTS], [T::one() / T::zero(); MAX_STARTS])
+            ([usize::MAX; NEAREST_SEEDS], [T::one() / T::zero(); NEAREST_SEEDS])
         } else {
             self.seeds.nearest(&goal.position)
         };
@@ -883,6 +886,7 @@ impl<T: Real> IkSolver<T> {
         let mut iterations = 0;
         let mut starts = 0;
         let max_starts = self.options.max_starts.clamp(1, MAX_STARTS);
+        let mut tried = [[T::zero(); MAX_COUNTS]; MAX_STARTS];
         for s in &seq[..len] {
             if starts >= max_starts {
                 break;
@@ -896,9 +900,16 @@ impl<T: Real> IkSolver<T> {
                 }
                 Start::Seed(r) => {
                     let x = self.seeds.counts(nearest[r]);
+                    let close = |y: &[T; MAX_COUNTS]| {
+                        (0..n).all(|k| (x[k] - y[k]).abs() <= T::lit(DISTINCT_START) * self.scale(k))
+                    };
+                    if tried[..starts].iter().any(close) {
+                        continue;
+                    }
                     (x, faces_of(&x))
                 }
             };
+            tried[starts] = start;
             starts += 1;
             let bounds = self.bounds(&faces, local.then_some(reference));
             let Some(run) = self.run(&start, &bounds, &faces, reference, goal) else {

@@ -3,7 +3,7 @@
 //!
 //! Built once per solver (and again when its limits or envelopes change), in fixed
 //! capacity: per section a pool of at most [`SEED_POOL`] supported counts (the
-//! training rows the section's envelope keeps, then a grid over each supported face of
+//! training rows the section's envelope keeps, up to seven eighths of the pool, then a grid over each supported face of
 //! the count box, inside the envelope, added farthest-first), and at most [`SEED_TABLE`]
 //! robot configurations combining one pool entry per section, each with its tip. A
 //! solve starts from the configurations whose tips are nearest its target.
@@ -24,6 +24,9 @@ pub const SEED_POOL: usize = 256;
 pub const SEED_POOL_TOTAL: usize = 3 * SEED_POOL;
 /// Upper bound on [`super::IkOptions::max_starts`].
 pub const MAX_STARTS: usize = 16;
+/// Seeds a solve considers, nearest first; those too close in counts to a start already
+/// tried are skipped, so the starts stay diverse.
+pub const NEAREST_SEEDS: usize = 32;
 /// Grid levels per free channel of a face (0, 1/4, ..., 1 of the channel's range).
 const GRID_LEVELS: usize = 5;
 /// Grid candidates per section: every face's points (at most 8 faces of 5³).
@@ -169,11 +172,12 @@ impl<T: Real> SeedTable<T> {
         x
     }
 
-    /// The `MAX_STARTS` configurations whose tips are nearest `p`, nearest first (ties:
-    /// lower index), with their squared distances; `usize::MAX` and +inf past the end.
-    pub(super) fn nearest(&self, p: &Vector3<T>) -> ([usize; MAX_STARTS], [T; MAX_STARTS]) {
-        let mut idx = [usize::MAX; MAX_STARTS];
-        let mut dist = [T::one() / T::zero(); MAX_STARTS];
+    /// The [`NEAREST_SEEDS`] configurations whose tips are nearest `p`, nearest first
+    /// (ties: lower index), with their squared distances; `usize::MAX` and +inf past the
+    /// end.
+    pub(super) fn nearest(&self, p: &Vector3<T>) -> ([usize; NEAREST_SEEDS], [T; NEAREST_SEEDS]) {
+        let mut idx = [usize::MAX; NEAREST_SEEDS];
+        let mut dist = [T::one() / T::zero(); NEAREST_SEEDS];
         let (xs, ys, zs) = (
             &self.tip_x[..self.len],
             &self.tip_y[..self.len],
@@ -182,10 +186,10 @@ impl<T: Real> SeedTable<T> {
         for i in 0..self.len {
             let (dx, dy, dz) = (xs[i] - p.x, ys[i] - p.y, zs[i] - p.z);
             let d = dx * dx + dy * dy + dz * dz;
-            if !(d < dist[MAX_STARTS - 1]) {
+            if !(d < dist[NEAREST_SEEDS - 1]) {
                 continue;
             }
-            let mut k = MAX_STARTS - 1;
+            let mut k = NEAREST_SEEDS - 1;
             while k > 0 && d < dist[k - 1] {
                 dist[k] = dist[k - 1];
                 idx[k] = idx[k - 1];
@@ -240,8 +244,13 @@ fn section_pool<T: Real>(
     // the training rows first (up to their share when there are grid points)
     let mut len = 0;
     if let Some(e) = env {
-        // the share of the pool the training rows may take when there are grid points
-        let cap = if grid_len > 0 { capacity * 3 / 4 } else { capacity };
+        // the training rows may take all but an eighth of the pool when there are grid
+        // points
+        let cap = if grid_len > 0 {
+            capacity - capacity / 8
+        } else {
+            capacity
+        };
         for &c in e.seeds() {
             if len == cap {
                 break;

@@ -308,3 +308,96 @@ fn f32_solver_works() {
     assert!(sol.converged, "{sol:?}");
     assert!(sol.residual <= solver.options.tolerance);
 }
+
+/// A middle-like 27-term section (no pattern with all three tendons) with an envelope of
+/// 300 training rows: more than a pool holds.
+fn enveloped_section() -> (CalibratedSection<f64>, CoverageEnvelope<f64>) {
+    let mut c = [[0.0; 4]; 27];
+    for (ch, k) in [(0usize, 9usize), (1, 3), (2, 1)] {
+        c[k][0] = -2e-4;
+        c[k][1 + ch] = -1.3e-5;
+    }
+    c[4][1] = 2e-8; // s2 s3: curved
+    let mut st = 11u64;
+    let rows: [[f64; 3]; 300] = core::array::from_fn(|i| {
+        let mut r: [f64; 3] = core::array::from_fn(|_| lcg(&mut st) * 100.0);
+        r[i % 3] = 0.0;
+        r
+    });
+    let sec = CalibratedSection {
+        section: Section::thesis_middle(),
+        model: CountModel::Poly27(Poly27 {
+            coefficients: c,
+            domain: CountDomain {
+                range: [[0.0, 100.0]; 3],
+                patterns: 0b0111_1110,
+            },
+        }),
+    };
+    (sec, CoverageEnvelope::from_training_counts(&rows, 1.0).unwrap())
+}
+
+#[test]
+fn seed_table_is_deterministic_supported_and_within_capacity() {
+    let (sec, env) = enveloped_section();
+    let build = |sections: usize| {
+        let robot = Robot::new(&[sec; 3][..sections], -0.7).unwrap();
+        let mut solver = IkSolver::new(&robot);
+        for j in 0..sections {
+            solver.set_envelope(j, env).unwrap();
+        }
+        solver
+    };
+    for sections in 1..=3 {
+        let a = build(sections);
+        let b = build(sections);
+        assert_eq!(a.seeds(), b.seeds(), "{sections} sections: not deterministic");
+        let t = a.seeds();
+        assert!(!t.is_empty() && t.len() <= SEED_TABLE);
+        let n = a.robot().count_len();
+        for j in 0..sections {
+            // the envelope keeps at most ENVELOPE_SEEDS rows; the pool adds grid points
+            assert!(t.pool_len(j) <= SEED_POOL && t.pool_len(j) > 0);
+            assert_eq!(t.pool(j).len(), t.pool_len(j));
+            assert!(t.pool(j).iter().all(|&c| a.is_section_supported(j, c)));
+        }
+        assert_eq!(t.pool_len(sections), 0);
+        for i in 0..t.len() {
+            let (counts, tip) = t.get(i).unwrap();
+            assert!(a.is_supported(&counts[..n]), "seed {i}");
+            assert!(counts[n..].iter().all(|&c| c == 0.0));
+            assert!((a.robot().tip(&counts[..n]).unwrap() - tip).norm() < 1e-12);
+        }
+        assert!(t.get(t.len()).is_none());
+        // one section: every pool entry is a configuration; more: the table is full
+        if sections == 1 {
+            assert_eq!(t.len(), t.pool_len(0));
+        } else {
+            assert_eq!(t.len(), SEED_TABLE);
+        }
+    }
+    // 300 rows (those inside the envelope), more than a pool: the training rows take
+    // seven eighths of it, the grid the rest
+    assert!(env.seeds().len() > 200 && env.seeds().len() <= ENVELOPE_SEEDS);
+    let pool = build(1).seeds().pool_len(0);
+    assert!(pool > SEED_POOL * 7 / 8 && pool <= SEED_POOL, "{pool}");
+}
+
+#[test]
+fn a_far_current_configuration_does_not_go_first() {
+    let (sec, env) = enveloped_section();
+    let robot = Robot::new(&[sec, sec], -0.7).unwrap();
+    let mut solver = IkSolver::new(&robot);
+    solver.set_envelope(0, env).unwrap();
+    solver.set_envelope(1, env).unwrap();
+    // a seed's own tip: the nearest seed reaches it at once, whatever the current
+    // configuration, in the fewest iterations
+    let (counts, tip) = solver.seeds().get(100).unwrap();
+    let far = [0.0; 6];
+    let sol = solver.solve(&IkTarget::position(tip), &far).unwrap();
+    assert!(sol.converged && sol.starts == 1 && sol.iterations == 0, "{sol:?}");
+    // a current configuration at the target goes first
+    let sol = solver.solve(&IkTarget::position(tip), &counts[..6]).unwrap();
+    assert!(sol.converged && sol.starts == 1 && sol.iterations == 0, "{sol:?}");
+    assert_eq!(sol.counts(), &counts[..6]);
+}
