@@ -4,7 +4,9 @@
 //! from zero counts (`IkSolver::solve`, as `robot.ik` does without `initial`). Prints the
 //! share within 0.1 mm, the median, 99th percentile and maximum solve time in
 //! microseconds, and the same as a ratio to one forward tip evaluation (`Robot::tip`,
-//! timed in the same run on the same targets' counts).
+//! timed in the same run on the same targets' counts, in this thread's CPU time), and
+//! the throughput in solves per second of wall time and of this thread's CPU time (the
+//! figure that excludes other processes on a shared machine).
 //!
 //! `cargo run --release --example ik_goals [-- N]`
 
@@ -12,7 +14,7 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use cable_core::IkTarget;
-use cable_workspace::{ik_robots, in_coverage_targets};
+use cable_workspace::{ik_robots, in_coverage_targets, thread_cpu_time};
 
 fn quantile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() as f64 - 1.0) * p).round() as usize]
@@ -20,7 +22,11 @@ fn quantile(sorted: &[f64], p: f64) -> f64 {
 
 fn main() {
     let n: usize = std::env::args().nth(1).map_or(10_000, |a| a.parse().expect("N"));
-    for (name, file) in ik_robots() {
+    let only: Option<usize> = std::env::var("IK_GOALS_ONLY").ok().and_then(|v| v.parse().ok());
+    for (k, (name, file)) in ik_robots().into_iter().enumerate() {
+        if only.is_some_and(|o| o != k + 1) {
+            continue;
+        }
         let mut solver = cable_io::ik::solver(&file, name).expect("solver");
         if let Some(k) = std::env::var("IK_GOALS_STARTS").ok().and_then(|v| v.parse().ok()) {
             solver.options.max_starts = k;
@@ -32,13 +38,14 @@ fn main() {
         let problems = in_coverage_targets(&solver, &file, n, 14);
         // one forward tip evaluation, amortised over all the targets' counts
         let reps = 20;
-        let t0 = Instant::now();
+        let t0 = thread_cpu_time();
         for _ in 0..reps {
             for (_, c) in &problems {
                 black_box(solver.robot().tip(black_box(c)).unwrap());
             }
         }
-        let tip_us = t0.elapsed().as_secs_f64() * 1e6 / (reps * problems.len()) as f64;
+        // in this thread's CPU time: a long loop, which other processes interrupt
+        let tip_us = (thread_cpu_time() - t0) * 1e6 / (reps * problems.len()) as f64;
         let zeros = vec![0.0; w];
         let mut times = Vec::with_capacity(n);
         let mut within = 0;
@@ -46,6 +53,7 @@ fn main() {
         let mut starts = [0usize; 17];
         let mut iters = Vec::with_capacity(n);
         let t_all = Instant::now();
+        let cpu_all = thread_cpu_time();
         for (p, truth) in &problems {
             let t = Instant::now();
             let sol = solver
@@ -94,6 +102,7 @@ fn main() {
             within += (err <= 1e-4 && solver.is_supported(sol.counts())) as usize;
         }
         let total = t_all.elapsed().as_secs_f64();
+        let cpu_total = thread_cpu_time() - cpu_all;
         times.sort_by(f64::total_cmp);
         iters.sort();
         if std::env::var_os("IK_GOALS_DETAIL").is_some() {
@@ -112,13 +121,14 @@ fn main() {
         );
         println!(
             "{name}: {within}/{n} within 0.1 mm ({:.2}%), worst {:.3} mm; solve median {med:.1} us \
-             ({:.0} tips), p99 {p99:.1} us ({:.0} tips), max {max:.0} us; {:.0} solves/s; \
-             one tip {:.3} us",
+             ({:.0} tips), p99 {p99:.1} us ({:.0} tips), max {max:.0} us; {:.0} solves/s \
+             ({:.0} per CPU second, this thread); one tip {:.3} us",
             100.0 * within as f64 / n as f64,
             worst * 1e3,
             med / tip_us,
             p99 / tip_us,
             n as f64 / total,
+            n as f64 / cpu_total,
             tip_us,
         );
     }

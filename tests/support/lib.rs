@@ -132,3 +132,32 @@ pub fn in_coverage_targets(
         })
         .collect()
 }
+
+/// This thread's CPU time (s): unlike wall time it excludes the time the thread waits
+/// while other processes run, which matters on a shared machine. NaN off Linux.
+#[cfg(target_os = "linux")]
+pub fn thread_cpu_time() -> f64 {
+    #[repr(C)]
+    struct Timespec {
+        tv_sec: i64,
+        tv_nsec: i64,
+    }
+    extern "C" {
+        fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
+    }
+    const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+    let mut ts = Timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec to a valid pointer.
+    let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0);
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+/// This thread's CPU time (s): NaN off Linux.
+#[cfg(not(target_os = "linux"))]
+pub fn thread_cpu_time() -> f64 {
+    f64::NAN
+}

@@ -3,7 +3,7 @@
 
 use nalgebra::Vector3;
 
-use super::starts::{SeedTable, MAX_STARTS, NEAREST_SEEDS};
+use super::starts::{SeedTable, MAX_STARTS, NEAREST_SEEDS, SEED_TABLE};
 use super::{CoverageEnvelope, IkOptions, IkSolution, IkStatus, IkTarget, SectionLimits};
 use crate::dense::cholesky_solve;
 use crate::error::{Error, Quantity};
@@ -812,7 +812,7 @@ impl<T: Real> IkSolver<T> {
         goal: &Goal<T>,
         reference: &[T; MAX_COUNTS],
         faces0: &[u8; MAX_SECTIONS],
-        nearest: &[T; NEAREST_SEEDS],
+        nearest: T,
         local: bool,
     ) -> ([Start; MAX_SEQUENCE], usize) {
         let mut seq = [Start::Current; MAX_SEQUENCE];
@@ -821,12 +821,16 @@ impl<T: Real> IkSolver<T> {
             seq[len] = s;
             len += 1;
         };
-        let seeds = nearest.iter().take_while(|d| d.is_finite()).count();
+        let seeds = if local {
+            0
+        } else {
+            self.seeds.len().min(NEAREST_SEEDS)
+        };
         let near = local
             || self
                 .robot
                 .tip(&reference[..self.robot.count_len()])
-                .is_ok_and(|p| (p - goal.position).norm_squared() <= nearest[0]);
+                .is_ok_and(|p| (p - goal.position).norm_squared() <= nearest);
         if near {
             push(Start::Current);
         }
@@ -876,12 +880,16 @@ impl<T: Real> IkSolver<T> {
             f
         };
         let faces0 = faces_of(reference);
-        let (nearest, dist) = if local {
-            ([usize::MAX; NEAREST_SEEDS], [T::one() / T::zero(); NEAREST_SEEDS])
+        // every seed's distance to the target; the nearest seeds in order only once a
+        // second seed is needed
+        let mut dist = [T::zero(); SEED_TABLE];
+        let (first, d0) = if local {
+            (usize::MAX, T::one() / T::zero())
         } else {
-            self.seeds.nearest(&goal.position)
+            self.seeds.distances(&goal.position, &mut dist)
         };
-        let (seq, len) = self.sequence(goal, reference, &faces0, &dist, local);
+        let mut nearest: Option<[usize; NEAREST_SEEDS]> = None;
+        let (seq, len) = self.sequence(goal, reference, &faces0, d0, local);
         let mut best: Option<Run<T>> = None;
         let mut iterations = 0;
         let mut starts = 0;
@@ -899,7 +907,15 @@ impl<T: Real> IkSolver<T> {
                     (*reference, faces)
                 }
                 Start::Seed(r) => {
-                    let x = self.seeds.counts(nearest[r]);
+                    let i = if r == 0 {
+                        first
+                    } else {
+                        nearest.get_or_insert_with(|| self.seeds.nearest(&dist))[r]
+                    };
+                    if i >= self.seeds.len() {
+                        continue;
+                    }
+                    let x = self.seeds.counts(i);
                     let close = |y: &[T; MAX_COUNTS]| {
                         (0..n).all(|k| (x[k] - y[k]).abs() <= T::lit(DISTINCT_START) * self.scale(k))
                     };

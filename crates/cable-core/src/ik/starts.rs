@@ -172,33 +172,49 @@ impl<T: Real> SeedTable<T> {
         x
     }
 
-    /// The [`NEAREST_SEEDS`] configurations whose tips are nearest `p`, nearest first
-    /// (ties: lower index), with their squared distances; `usize::MAX` and +inf past the
-    /// end.
-    pub(super) fn nearest(&self, p: &Vector3<T>) -> ([usize; NEAREST_SEEDS], [T; NEAREST_SEEDS]) {
-        let mut idx = [usize::MAX; NEAREST_SEEDS];
-        let mut dist = [T::one() / T::zero(); NEAREST_SEEDS];
+    /// The squared distance of every configuration's tip to `p`, into `out` (the first
+    /// `len` entries), and the index of the nearest (ties: lower index; `usize::MAX` for
+    /// an empty table) with its squared distance. One pass over coordinate arrays, so it
+    /// vectorises.
+    pub(super) fn distances(&self, p: &Vector3<T>, out: &mut [T; SEED_TABLE]) -> (usize, T) {
         let (xs, ys, zs) = (
             &self.tip_x[..self.len],
             &self.tip_y[..self.len],
             &self.tip_z[..self.len],
         );
-        for i in 0..self.len {
-            let (dx, dy, dz) = (xs[i] - p.x, ys[i] - p.y, zs[i] - p.z);
-            let d = dx * dx + dy * dy + dz * dz;
-            if !(d < dist[NEAREST_SEEDS - 1]) {
+        for (((d, &x), &y), &z) in out[..self.len].iter_mut().zip(xs).zip(ys).zip(zs) {
+            let (dx, dy, dz) = (x - p.x, y - p.y, z - p.z);
+            *d = dx * dx + dy * dy + dz * dz;
+        }
+        let mut best = (usize::MAX, T::one() / T::zero());
+        for (i, &d) in out[..self.len].iter().enumerate() {
+            if d < best.1 {
+                best = (i, d);
+            }
+        }
+        best
+    }
+
+    /// The indices of the [`NEAREST_SEEDS`] smallest of `dist` (from
+    /// [`Self::distances`]), nearest first (ties: lower index); `usize::MAX` past the
+    /// table's end.
+    pub(super) fn nearest(&self, dist: &[T; SEED_TABLE]) -> [usize; NEAREST_SEEDS] {
+        let mut idx = [usize::MAX; NEAREST_SEEDS];
+        let mut best = [T::one() / T::zero(); NEAREST_SEEDS];
+        for (i, &d) in dist[..self.len].iter().enumerate() {
+            if !(d < best[NEAREST_SEEDS - 1]) {
                 continue;
             }
             let mut k = NEAREST_SEEDS - 1;
-            while k > 0 && d < dist[k - 1] {
-                dist[k] = dist[k - 1];
+            while k > 0 && d < best[k - 1] {
+                best[k] = best[k - 1];
                 idx[k] = idx[k - 1];
                 k -= 1;
             }
-            dist[k] = d;
+            best[k] = d;
             idx[k] = i;
         }
-        (idx, dist)
+        idx
     }
 }
 
