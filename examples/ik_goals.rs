@@ -8,7 +8,9 @@
 //! the throughput in solves per second of wall time and of this thread's CPU time (the
 //! figure that excludes other processes on a shared machine).
 //!
-//! `cargo run --release --example ik_goals [-- N]`
+//! `cargo run --release --example ik_goals [-- N]`; `IK_GOALS_WRITE=dir` also writes each
+//! robot's targets to `dir/ik_targets_{sections}.csv`, `IK_GOALS_ONLY=k` runs the
+//! k-section robot only.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -36,6 +38,15 @@ fn main() {
         }
         let w = solver.robot().count_len();
         let problems = in_coverage_targets(&solver, &file, n, 14);
+        if let Some(dir) = std::env::var_os("IK_GOALS_WRITE") {
+            // the targets as CSV (x_m,y_m,z_m), e.g. for the Python throughput measurement
+            let mut text = String::from("x_m,y_m,z_m\n");
+            for (p, _) in &problems {
+                text.push_str(&format!("{:e},{:e},{:e}\n", p.x, p.y, p.z));
+            }
+            let path = std::path::Path::new(&dir).join(format!("ik_targets_{}.csv", k + 1));
+            std::fs::write(&path, text).expect("write targets");
+        }
         // one forward tip evaluation, amortised over all the targets' counts
         let reps = 20;
         let t0 = thread_cpu_time();
