@@ -93,6 +93,19 @@ struct Run<T: Real> {
     iterations: usize,
 }
 
+/// What one damped step is computed from: the current evaluation, the gradient and
+/// Gauss-Newton matrix of the cost, the point and the run's bounds.
+#[derive(Clone, Copy)]
+struct Step<'a, T: Real> {
+    e: &'a Eval<T>,
+    g: &'a [T; MAX_COUNTS],
+    h: &'a [[T; MAX_COUNTS]; MAX_COUNTS],
+    x: &'a [T; MAX_COUNTS],
+    bounds: &'a Bounds<T>,
+    movable: &'a [bool; MAX_COUNTS],
+    inv_scale: &'a [T; MAX_COUNTS],
+}
+
 /// One start of a solve's sequence.
 #[derive(Clone, Copy)]
 enum Start {
@@ -506,7 +519,6 @@ impl<T: Real> IkSolver<T> {
             movable[k] = bounds.hi[k] > bounds.lo[k];
             inv_scale[k] = T::one() / self.scale(k);
         }
-        let tiny = T::lit(1e-24);
         // work arrays, allocated once per run; only their leading n x n blocks are used
         let mut h = [[T::zero(); MAX_COUNTS]; MAX_COUNTS];
         let mut m = [[T::zero(); MAX_COUNTS]; MAX_COUNTS];
@@ -567,80 +579,23 @@ impl<T: Real> IkSolver<T> {
             let mut attempts = 0;
             while lambda < T::lit(1e12) && attempts < 40 {
                 attempts += 1;
-                let mut gs = g;
-                // per section: the envelope row used as a virtual row, if any
-                let mut virt = [usize::MAX; MAX_SECTIONS];
-                let mut step = [T::zero(); MAX_COUNTS];
-                let mut solved = false;
-                for pass in 0..2 {
-                    let mut free = [0usize; MAX_COUNTS];
-                    let mut nf = 0;
-                    for k in 0..n {
-                        if !movable[k] {
-                            continue;
-                        }
-                        let (lo, hi) = (bounds.lo[k], bounds.hi[k]);
-                        if (x[k] <= lo && gs[k] > T::zero()) || (x[k] >= hi && gs[k] < T::zero()) {
-                            continue;
-                        }
-                        free[nf] = k;
-                        nf += 1;
-                    }
-                    if nf == 0 {
-                        break;
-                    }
-                    let mut rhs = [T::zero(); MAX_COUNTS];
-                    for a in 0..nf {
-                        let ka = free[a];
-                        let va = virt[ka / 3];
-                        for b in 0..=a {
-                            let kb = free[b];
-                            let mut v = h[ka][kb];
-                            if va != usize::MAX && kb / 3 == ka / 3 {
-                                let grad = e.env[va].2;
-                                v += wh2 * grad[ka % 3] * grad[kb % 3];
-                            }
-                            m[a][b] = v;
-                        }
-                        let d2 = inv_scale[ka] * inv_scale[ka];
-                        m[a][a] += lambda * (h[ka][ka] + tiny * d2) + tiny * d2;
-                        rhs[a] = -gs[ka];
-                    }
-                    if !cholesky_solve(&mut m, &mut rhs, nf) {
-                        break;
-                    }
-                    step = [T::zero(); MAX_COUNTS];
-                    for a in 0..nf {
-                        step[free[a]] = rhs[a];
-                    }
-                    solved = true;
-                    if pass == 1 {
-                        break;
-                    }
-                    let mut more = false;
-                    for r in 0..e.env_len {
-                        let (j, dh, grad) = e.env[r];
-                        if dh > T::zero() {
-                            continue;
-                        }
-                        let lin = dh + (0..3).fold(T::zero(), |a, i| a + grad[i] * step[3 * j + i]);
-                        if lin > T::zero() {
-                            virt[j] = r;
-                            for i in 0..3 {
-                                gs[3 * j + i] += wh2 * dh * grad[i];
-                            }
-                            more = true;
-                        }
-                    }
-                    if !more {
-                        break;
-                    }
-                }
-                if !solved {
+                let Some(mut step) = self.damped_step(
+                    &Step {
+                        e,
+                        g: &g,
+                        h: &h,
+                        x: &x,
+                        bounds,
+                        movable: &movable,
+                        inv_scale: &inv_scale,
+                    },
+                    lambda,
+                    &mut m,
+                ) else {
                     lambda *= nu;
                     nu = nu + nu;
                     continue;
-                }
+                };
                 let mut trial = x;
                 for k in 0..n {
                     trial[k] += step[k];
@@ -732,6 +687,100 @@ impl<T: Real> IkSolver<T> {
             stalled,
             iterations,
         })
+    }
+
+    /// The damped Gauss-Newton step of one attempt (Levenberg-Marquardt with damping
+    /// `lambda`) over the free variables (movable, not pushed outwards at a bound),
+    /// re-solved once with the linearised constraint of each envelope the step would
+    /// leave as a heavy row; `None` when the damped matrix is not positive definite.
+    fn damped_step(
+        &self,
+        st: &Step<'_, T>,
+        lambda: T,
+        m: &mut [[T; MAX_COUNTS]; MAX_COUNTS],
+    ) -> Option<[T; MAX_COUNTS]> {
+        let Step {
+            e,
+            g,
+            h,
+            x,
+            bounds,
+            movable,
+            inv_scale,
+        } = *st;
+        let n = self.robot.count_len();
+        let wh2 = self.options.envelope_weight * self.options.envelope_weight;
+        let tiny = T::lit(1e-24);
+        let mut gs = *g;
+        // per section: the envelope row used as a virtual row, if any
+        let mut virt = [usize::MAX; MAX_SECTIONS];
+        let mut step = [T::zero(); MAX_COUNTS];
+        let mut solved = false;
+        for pass in 0..2 {
+            let mut free = [0usize; MAX_COUNTS];
+            let mut nf = 0;
+            for k in 0..n {
+                if !movable[k] {
+                    continue;
+                }
+                let (lo, hi) = (bounds.lo[k], bounds.hi[k]);
+                if (x[k] <= lo && gs[k] > T::zero()) || (x[k] >= hi && gs[k] < T::zero()) {
+                    continue;
+                }
+                free[nf] = k;
+                nf += 1;
+            }
+            if nf == 0 {
+                break;
+            }
+            let mut rhs = [T::zero(); MAX_COUNTS];
+            for a in 0..nf {
+                let ka = free[a];
+                let va = virt[ka / 3];
+                for b in 0..=a {
+                    let kb = free[b];
+                    let mut v = h[ka][kb];
+                    if va != usize::MAX && kb / 3 == ka / 3 {
+                        let grad = e.env[va].2;
+                        v += wh2 * grad[ka % 3] * grad[kb % 3];
+                    }
+                    m[a][b] = v;
+                }
+                let d2 = inv_scale[ka] * inv_scale[ka];
+                m[a][a] += lambda * (h[ka][ka] + tiny * d2) + tiny * d2;
+                rhs[a] = -gs[ka];
+            }
+            if !cholesky_solve(m, &mut rhs, nf) {
+                break;
+            }
+            step = [T::zero(); MAX_COUNTS];
+            for a in 0..nf {
+                step[free[a]] = rhs[a];
+            }
+            solved = true;
+            if pass == 1 {
+                break;
+            }
+            let mut more = false;
+            for r in 0..e.env_len {
+                let (j, dh, grad) = e.env[r];
+                if dh > T::zero() {
+                    continue;
+                }
+                let lin = dh + (0..3).fold(T::zero(), |a, i| a + grad[i] * step[3 * j + i]);
+                if lin > T::zero() {
+                    virt[j] = r;
+                    for i in 0..3 {
+                        gs[3 * j + i] += wh2 * dh * grad[i];
+                    }
+                    more = true;
+                }
+            }
+            if !more {
+                break;
+            }
+        }
+        solved.then_some(step)
     }
 
     fn inside_envelopes(&self, x: &[T; MAX_COUNTS]) -> bool {
