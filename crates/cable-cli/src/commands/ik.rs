@@ -46,6 +46,19 @@ struct Solved {
     tip: [f64; 3],
 }
 
+/// The counts a target starts from: the previous solution when the previous target is
+/// within [`WARM_START_RADIUS_M`], else `initial`.
+fn start_counts<'a>(previous: Option<&'a Solved>, target: &[f64; 3], initial: &'a [f64]) -> &'a [f64] {
+    match previous {
+        Some(p)
+            if (Vector3::from(p.goal.position) - Vector3::from(*target)).norm() <= WARM_START_RADIUS_M =>
+        {
+            p.solution.counts()
+        }
+        _ => initial,
+    }
+}
+
 /// The name of an [`IkStatus`] in the JSON output.
 pub fn status_name(s: IkStatus) -> &'static str {
     match s {
@@ -228,14 +241,7 @@ pub fn run(args: &IkArgs) -> CliResult {
     let mut solved: Vec<Solved> = Vec::with_capacity(goals.len());
     for goal in goals {
         let target = IkTarget::position(Vector3::from(goal.position));
-        let current = match solved.last() {
-            Some(prev)
-                if (Vector3::from(prev.goal.position) - target.position).norm() <= WARM_START_RADIUS_M =>
-            {
-                prev.solution.counts()
-            }
-            _ => &initial[..],
-        };
+        let current = start_counts(solved.last(), &goal.position, &initial);
         let at = || goal.origin.clone().unwrap_or_else(|| "--target".into());
         let solution = solver
             .solve(&target, current)
@@ -314,6 +320,31 @@ pub fn run(args: &IkArgs) -> CliResult {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_a_near_previous_target_warm_starts() {
+        let calib = cable_io::thesis::robot().unwrap();
+        let solver = cable_io::ik::solver(&calib, "thesis").unwrap();
+        let target = solver.robot().tip(&[0.0, 40.0, 20.0, 30.0, 0.0, 50.0]).unwrap();
+        let previous = Solved {
+            goal: Goal {
+                position: [target.x, target.y, target.z],
+                origin: None,
+                line: None,
+            },
+            solution: solver.solve(&IkTarget::position(target), &[0.0; 6]).unwrap(),
+            tip: [target.x, target.y, target.z],
+        };
+        let initial = [1.0; 6];
+        let near = [target.x + 0.009, target.y, target.z];
+        let far = [target.x + 0.011, target.y, target.z];
+        assert_eq!(
+            start_counts(Some(&previous), &near, &initial),
+            previous.solution.counts()
+        );
+        assert_eq!(start_counts(Some(&previous), &far, &initial), &initial);
+        assert_eq!(start_counts(None, &near, &initial), &initial);
+    }
 
     #[test]
     fn header_and_status_names() {
