@@ -1,6 +1,9 @@
 //! `cable-cli ik`: inverse kinematics of a calibrated cable, for one target tip position
-//! or a CSV of them. Each target of a file is warm-started from the previous solution, so
-//! a sequence of nearby targets gives a continuous sequence of counts. A target the
+//! or a CSV of them. A target of a file within [`WARM_START_RADIUS_M`] of the previous
+//! one is warm-started from (and regularised towards) the previous solution, so a
+//! sequence of nearby targets gives a continuous sequence of counts; a farther target
+//! starts from `--initial` (zeros by default), and the solver then starts from the
+//! configurations of its seed table nearest the target. A target the
 //! calibrated region cannot reach is not an input error: the closest configuration is
 //! reported with `converged = false` and a warning on stderr.
 
@@ -21,6 +24,10 @@ use crate::output::{write_num, Output};
 /// How many unreached targets the warning lists by line.
 const LISTED_ROWS: usize = 5;
 
+/// A target at most this far from the previous target (m) starts from the previous
+/// solution.
+pub const WARM_START_RADIUS_M: f64 = 0.01;
+
 /// One target and where it came from.
 #[derive(Debug, Clone)]
 struct Goal {
@@ -37,6 +44,19 @@ struct Solved {
     goal: Goal,
     solution: IkSolution<f64>,
     tip: [f64; 3],
+}
+
+/// The counts a target starts from: the previous solution when the previous target is
+/// within [`WARM_START_RADIUS_M`], else `initial`.
+fn start_counts<'a>(previous: Option<&'a Solved>, target: &[f64; 3], initial: &'a [f64]) -> &'a [f64] {
+    match previous {
+        Some(p)
+            if (Vector3::from(p.goal.position) - Vector3::from(*target)).norm() <= WARM_START_RADIUS_M =>
+        {
+            p.solution.counts()
+        }
+        _ => initial,
+    }
 }
 
 /// The name of an [`IkStatus`] in the JSON output.
@@ -197,7 +217,7 @@ pub fn run(args: &IkArgs) -> CliResult {
     let solver = cable_calib::ik::solver(&calib, &source)?;
     let count_len = solver.robot().count_len();
     let sections = count_len / 3;
-    let mut current = match &args.initial {
+    let initial = match &args.initial {
         Some(v) if v.len() != count_len => {
             return Err(CliError::Input(format!(
                 "--initial: expected {count_len} counts (3 per section, {sections} section{}), found {}",
@@ -218,18 +238,18 @@ pub fn run(args: &IkArgs) -> CliResult {
         (None, None) => unreachable!("clap requires --target or --targets"),
     };
 
-    let mut solved = Vec::with_capacity(goals.len());
+    let mut solved: Vec<Solved> = Vec::with_capacity(goals.len());
     for goal in goals {
         let target = IkTarget::position(Vector3::from(goal.position));
+        let current = start_counts(solved.last(), &goal.position, &initial);
         let at = || goal.origin.clone().unwrap_or_else(|| "--target".into());
         let solution = solver
-            .solve(&target, &current)
+            .solve(&target, current)
             .map_err(|e| CliError::Input(format!("{}: {e}", at())))?;
         let tip = solver
             .robot()
             .tip(solution.counts())
             .map_err(|e| CliError::Input(format!("{}: {e}", at())))?;
-        current.copy_from_slice(solution.counts());
         solved.push(Solved {
             goal,
             solution,
@@ -300,6 +320,31 @@ pub fn run(args: &IkArgs) -> CliResult {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_a_near_previous_target_warm_starts() {
+        let calib = cable_io::thesis::robot().unwrap();
+        let solver = cable_calib::ik::solver(&calib, "thesis").unwrap();
+        let target = solver.robot().tip(&[0.0, 40.0, 20.0, 30.0, 0.0, 50.0]).unwrap();
+        let previous = Solved {
+            goal: Goal {
+                position: [target.x, target.y, target.z],
+                origin: None,
+                line: None,
+            },
+            solution: solver.solve(&IkTarget::position(target), &[0.0; 6]).unwrap(),
+            tip: [target.x, target.y, target.z],
+        };
+        let initial = [1.0; 6];
+        let near = [target.x + 0.009, target.y, target.z];
+        let far = [target.x + 0.011, target.y, target.z];
+        assert_eq!(
+            start_counts(Some(&previous), &near, &initial),
+            previous.solution.counts()
+        );
+        assert_eq!(start_counts(Some(&previous), &far, &initial), &initial);
+        assert_eq!(start_counts(None, &near, &initial), &initial);
+    }
 
     #[test]
     fn header_and_status_names() {
