@@ -172,14 +172,17 @@ struct Terms<V> {
 /// sum_i a^i sum_j b^j sum_k c^k coef[9 i + 3 j + k].
 #[inline(always)]
 fn horner27<V: Simd>(k: &[[f64; 4]; POLY27_TERMS], a: V, b: V, c: V) -> V {
+    // no closures for the constants: a closure would not inherit the caller's target
+    // features (see `cable_core::tip::arc_factors`)
     let t = a.token();
-    let (s, r) = (|x| V::splat(t, x), |x| V::splat4(t, x));
-    let mut mid = [s(0.0); 3];
+    let mut mid = [V::splat(t, 0.0); 3];
     for (i, m) in mid.iter_mut().enumerate() {
-        let mut q = [s(0.0); 3];
+        let mut q = [V::splat(t, 0.0); 3];
         for (j, qj) in q.iter_mut().enumerate() {
             let o = 9 * i + 3 * j;
-            *qj = r(&k[o + 2]).mul_add(c, r(&k[o + 1])).mul_add(c, r(&k[o]));
+            *qj = V::splat4(t, &k[o + 2])
+                .mul_add(c, V::splat4(t, &k[o + 1]))
+                .mul_add(c, V::splat4(t, &k[o]));
         }
         *m = q[2].mul_add(b, q[1]).mul_add(b, q[0]);
     }
@@ -203,10 +206,11 @@ fn section_terms<V: Simd>(t: V::Token, p: &Prepared, rows: &[f64], stride: usize
             horner27(&p.coef[2], a, b, c),
         ),
         Kind::Linear => {
-            let r = |x| V::splat4(t, x);
             let mut out = [V::splat(t, 0.0); 3];
             for (o, q) in out.iter_mut().zip(&p.coef) {
-                *o = r(&q[9]).mul_add(a, r(&q[3]).mul_add(b, r(&q[1]).mul_add(c, r(&q[0]))));
+                let lin_c = V::splat4(t, &q[1]).mul_add(c, V::splat4(t, &q[0]));
+                let lin_b = V::splat4(t, &q[3]).mul_add(b, lin_c);
+                *o = V::splat4(t, &q[9]).mul_add(a, lin_b);
             }
             (out[0], out[1], out[2])
         }

@@ -80,24 +80,32 @@ impl<T: Real> ArcLane for T {
 /// `cable-batch` tests the same bound with fused multiply-adds on its SIMD lanes).
 #[inline(always)]
 pub fn arc_factors<T: ArcLane>(w: T) -> (T, T, T) {
-    let k = |x: f64| w.lit_like(x);
-    let z = w * k(1.0 / 64.0);
+    // no closures here: a closure is a function of its own, which would not inherit the
+    // target features of a SIMD caller and would turn every lane operation into a call
+    let z = w * w.lit_like(1.0 / 64.0);
     let (z2, z4) = (z * z, z * z * (z * z));
-    let poly = |c: &[f64; 6]| {
-        let l = |a: usize| k(c[a]).mul_add(z, k(c[a + 1]));
-        l(0).mul_add(z4, l(2).mul_add(z2, l(4)))
-    };
-    let (ps, pc) = (poly(&ARC_SIN_COEFFICIENTS), poly(&ARC_COS_COEFFICIENTS));
-    let one = k(1.0);
+    let ps = estrin5(w, &ARC_SIN_COEFFICIENTS, z, z2, z4);
+    let pc = estrin5(w, &ARC_COS_COEFFICIENTS, z, z2, z4);
+    let one = w.lit_like(1.0);
     // sinc and cos of r = phi / 8, then of 2r (r^2 = z) and of 4r = h ((2r)^2 = 4z)
     let s1 = z.mul_add(ps, one);
-    let c1 = z2.mul_add(pc, k(-0.5).mul_add(z, one));
+    let c1 = z2.mul_add(pc, w.lit_like(-0.5).mul_add(z, one));
     let s2 = s1 * c1;
-    let c2 = (k(-2.0) * z * s1).mul_add(s1, one);
+    let c2 = (w.lit_like(-2.0) * z * s1).mul_add(s1, one);
     let sh = s2 * c2;
-    let ch = (k(-8.0) * z * s2).mul_add(s2, one);
-    let v = k(0.5) * sh * sh;
-    (sh * ch, v, (k(0.0) - v).mul_add(w, one))
+    let ch = (w.lit_like(-8.0) * z * s2).mul_add(s2, one);
+    let v = w.lit_like(0.5) * sh * sh;
+    (sh * ch, v, (w.lit_like(0.0) - v).mul_add(w, one))
+}
+
+/// The degree-5 polynomial with coefficients `c` (highest power first) at z, by
+/// Estrin's scheme with z^2 and z^4 given.
+#[inline(always)]
+fn estrin5<T: ArcLane>(w: T, c: &[f64; 6], z: T, z2: T, z4: T) -> T {
+    let l0 = w.lit_like(c[0]).mul_add(z, w.lit_like(c[1]));
+    let l2 = w.lit_like(c[2]).mul_add(z, w.lit_like(c[3]));
+    let l4 = w.lit_like(c[4]).mul_add(z, w.lit_like(c[5]));
+    l0.mul_add(z4, l2.mul_add(z2, l4))
 }
 
 /// One section's arc as three polynomials in its counts (eq. 5.38 folded through
