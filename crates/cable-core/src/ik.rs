@@ -345,9 +345,7 @@ impl<T: Real> CoverageEnvelope<T> {
                         .iter()
                         .map(|s| dist(s, c))
                         .fold(T::one() / T::zero(), |m, d| m.min(d));
-                    if d > T::zero()
-                        && best.is_none_or(|(_, bd)| d > bd)
-                        && env.leverage(*c) <= max_leverage
+                    if d > T::zero() && best.is_none_or(|(_, bd)| d > bd) && env.leverage(*c) <= max_leverage
                     {
                         best = Some((*c, d));
                     }
