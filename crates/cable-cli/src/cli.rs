@@ -438,8 +438,8 @@ pub struct SimArgs {
     /// Stop after this many seconds [default: run until Ctrl-C].
     #[arg(long, value_name = "S", value_parser = parse_seconds)]
     pub duration: Option<f64>,
-    /// Write each board's truth, which the host never sees, to DIR/board<i>.txt every 20
-    /// ms, for tests: `p1 p2 p3 moving z1 z2 z3 e1 e2 e3`: the signed tendon positions
+    /// Write each board's truth, which the host never sees, to DIR/boardN.txt (N: the
+    /// board number) every 20 ms, for tests: `p1 p2 p3 moving z1 z2 z3 e1 e2 e3`: the signed tendon positions
     /// (net encoder edges, wind positive), whether anything moves (0 or 1), the positions
     /// when '7' last zeroed the counters, and the edges since the counters were last
     /// zeroed ('7' or a reset), as the int16 the firmware's counters should show.

@@ -27,7 +27,7 @@
 
 //!
 //! The module is split along that seam: [`command`] (host to board: tendons, directions,
-//! the command bytes), [`line`] (one count line: its format and its parser) and
+//! the command bytes), [`line`](mod@line) (one count line: its format and its parser) and
 //! [`decoder`] (the stream of lines: resynchronisation, faults, torn reads).
 
 pub mod command;
