@@ -7,8 +7,9 @@
 
 use cable_core::{CoverageEnvelope, IkSolver};
 
-use crate::{Error, Result};
+use crate::Result;
 use cable_io::calibration::CalibrationFile;
+use cable_io::Error as FileError;
 
 /// The leverage bound of the envelopes built here: 1, the largest leverage a training row
 /// can have ("the fit knows the model there at least as well as one measurement would").
@@ -26,12 +27,12 @@ pub fn solver(file: &CalibrationFile, source: &str) -> Result<Box<IkSolver<f64>>
             continue;
         };
         let envelope = CoverageEnvelope::from_training_counts(rows, MAX_LEVERAGE).map_err(|e| {
-            Error::calibration(
+            FileError::calibration(
                 source,
                 format!("section `{}`: model.training_counts: {e}", entry.name),
             )
         })?;
-        solver.set_envelope(j, envelope).map_err(|e| Error::Model {
+        solver.set_envelope(j, envelope).map_err(|e| FileError::Model {
             context: format!("{source}: section `{}`", entry.name),
             source: e,
         })?;

@@ -35,13 +35,15 @@
 //!
 //! Their coefficients agree to rounding (a test of [`selection`] compares them).
 //!
-//! Errors are those of `cable-io` ([`Error`]): each names the file or data being fitted.
+//! Errors: [`Error`], which names the data being fitted; a problem with a file is the
+//! file's own [`cable_io::Error`] inside it.
 
 pub mod calibrate;
+mod error;
 pub mod ik;
 pub mod reproduce;
 pub mod selection;
 pub mod thesis_fits;
 
 pub use cable_core::family;
-pub use cable_io::{Error, Result};
+pub use error::{Error, Result};

@@ -9,10 +9,11 @@ use cable_core::{chain_tip, Section, POLY27_TERMS, THESIS_SECTION_OFFSET_RAD};
 use serde::Serialize;
 
 use crate::calibrate::{fit_planar, fit_poly27, spatial_targets};
-use crate::{Error, Result};
+use crate::Result;
 use cable_io::dataset::{PlanarData, SpatialData};
 use cable_io::table::Table;
 use cable_io::thesis;
+use cable_io::Error as FileError;
 
 /// File name of Appendix A in `data/`.
 pub const APPENDIX_A_FILE: &str = "appendix_a_distal.csv";
@@ -66,7 +67,7 @@ impl ThesisData {
             planar: thesis::PLANAR_SETS
                 .iter()
                 .map(|(name, _, text)| PlanarData::parse(text, &format!("data/{}", planar_file(name))))
-                .collect::<Result<_>>()?,
+                .collect::<cable_io::Result<_>>()?,
         })
     }
 
@@ -81,7 +82,7 @@ impl ThesisData {
             planar: thesis::PLANAR_SETS
                 .iter()
                 .map(|(name, _, _)| PlanarData::read(&dir.join(planar_file(name))))
-                .collect::<Result<_>>()?,
+                .collect::<cable_io::Result<_>>()?,
         })
     }
 }
@@ -233,15 +234,15 @@ fn unit_in_last_place(text: &str) -> Option<f64> {
 /// Checks the shape of a printed Appendix C table: columns `c`, `l1`, `l2`, `l3`, 27 rows
 /// in Appendix C order (checked against `p1`, `p2`, `p3` when present); returns the
 /// output columns.
-fn coefficient_columns(table: &Table) -> Result<[usize; 4]> {
+fn coefficient_columns(table: &Table) -> cable_io::Result<[usize; 4]> {
     let mut cols = [0; 4];
     for (j, out) in ["c", "l1", "l2", "l3"].iter().enumerate() {
         cols[j] = table
             .column(out)
-            .ok_or_else(|| Error::csv(table.source(), 1, None, format!("missing column `{out}`")))?;
+            .ok_or_else(|| FileError::csv(table.source(), 1, None, format!("missing column `{out}`")))?;
     }
     if table.len() != POLY27_TERMS {
-        return Err(Error::csv(
+        return Err(FileError::csv(
             table.source(),
             table.records().last().map(|r| r.line).unwrap_or(1),
             None,
@@ -288,11 +289,13 @@ fn compare_coefficients(
                 match text.parse::<f64>() {
                     Ok(v) if v.is_finite() => Some(v),
                     _ => {
-                        return Err(table.error_at(
-                            k,
-                            Some(out),
-                            format!("`{text}` is not a finite number (leave illegible cells empty)"),
-                        ))
+                        return Err(table
+                            .error_at(
+                                k,
+                                Some(out),
+                                format!("`{text}` is not a finite number (leave illegible cells empty)"),
+                            )
+                            .into())
                     }
                 }
             };

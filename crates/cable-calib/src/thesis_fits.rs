@@ -6,10 +6,10 @@ use cable_core::Section;
 use cable_io::calibration::{CalibrationFile, ModelEntry, SectionEntry};
 use cable_io::dataset::SpatialData;
 use cable_io::thesis::{appendix_a, appendix_b, file, synthetic_base_entry};
-use cable_io::Result;
 
 use crate::calibrate::{fit_poly27, poly27_entry};
 use crate::selection::{select_section, SelectionOptions};
+use crate::Result;
 
 /// The distal section fitted by least squares to all 196 rows of Appendix A.
 pub fn distal_entry() -> Result<SectionEntry> {

@@ -9,6 +9,9 @@ pub enum CliError {
     /// A file could not be read or is invalid (CSV, calibration JSON). Exit status 2.
     #[error(transparent)]
     File(#[from] cable_io::Error),
+    /// A fit could not be done on the data (or its file is invalid). Exit status 2.
+    #[error(transparent)]
+    Calib(#[from] cable_calib::Error),
     /// A flag value or an input row is invalid. Exit status 2.
     #[error("{0}")]
     Input(String),
@@ -51,7 +54,7 @@ impl CliError {
     /// The process exit status for this error.
     pub fn exit_code(&self) -> u8 {
         match self {
-            CliError::File(_) | CliError::Input(_) => EXIT_BAD_INPUT,
+            CliError::File(_) | CliError::Calib(_) | CliError::Input(_) => EXIT_BAD_INPUT,
             CliError::Robot(e) => match e {
                 cable_serial::Error::UnknownCommand(_)
                 | cable_serial::Error::BeyondLimits { .. }

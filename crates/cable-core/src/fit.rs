@@ -20,7 +20,7 @@
 use crate::real::math;
 use core::fmt;
 
-use crate::dense::jacobi_svd;
+use crate::dense::{givens_add_row, jacobi_svd};
 use crate::model::{poly27_exponents, poly27_monomials, CountDomain, PlanarModel, Poly27, POLY27_TERMS};
 use crate::section::Section;
 use crate::Real;
@@ -274,20 +274,7 @@ impl<T: Real> Poly27Fit<T> {
             let mut x = [T::zero(); AUG];
             x[..N].copy_from_slice(&mono);
             x[N..].copy_from_slice(y);
-            for j in 0..N {
-                if x[j] == T::zero() {
-                    continue;
-                }
-                let a = r[j][j];
-                let b = x[j];
-                let h = math::hypot(a, b);
-                let (cs, sn) = (a / h, b / h);
-                for k in j..AUG {
-                    let (rk, xk) = (r[j][k], x[k]);
-                    r[j][k] = cs * rk + sn * xk;
-                    x[k] = cs * xk - sn * rk;
-                }
-            }
+            givens_add_row(&mut r, &mut x);
             for o in 0..4 {
                 tail_ss[o] += x[N + o] * x[N + o];
             }

@@ -53,24 +53,6 @@ pub enum Error {
         #[source]
         source: cable_core::Error,
     },
-    /// Model selection (`cable-calib`) could not proceed on a data file (too few rows, no
-    /// family could be fitted).
-    #[error("{context}: {message}")]
-    Selection {
-        /// The data being fitted.
-        context: String,
-        /// What is wrong.
-        message: String,
-    },
-    /// A fit of a data file (`cable-calib`) failed.
-    #[error("{context}: {source}")]
-    Fit {
-        /// What was being fitted.
-        context: String,
-        /// The fit error.
-        #[source]
-        source: cable_core::FitError,
-    },
 }
 
 impl Error {

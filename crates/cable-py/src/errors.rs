@@ -52,6 +52,14 @@ pub(crate) fn batch_error(e: BatchError) -> PyErr {
     }
 }
 
+/// A fitting error: a file's own error as [`io_error`] maps it, else a `FitError`.
+pub(crate) fn calib_error(e: cable_calib::Error) -> PyErr {
+    match e {
+        cable_calib::Error::File(f) => io_error(f),
+        e => FitError::new_err((e.to_string(), None::<usize>, None::<usize>)),
+    }
+}
+
 pub(crate) fn io_error(e: cable_io::Error) -> PyErr {
     let message = e.to_string();
     match &e {

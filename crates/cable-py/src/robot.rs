@@ -48,7 +48,7 @@ impl RobotCore {
         }
         let built = py
             .detach(|| cable_calib::ik::solver(&self.file, &self.source))
-            .map_err(io_error)?;
+            .map_err(calib_error)?;
         Ok(self.solver.get_or_init(|| built))
     }
 

@@ -45,10 +45,12 @@ pub fn default_families() -> Vec<String> {
     Family::defaults().iter().map(Family::name).collect()
 }
 
-fn selection_error(e: cable_io::Error) -> PyErr {
+fn selection_error(e: cable_calib::Error) -> PyErr {
     let message = e.to_string();
     match e {
-        cable_io::Error::Model { source, .. } => core_error(source, message, None, None),
+        cable_calib::Error::File(cable_io::Error::Model { source, .. }) => {
+            core_error(source, message, None, None)
+        }
         _ => FitError::new_err((message, no_row(), no_row())),
     }
 }

@@ -148,6 +148,6 @@ pub(crate) fn thesis_robot(which: &str) -> PyResult<RobotCore> {
 /// The thesis' results recomputed from the shipped data (`cable-cli reproduce`), JSON.
 #[pyfunction]
 pub(crate) fn reproduction_json() -> PyResult<String> {
-    let r = cable_calib::reproduce::reproduce().map_err(io_error)?;
+    let r = cable_calib::reproduce::reproduce().map_err(calib_error)?;
     serde_json::to_string(&r).map_err(|e| CableError::new_err((e.to_string(), None::<usize>, None::<usize>)))
 }
