@@ -484,10 +484,16 @@ pub struct SendArgs {
 /// Arguments of `goto`.
 #[derive(Debug, Clone, Args)]
 #[command(after_help = "\
-Exit status 0 when every tendon ends within the tolerance, 1 when the goto timed out, was \
-cancelled or a tendon stalled, 2 when the target is refused (beyond the calibration's count \
-range without --force). With --format json: {\"reached\": bool, \"position\": [p1, p2, p3], \
-\"target\", \"board\", \"outcome\", \"tolerance\", \"moves\", \"elapsed_s\", \"tip\"?}.")]
+Exit status 0 when every tendon ends within the tolerance (and, with --xyz, the tip within \
+--tolerance-mm of the target), 1 when the goto timed out, was cancelled or a tendon stalled, or \
+with --xyz when the target is unreachable (the message gives the closest point the inverse \
+kinematics found and its distance) or the moves left the tip farther than --tolerance-mm, 2 \
+when the target is refused (beyond the calibration's count range without --force). With \
+--format json: {\"reached\": bool, \"position\": [p1, p2, p3], \"target\", \"board\", \
+\"outcome\", \"tolerance\", \"moves\", \"elapsed_s\", \"tip\"?}; with --xyz: {\"reached\", \
+\"position\", \"target_counts\", \"target_m\", \"ik_converged\", \"ik_residual_m\", \
+\"planned_tip_m\", \"tip_m\", \"tip_error_m\", \"tip_tolerance_m\", \"moves\", \"elapsed_s\"}, \
+where reached means tip_error_m <= tip_tolerance_m and every tendon within its tolerance.")]
 pub struct GotoArgs {
     #[command(flatten)]
     pub ports: PortArgs,
@@ -514,6 +520,12 @@ pub struct GotoArgs {
     /// achieve, half the largest step a move of that tendon has made, 10 before any].
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(i64).range(0..))]
     pub tolerance: Option<i64>,
+    /// With --xyz: reached when the tip ends within T mm of the target [default: what the
+    /// moves can resolve where the tendons stopped, the tip displacement of moving each
+    /// tendon by its count tolerance (half a count at least), root sum of squares over the
+    /// tendons, and at most 10 mm].
+    #[arg(long, value_name = "T", requires = "xyz", value_parser = parse_millimetres)]
+    pub tolerance_mm: Option<f64>,
     /// Give up after this many seconds.
     #[arg(long, value_name = "S", default_value_t = 30.0, value_parser = parse_seconds)]
     pub timeout: f64,
@@ -575,6 +587,16 @@ pub fn parse_seconds(s: &str) -> Result<f64, String> {
         Ok(v)
     } else {
         Err(format!("`{s}` is not a positive number of seconds"))
+    }
+}
+
+/// A non-negative, finite length in millimetres.
+pub fn parse_millimetres(s: &str) -> Result<f64, String> {
+    let v = parse_finite(s)?;
+    if v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("`{s}` is not a non-negative number of millimetres"))
     }
 }
 

@@ -383,5 +383,77 @@ fn goto_xyz_solves_and_moves_the_simulated_cable() {
         }
     }
     let e = v["tip_error_m"].as_f64().unwrap();
-    assert!(e.is_finite() && e < 0.1, "{e}");
+    let tol = v["tip_tolerance_m"].as_f64().unwrap();
+    // reached means within the stated tolerance in metres (default at most 10 mm)
+    assert!(tol > 0.0 && tol <= 0.010, "{v}");
+    assert!(e.is_finite() && e <= tol, "{v}");
+    // tip_error_m is the distance of the reported tip from the target
+    let tip: Vec<f64> = v["tip_m"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let d = ((tip[0] - 0.05).powi(2) + (tip[1] - 0.02).powi(2) + (tip[2] - 0.75).powi(2)).sqrt();
+    assert!((d - e).abs() < 1e-12, "{d} vs {e}");
+}
+
+/// An unreachable target (issue 12, item 8) is not "reached": exit 1, `reached` false in
+/// the report, and the reason names the closest point the inverse kinematics found.
+#[test]
+fn goto_xyz_unreachable_is_not_reached() {
+    let dir = scratch("goto_xyz_unreachable");
+    let calib = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/calibration/thesis_robot.json");
+    let o = run(
+        &dir,
+        &[
+            "goto",
+            "--xyz",
+            "10,10,10",
+            "--calib",
+            calib.to_str().unwrap(),
+            "--format",
+            "json",
+        ],
+    );
+    let err = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    let out = text(&o.stdout);
+    let v = json(out.lines().last().unwrap());
+    assert_eq!(v["reached"], false, "{v}");
+    assert_eq!(v["ik_converged"], false, "{v}");
+    let e = v["tip_error_m"].as_f64().unwrap();
+    assert!(e > 16.0 && e > v["tip_tolerance_m"].as_f64().unwrap(), "{v}");
+    assert!(
+        err.contains("unreachable") && err.contains("closest point"),
+        "{err}"
+    );
+}
+
+/// A tip tolerance tighter than the moves can achieve: the tendons reach their counts but
+/// the tip is farther than `--tolerance-mm`, so exit 1 saying so.
+#[test]
+fn goto_xyz_tighter_than_the_moves_fails_with_the_distance() {
+    let dir = scratch("goto_xyz_tight");
+    let calib = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/calibration/thesis_robot.json");
+    let o = run(
+        &dir,
+        &[
+            "goto",
+            "--xyz",
+            "0.05,0.02,0.75",
+            "--calib",
+            calib.to_str().unwrap(),
+            "--tolerance-mm",
+            "0.001",
+            "--format",
+            "json",
+        ],
+    );
+    let err = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    let v = json(text(&o.stdout).lines().last().unwrap());
+    assert_eq!(v["reached"], false, "{v}");
+    assert_eq!(v["tip_tolerance_m"].as_f64().unwrap(), 1e-6, "{v}");
+    assert!(err.contains("beyond the tolerance 0.00 mm"), "{err}");
 }

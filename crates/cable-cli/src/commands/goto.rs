@@ -148,13 +148,24 @@ fn run_xyz(args: &GotoArgs, mut live: live::Live, xyz: [f64; 3]) -> CliResult {
     };
     let r = live.robot.goto_all(&targets, &options, &mut report)?;
     let tip = live.robot.tip().and_then(Result::ok).map(|v| [v.x, v.y, v.z]);
-    let error_m =
-        tip.map(|t| ((t[0] - xyz[0]).powi(2) + (t[1] - xyz[1]).powi(2) + (t[2] - xyz[2]).powi(2)).sqrt());
+    let error_m = tip.map(|t| distance(t, xyz));
+    let tolerance_m = match args.tolerance_mm {
+        Some(mm) => mm * 1e-3,
+        None => move_tolerance_m(&robot, &r.positions, &r.tolerance).min(DEFAULT_TIP_TOLERANCE_M),
+    };
+    // the closest point the inverse kinematics found (its counts before rounding)
+    let closest = robot.tip(solution.counts()).map(|v| [v.x, v.y, v.z]).unwrap_or([
+        planned_tip.x,
+        planned_tip.y,
+        planned_tip.z,
+    ]);
+    let tip_ok = error_m.is_some_and(|e| e <= tolerance_m);
+    let reached = r.reached && tip_ok;
     let targets_plain: Vec<[i64; 3]> = targets.iter().flatten().copied().collect();
     match args.format.format {
         ReportFormat::Json => {
             let v = serde_json::json!({
-                "reached": r.reached,
+                "reached": reached,
                 "position": r.positions,
                 "target_counts": targets_plain,
                 "target_m": xyz,
@@ -163,6 +174,7 @@ fn run_xyz(args: &GotoArgs, mut live: live::Live, xyz: [f64; 3]) -> CliResult {
                 "planned_tip_m": [planned_tip.x, planned_tip.y, planned_tip.z],
                 "tip_m": tip,
                 "tip_error_m": error_m,
+                "tip_tolerance_m": tolerance_m,
                 "moves": r.moves,
                 "elapsed_s": r.elapsed_s,
             });
@@ -171,23 +183,93 @@ fn run_xyz(args: &GotoArgs, mut live: live::Live, xyz: [f64; 3]) -> CliResult {
         ReportFormat::Text => {
             println!(
                 "{}: positions {:?} (IK solution rounded: {targets_plain:?}), {} moves in {:.1} s",
-                if r.reached { "reached" } else { "not reached" },
+                if reached { "reached" } else { "not reached" },
                 r.positions,
                 r.moves,
                 r.elapsed_s
             );
             println!("target {}", fmt_mm(xyz));
             if let (Some(tip), Some(e)) = (tip, error_m) {
-                println!("tip    {}  ({:.2} mm from the target)", fmt_mm(tip), e * 1e3);
+                println!(
+                    "tip    {}  ({:.2} mm from the target, tolerance {:.2} mm)",
+                    fmt_mm(tip),
+                    e * 1e3,
+                    tolerance_m * 1e3
+                );
             }
         }
     }
     live.robot.close()?;
-    if r.reached {
+    if !r.reached {
+        return Err(CliError::Failed(format!(
+            "goto --xyz {xyz:?}: the tendons did not reach the IK solution {targets_plain:?} ({:?})",
+            r.outcome
+        )));
+    }
+    let Some(e) = error_m else {
+        return Err(CliError::Failed(format!(
+            "goto --xyz {xyz:?}: the tip at the final positions {:?} cannot be computed",
+            r.positions
+        )));
+    };
+    if tip_ok {
         Ok(())
+    } else if !solution.converged {
+        Err(CliError::Failed(format!(
+            "goto --xyz {xyz:?}: unreachable within the calibration's limits and coverage; the closest \
+             point the inverse kinematics found is {} ({:.1} mm from the target); the tip ended {:.1} mm \
+             from the target (tolerance {:.2} mm)",
+            fmt_mm(closest),
+            solution.residual * 1e3,
+            e * 1e3,
+            tolerance_m * 1e3
+        )))
     } else {
         Err(CliError::Failed(format!(
-            "goto --xyz {xyz:?}: the tendons did not reach the IK solution {targets_plain:?}"
+            "goto --xyz {xyz:?}: the moves left the tip {:.2} mm from the target, beyond the tolerance \
+             {:.2} mm (the tendons stopped within {:?} counts of the IK solution {targets_plain:?}; give \
+             a smaller --tolerance in counts or a larger --tolerance-mm)",
+            e * 1e3,
+            tolerance_m * 1e3,
+            r.tolerance
         )))
     }
+}
+
+/// The largest default tip tolerance of `goto --xyz` (m): 10 mm, below the calibrations'
+/// own tip errors (13-26 mm RMS in training, README), so that a default "reached" never
+/// claims less than the model can tell apart, nor accepts a miss of several centimetres
+/// when the moves are coarse where the tendons stopped.
+const DEFAULT_TIP_TOLERANCE_M: f64 = 0.010;
+
+/// Euclidean distance between two points (m).
+fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// The tip tolerance (m) the moves can achieve: from the final positions, each tendon
+/// moved by its count tolerance (half a count at least, the rounding of the IK
+/// solution) in whichever direction moves the tip more, the displacements combined over
+/// the tendons as a root sum of squares (the tendons stop independently of each other).
+/// A side outside the model's domain is skipped.
+fn move_tolerance_m(robot: &cable_core::Robot<f64>, positions: &[[i64; 3]], tolerance: &[[i64; 3]]) -> f64 {
+    let counts: Vec<f64> = positions.iter().flatten().map(|&p| p as f64).collect();
+    let Ok(at) = robot.tip(&counts) else {
+        return 0.0;
+    };
+    let at = [at.x, at.y, at.z];
+    let widths: Vec<f64> = tolerance.iter().flatten().map(|&t| (t as f64).max(0.5)).collect();
+    let mut total = 0.0;
+    for (i, w) in widths.iter().enumerate() {
+        let mut worst: f64 = 0.0;
+        for sign in [-1.0, 1.0] {
+            let mut c = counts.clone();
+            c[i] += sign * w;
+            if let Ok(v) = robot.tip(&c) {
+                worst = worst.max(distance([v.x, v.y, v.z], at));
+            }
+        }
+        total += worst * worst;
+    }
+    total.sqrt()
 }
