@@ -151,6 +151,16 @@ pub fn describe(update: &Update) -> Option<String> {
                      servo moves in one line: not added to the position",
                     channel + 1
                 ),
+                TrackEvent::PositionOutOfRange {
+                    channel,
+                    position,
+                    pulses,
+                } => format!(
+                    "warning: board {board}: tendon {} at {position} counts: {pulses:+} more would pass the \
+                     +-{} counts a tendon can travel: not added to the position (reset it with `send 7`)",
+                    channel + 1,
+                    cable_core::model::MAX_ABS_COUNT
+                ),
                 other => format!("note: board {board}: {other:?}"),
             };
             Some(what)

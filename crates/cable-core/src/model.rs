@@ -11,6 +11,18 @@ use crate::actuation::Actuation;
 use crate::error::{finite, Error, Quantity};
 use crate::Real;
 
+/// The largest magnitude of an encoder count (a signed tendon position, in counts) that
+/// the toolkit accepts anywhere: data files, forward kinematics input, saved sessions.
+///
+/// The D.9 firmware's counters are 16-bit (they wrap at ±32768) and the host unwraps
+/// them into signed positions, so nothing in the firmware bounds a position; the tendons
+/// do. The thesis calibrations span 0 to under 100 counts per tendon (`count_range` of
+/// `data/calibration/thesis_robot.json`: 0-66 distal, 0-57 middle), so 10^6 counts is
+/// more than ten thousand full travels of a tendon: a value beyond it is a corrupt
+/// file or a unit mistake, never a measurement. It is also small enough that the squares
+/// and products the count models form (eq. 5.38) stay exact in f64 (10^12 < 2^53).
+pub const MAX_ABS_COUNT: i64 = 1_000_000;
+
 /// Number of coefficients of the tensor-product quadratic (eq. 5.38, listing D.6).
 pub const POLY27_TERMS: usize = 27;
 

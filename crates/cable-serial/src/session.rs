@@ -19,6 +19,7 @@ use std::io;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
+use cable_core::model::MAX_ABS_COUNT;
 use serde::{Deserialize, Serialize};
 
 /// Version of the state file format.
@@ -53,6 +54,24 @@ impl BoardState {
             position,
             saved_unix_s,
         }
+    }
+}
+
+impl BoardState {
+    /// What makes this state impossible for a board to have produced, if anything: a
+    /// position beyond [`MAX_ABS_COUNT`] counts (the tracker never goes past it, so such
+    /// a file was not written by it). The counters are int16 as the firmware prints
+    /// them; the file's parser refuses anything else.
+    pub fn implausible(&self) -> Option<String> {
+        let (i, p) = self
+            .position
+            .iter()
+            .enumerate()
+            .find(|(_, p)| p.unsigned_abs() > MAX_ABS_COUNT as u64)?;
+        Some(format!(
+            "field `position[{i}]` is {p}, beyond the +-{MAX_ABS_COUNT} counts a tendon can travel \
+             (corrupt state)"
+        ))
     }
 }
 
@@ -150,6 +169,12 @@ impl SessionStore {
                 message: format!("version {} (expected {STATE_VERSION})", state.version),
             });
         }
+        if let Some(message) = state.implausible() {
+            return Err(SessionError::Invalid {
+                path: path.display().to_string(),
+                message,
+            });
+        }
         Ok((state.port == port).then_some(state))
     }
 
@@ -223,6 +248,49 @@ mod tests {
         s.version = 99;
         fs::write(store.file_for("COM3"), serde_json::to_string(&s).unwrap()).unwrap();
         assert!(store.load("COM3").unwrap_err().to_string().contains("version 99"));
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    /// Issue 12, item 9: a position no tracker can produce is refused as corrupt,
+    /// naming the file and the field; the bound itself is accepted.
+    #[test]
+    fn implausible_position_is_refused_naming_file_and_field() {
+        let dir = temp_dir("session-corrupt");
+        let store = SessionStore::new(&dir);
+        fs::create_dir_all(&dir).unwrap();
+        let file = store.file_for("/dev/pts/9");
+        for (p, bad) in [
+            (i64::MAX, true),
+            (i64::MIN, true),
+            (MAX_ABS_COUNT + 1, true),
+            (-MAX_ABS_COUNT - 1, true),
+            (MAX_ABS_COUNT, false),
+            (-MAX_ABS_COUNT, false),
+        ] {
+            let s = BoardState::now("/dev/pts/9", [0; 3], [0, 0, p]);
+            fs::write(&file, serde_json::to_string(&s).unwrap()).unwrap();
+            match store.load("/dev/pts/9") {
+                Err(e) if bad => {
+                    let m = e.to_string();
+                    assert!(matches!(e, SessionError::Invalid { .. }), "{m}");
+                    assert!(m.contains(&file.display().to_string()), "{m}");
+                    assert!(m.contains("position[2]") && m.contains(&p.to_string()), "{m}");
+                }
+                Ok(Some(loaded)) if !bad => assert_eq!(loaded.position, [0, 0, p]),
+                other => panic!("position {p}: {other:?}"),
+            }
+        }
+        // counters outside int16 are refused by the parser, naming the field
+        fs::write(
+            &file,
+            r#"{"version":1,"port":"/dev/pts/9","counts":[0,40000,0],"position":[0,0,0],"saved_unix_s":0}"#,
+        )
+        .unwrap();
+        let m = store.load("/dev/pts/9").unwrap_err().to_string();
+        assert!(
+            m.contains("40000") && m.contains(&file.display().to_string()),
+            "{m}"
+        );
         let _ = fs::remove_dir_all(&dir);
     }
 }

@@ -63,6 +63,7 @@
 //!   and then reports [`Resumed::CarriedAsOffsets`] again.
 
 use crate::protocol::{Command, Direction, DEFAULT_MAX_STEP};
+use cable_core::model::MAX_ABS_COUNT;
 
 /// Timing and plausibility settings of a [`Tracker`] (seconds, counts).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -155,6 +156,17 @@ pub enum TrackEvent {
     },
     /// The announced reset showed in the stream.
     ResetObserved(ResetMode),
+    /// Adding these pulses would take the position beyond
+    /// [`MAX_ABS_COUNT`](cable_core::model::MAX_ABS_COUNT) counts (or overflow): they are
+    /// not added, the position is kept.
+    PositionOutOfRange {
+        /// 0-based channel.
+        channel: u8,
+        /// The position kept (counts).
+        position: i64,
+        /// The signed pulses refused.
+        pulses: i64,
+    },
     /// The announced reset did not show within the window (all counters may already
     /// have been near zero); the baseline was left as it was.
     ResetNotObserved,
@@ -340,9 +352,19 @@ impl Tracker {
             return;
         }
         match self.attribution(channel, t) {
-            Some(sign) => self.position[channel] += sign * i64::from(pulses),
+            Some(sign) => {
+                let step = sign * i64::from(pulses);
+                match self.position[channel].checked_add(step) {
+                    Some(p) if p.abs() <= MAX_ABS_COUNT => self.position[channel] = p,
+                    _ => emit(TrackEvent::PositionOutOfRange {
+                        channel: channel as u8,
+                        position: self.position[channel],
+                        pulses: step,
+                    }),
+                }
+            }
             None => {
-                self.unattributed[channel] += u64::from(pulses);
+                self.unattributed[channel] = self.unattributed[channel].saturating_add(u64::from(pulses));
                 emit(TrackEvent::Unattributed {
                     channel: channel as u8,
                     pulses,
@@ -501,6 +523,60 @@ mod tests {
         let (p, ev) = run(&mut tr, 2.21, [40, 0, 0]);
         assert_eq!(p, [4, 0, 0]);
         assert!(ev.is_empty());
+    }
+
+    /// Issue 12, item 9: a position at the limit (or at i64::MAX, which only a corrupt
+    /// resume could give) plus one wind does not wrap: the pulses are refused with an
+    /// event and the position is kept; below the limit they are added.
+    #[test]
+    fn positions_never_wrap_nor_pass_the_limit() {
+        let cases = [
+            (i64::MAX, Tendon::T1, 5),
+            (MAX_ABS_COUNT - 2, Tendon::T1, 5),
+            (i64::MIN, Tendon::T2, -5),
+            (-MAX_ABS_COUNT + 2, Tendon::T2, -5),
+        ];
+        for (start, tendon, pulses) in cases {
+            let ch = tendon as usize;
+            let mut position = [0; 3];
+            position[ch] = start;
+            let resume = Start::Resume {
+                counts: [0; 3],
+                position,
+            };
+            let mut tr = Tracker::new(TrackerConfig::default(), resume);
+            run(&mut tr, 0.0, [0, 0, 0]);
+            let towards = if pulses > 0 {
+                Command::wind(tendon)
+            } else {
+                Command::unwind(tendon)
+            };
+            tr.command_sent(1.0, towards);
+            let mut counts = [0; 3];
+            counts[ch] = 5;
+            let (p, ev) = run(&mut tr, 1.21, counts);
+            assert_eq!(p, position, "start {start}");
+            assert_eq!(
+                ev,
+                vec![TrackEvent::PositionOutOfRange {
+                    channel: ch as u8,
+                    position: start,
+                    pulses
+                }]
+            );
+            // back the other way: added when that is inside the limit
+            let back = if pulses > 0 {
+                Command::unwind(tendon)
+            } else {
+                Command::wind(tendon)
+            };
+            tr.command_sent(2.0, back);
+            counts[ch] = 9;
+            let (p, _) = run(&mut tr, 2.21, counts);
+            let inside = start.unsigned_abs() <= MAX_ABS_COUNT as u64;
+            let expect = if inside { start - pulses / 5 * 4 } else { start };
+            assert_eq!(p[ch], expect, "start {start}");
+        }
     }
 
     #[test]
