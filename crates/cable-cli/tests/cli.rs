@@ -1199,3 +1199,136 @@ fn fit_thesis27_names_the_rows_that_dominate_the_distal_fit() {
     assert_eq!(r["rank"], 27);
     assert_eq!(r["undetermined"], serde_json::json!([]));
 }
+
+// ---------------------------------------------------------------------------------------
+// plausibility (issue 12, item 7)
+
+/// The rows of Appendix A whose third count is zero (a rank-deficient fit: every
+/// monomial with sigma3 is undetermined), as a data file.
+fn degenerate_data(d: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(data("appendix_a_distal.csv")).unwrap();
+    let mut lines = text.lines();
+    let mut out = format!("{}\n", lines.next().unwrap());
+    for l in lines.filter(|l| l.split(',').nth(3) == Some("0")) {
+        out.push_str(l);
+        out.push('\n');
+    }
+    write(d, "no_sigma3.csv", &out)
+}
+
+/// Everything `fit` writes, `fk` reads: the full fit, a rank-deficient poly27 fit and a
+/// model selected on the rank-deficient data are each read back by `fk`.
+#[test]
+fn every_fitted_file_is_read_by_fk() {
+    let d = scratch("fit-fk-round-trip");
+    // tips of a 0.34 m section: z a little beyond L0 where a fit extends the section
+    let counts = write(&d, "c.csv", "sigma1,sigma2,sigma3\n10,5,0\n0,0,0\n30,0,0\n");
+    let full = data("appendix_a_distal.csv");
+    let degenerate = degenerate_data(&d);
+    for (i, (data_file, model)) in [(&full, "poly27"), (&degenerate, "poly27"), (&degenerate, "auto")]
+        .into_iter()
+        .enumerate()
+    {
+        let out = d.join(format!("fit{i}.json"));
+        let mut args = vec![
+            "fit",
+            p(data_file),
+            "--length",
+            "0.34",
+            "--tendon-radius",
+            "0.00213",
+            "--out",
+            p(&out),
+            "--model",
+            model,
+        ];
+        if model == "auto" {
+            args.extend(["--folds", "3", "--repeats", "1", "--no-loo"]);
+        }
+        ok(&args);
+        let fk = ok(&["fk", p(&counts), "--calib", p(&out)]);
+        let rows: Vec<&str> = fk.lines().collect();
+        assert_eq!(rows.len(), 4, "{fk}");
+        for r in &rows[1..] {
+            let v: Vec<f64> = r.split(',').map(|x| x.parse().unwrap()).collect();
+            assert!(
+                v.iter().all(|x| x.is_finite()) && v[2] > 0.2 && v[2] < 0.36,
+                "{model}: {r}"
+            );
+        }
+    }
+}
+
+/// Counts beyond the plausible 10^6 are refused by `fit` and `fk` (exit 2, line and
+/// column named); counts that do not vary are refused by `fit` as a fit error; a
+/// calibration value of 1e308 is refused by `fk` naming the field.
+#[test]
+fn implausible_counts_and_coefficients_exit_2() {
+    let d = scratch("implausible");
+    let out = d.join("o.json");
+    let text = std::fs::read_to_string(data("appendix_a_distal.csv")).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    lines[3] = lines[3].replacen(",0,", ",1e154,", 1);
+    let huge = write(&d, "huge.csv", &(lines.join("\n") + "\n"));
+    let fit = |f: &Path, model: &str| {
+        bad(&[
+            "fit",
+            p(f),
+            "--length",
+            "0.34",
+            "--tendon-radius",
+            "0.00213",
+            "--out",
+            p(&out),
+            "--model",
+            model,
+        ])
+    };
+    for model in ["poly27", "auto"] {
+        let e = fit(&huge, model);
+        assert!(e.contains("huge.csv:4: column `sigma2`: count 1"), "{e}");
+        assert!(e.contains("beyond the plausible +-1000000"), "{e}");
+    }
+    let zeros = write(
+        &d,
+        "zeros.csv",
+        &format!(
+            "sigma1,sigma2,sigma3,phi_deg,lambda_cm,theta_deg\n{}",
+            "0,0,0,1,100,0\n".repeat(10)
+        ),
+    );
+    for model in ["poly27", "auto"] {
+        let e = fit(&zeros, model);
+        assert!(
+            e.contains("zeros.csv") && e.contains("determine none"),
+            "{model}: {e}"
+        );
+    }
+    assert!(!out.exists());
+    let counts = write(&d, "c.csv", "sigma1,sigma2,sigma3\n1,2,3\n1e20,0,0\n");
+    let calib = data("calibration/thesis_robot.json");
+    let text = std::fs::read_to_string(&calib).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let one = write(&d, "one.json", &{
+        let mut s = v["sections"][0].clone();
+        s["name"] = "distal".into();
+        serde_json::json!({"format": "cable-calibration", "version": 1, "sections": [s]}).to_string()
+    });
+    let e = bad(&["fk", p(&counts), "--calib", p(&one)]);
+    assert!(
+        e.contains("c.csv:3: column `sigma1`: count 100000000000000000000 is beyond"),
+        "{e}"
+    );
+    v["sections"][1]["model"]["coefficients_m"][0][1] = serde_json::json!(1e308);
+    let big = write(&d, "big.json", &v.to_string());
+    let counts = write(
+        &d,
+        "c2.csv",
+        "sigma1,sigma2,sigma3,sigma4,sigma5,sigma6\n1,2,3,4,5,6\n",
+    );
+    let e = bad(&["fk", p(&counts), "--calib", p(&big)]);
+    assert!(
+        e.contains("sections[1].model.coefficients_m[0][1]: 1e+308 is beyond"),
+        "{e}"
+    );
+}

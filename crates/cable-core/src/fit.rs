@@ -91,6 +91,17 @@ impl fmt::Display for FitError {
     }
 }
 
+/// Whether any count channel takes more than one value over the rows. Rows that all
+/// share one configuration (all-zero counts included) determine no dependence of the
+/// outputs on the counts, so every fit of the workspace refuses them
+/// ([`FitError::NothingDetermined`]).
+pub fn counts_vary<T: Real>(counts: &[[T; 3]]) -> bool {
+    match counts.first() {
+        None => false,
+        Some(first) => counts.iter().any(|c| (0..3).any(|ch| c[ch] != first[ch])),
+    }
+}
+
 /// The largest weight a determined column's unit vector may have in the numerical null
 /// space of the design ([`determined_columns`]).
 pub const NULL_SPACE_WEIGHT_TOLERANCE: f64 = 1e-6;
@@ -257,6 +268,11 @@ impl<T: Real> Poly27Fit<T> {
                 }
             }
             patterns |= 1 << CountDomain::pattern(*c);
+        }
+        if !counts_vary(counts) {
+            // all rows at one configuration (all zero included): the constant alone would
+            // be "determined", which is no model of the counts
+            return Err(FitError::NothingDetermined { rows: counts.len() });
         }
         let mut scale = [T::one(); 3];
         for ch in 0..3 {
@@ -589,6 +605,13 @@ mod tests {
         assert_eq!(
             Poly27Fit::fit(&one, &t1).unwrap_err(),
             FitError::NothingDetermined { rows: 1 }
+        );
+        // all-zero counts: the constant column alone is non-zero, but that is no model
+        assert!(!counts_vary(&[[0.0; 3]; 10]));
+        assert!(counts_vary(&[[0.0; 3], [0.0, 0.0, 1.0]]));
+        assert_eq!(
+            Poly27Fit::fit(&[[0.0; 3]; 10], &[[0.0, -1e-3, 0.0, 0.0]; 10]).unwrap_err(),
+            FitError::NothingDetermined { rows: 10 }
         );
         let same = [[10.0, 5.0, 0.0]; 30];
         assert_eq!(

@@ -18,6 +18,102 @@ pub const FORMAT: &str = "cable-calibration";
 /// The schema version this crate writes and reads.
 pub const VERSION: u32 = 1;
 
+/// The largest magnitude of a number in a calibration file outside the `fit` summaries
+/// (which only report): 10^9. The largest quantities a model holds are counts and count
+/// scales (at most [`MAX_ABS_COUNT`](cable_core::model::MAX_ABS_COUNT), 10^6); lengths
+/// are metres and coefficients metres per count^k, below 10 in every fit of the thesis
+/// data. A value a thousand times the count bound is a corrupt or hand-edited file, and
+/// with it and counts within their bound every model term (a coefficient times a
+/// monomial of degree at most 2 per channel, 10^36 at most) stays far inside f64.
+pub const MAX_CALIBRATION_VALUE: f64 = 1e9;
+
+/// The JSON type of a value, for messages.
+fn json_kind(v: &serde_json::Value) -> &'static str {
+    match v {
+        serde_json::Value::Null => "null",
+        serde_json::Value::Bool(_) => "a boolean",
+        serde_json::Value::Number(_) => "a number",
+        serde_json::Value::String(_) => "a string",
+        serde_json::Value::Array(_) => "an array",
+        serde_json::Value::Object(_) => "an object",
+    }
+}
+
+/// Every number of `value` outside the `fit` summaries is finite and at most
+/// [`MAX_CALIBRATION_VALUE`] in magnitude; the error names the field (`path`, as
+/// `sections[0].model.coefficients_m[3][1]`).
+fn check_values(value: &serde_json::Value, path: &mut String) -> std::result::Result<(), String> {
+    match value {
+        serde_json::Value::Number(n) => match n.as_f64() {
+            Some(x) if x.is_finite() && x.abs() <= MAX_CALIBRATION_VALUE => Ok(()),
+            _ => Err(format!(
+                "{path}: {n} is beyond the plausible +-{MAX_CALIBRATION_VALUE:e} of a calibration value"
+            )),
+        },
+        // No writer of ours writes null (absent values are omitted); a null is what a JSON
+        // writer makes of NaN or infinity, so name the field here, where its path is known.
+        serde_json::Value::Null => Err(format!(
+            "{path}: null is not a value (a non-finite number? omit an optional key instead)"
+        )),
+        serde_json::Value::Array(items) => {
+            for (i, item) in items.iter().enumerate() {
+                let len = path.len();
+                path.push_str(&format!("[{i}]"));
+                check_values(item, path)?;
+                path.truncate(len);
+            }
+            Ok(())
+        }
+        serde_json::Value::Object(map) => {
+            for (k, item) in map {
+                let len = path.len();
+                if !path.is_empty() {
+                    path.push('.');
+                }
+                path.push_str(k);
+                if k == "fit" {
+                    // reports only (condition numbers may be large): no bound, but no null
+                    check_nulls(item, path)?;
+                } else {
+                    check_values(item, path)?;
+                }
+                path.truncate(len);
+            }
+            Ok(())
+        }
+        _ => Ok(()),
+    }
+}
+
+/// Like [`check_values`] without the bound: no null anywhere in `value`.
+fn check_nulls(value: &serde_json::Value, path: &mut String) -> std::result::Result<(), String> {
+    match value {
+        serde_json::Value::Null => Err(format!(
+            "{path}: null is not a value (a non-finite number? omit an optional key instead)"
+        )),
+        serde_json::Value::Array(items) => {
+            for (i, item) in items.iter().enumerate() {
+                let len = path.len();
+                path.push_str(&format!("[{i}]"));
+                check_nulls(item, path)?;
+                path.truncate(len);
+            }
+            Ok(())
+        }
+        serde_json::Value::Object(map) => {
+            for (k, item) in map {
+                let len = path.len();
+                path.push('.');
+                path.push_str(k);
+                check_nulls(item, path)?;
+                path.truncate(len);
+            }
+            Ok(())
+        }
+        _ => Ok(()),
+    }
+}
+
 /// A calibration file: one section (as written by `cable-cli fit`) or a whole robot,
 /// sections ordered base to tip.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -378,18 +474,43 @@ impl CalibrationFile {
                 ))
             }
         }
-        match value.get("version").and_then(|v| v.as_u64()) {
-            Some(v) if v == VERSION as u64 => {}
-            Some(v) => {
-                return Err(Error::calibration(
-                    file,
-                    format!("version: {v} is not supported (this build reads {VERSION})"),
-                ))
-            }
+        match value.get("version") {
             None => return Err(Error::calibration(file, "version: missing")),
+            Some(v) => match v.as_u64() {
+                Some(n) if n == VERSION as u64 => {}
+                Some(n) => {
+                    return Err(Error::calibration(
+                        file,
+                        format!("version: {n} is not supported (this build reads {VERSION})"),
+                    ))
+                }
+                None => {
+                    return Err(Error::calibration(
+                        file,
+                        format!(
+                            "version: expected the number {VERSION}, found {v} ({})",
+                            json_kind(v)
+                        ),
+                    ))
+                }
+            },
         }
-        let parsed: Self =
-            serde_json::from_value(value).map_err(|e| Error::calibration(file, e.to_string()))?;
+        check_values(&value, &mut String::new()).map_err(|m| Error::calibration(file, m))?;
+        // typed, from the text again, so that an error names the field and the line
+        let mut de = serde_json::Deserializer::from_str(text);
+        let parsed: Self = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            let at = if inner.line() > 0 {
+                format!("line {}, column {}: ", inner.line(), inner.column())
+            } else {
+                String::new()
+            };
+            // serde_json appends " at line L column C" to its message; the line is said first
+            let message = inner.to_string();
+            let message = message.split(" at line ").next().unwrap_or(&message).to_string();
+            Error::calibration(file, format!("{at}{path}: {message}"))
+        })?;
         parsed.to_robot(file)?;
         Ok(parsed)
     }
@@ -411,9 +532,20 @@ impl CalibrationFile {
         s
     }
 
-    /// Writes the file, whole or not at all ([`crate::output_file`]).
+    /// Writes the file, whole or not at all ([`crate::output_file`]). The text is first
+    /// read back with [`CalibrationFile::parse`], so that a file this writes is always
+    /// one that the readers accept (a non-finite value, which JSON cannot hold, or one
+    /// beyond [`MAX_CALIBRATION_VALUE`] is refused here, naming the field).
     pub fn save(&self, path: &Path) -> Result<()> {
-        crate::output_file::write_whole(path, self.to_json().as_bytes())
+        let text = self.to_json();
+        Self::parse(&text, &path.display().to_string()).map_err(|e| match e {
+            Error::Calibration { file, message } => Error::Calibration {
+                file,
+                message: format!("not written, it would not be readable: {message}"),
+            },
+            other => other,
+        })?;
+        crate::output_file::write_whole(path, text.as_bytes())
     }
 
     /// The robot described by the file.
@@ -495,6 +627,98 @@ mod tests {
             .replace("\"springs\"", "\"sprngs\"");
         let e = CalibrationFile::parse(&text2, "x.json").unwrap_err().to_string();
         assert!(e.contains("sprngs"), "{e}");
+    }
+
+    /// Issue 12, item 12: a version of the wrong type says so; a type error names the
+    /// field path and the line.
+    #[test]
+    fn wrong_types_name_the_field_and_the_line() {
+        let e = CalibrationFile::parse(
+            r#"{"format":"cable-calibration","version":"1","sections":[]}"#,
+            "x.json",
+        )
+        .unwrap_err()
+        .to_string();
+        assert_eq!(
+            e,
+            "x.json: version: expected the number 1, found \"1\" (a string)"
+        );
+        let text = "{\"format\":\"cable-calibration\",\"version\":1,\"sections\":[\n\
+            {\"name\":\"d\",\"length_m\":0.34,\"tendon_radius_m\":\"0.002\",\"springs\":true,\n\
+             \"model\":{\"family\":\"planar\",\"m_m_per_count\":-1e-5,\"n_m_per_count\":-1e-4}}]}";
+        let e = CalibrationFile::parse(text, "x.json").unwrap_err().to_string();
+        assert!(e.starts_with("x.json: line 2, column "), "{e}");
+        assert!(
+            e.contains("sections[0].tendon_radius_m: invalid type: string \"0.002\", expected f64"),
+            "{e}"
+        );
+        let e = CalibrationFile::parse(&text.replace("\"0.002\"", "null"), "x.json")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("sections[0].tendon_radius_m: null is not a value"),
+            "{e}"
+        );
+    }
+
+    /// Issue 12, item 7: values beyond the plausible bound are refused naming the field;
+    /// the bound itself is accepted; the `fit` summaries are not bounded.
+    #[test]
+    fn implausible_values_are_refused_naming_the_field() {
+        let file = |m: &str| {
+            format!(
+                r#"{{"format":"cable-calibration","version":1,"sections":[
+            {{"name":"d","length_m":0.34,"tendon_radius_m":0.002,"springs":true,
+             "model":{{"family":"planar","m_m_per_count":{m},"n_m_per_count":-1e-4}}}}]}}"#
+            )
+        };
+        for (m, ok) in [
+            ("1e308", false),
+            ("-1.5e9", false),
+            ("1e9", true),
+            ("-4e-5", true),
+        ] {
+            match CalibrationFile::parse(&file(m), "x.json") {
+                Ok(_) => assert!(ok, "{m} accepted"),
+                Err(e) => {
+                    let e = e.to_string();
+                    assert!(!ok, "{m}: {e}");
+                    assert!(e.contains("sections[0].model.m_m_per_count:"), "{e}");
+                }
+            }
+        }
+        let robot = crate::thesis::robot().unwrap();
+        let mut v: serde_json::Value = serde_json::from_str(&robot.to_json()).unwrap();
+        v["sections"][0]["model"]["coefficients_m"][3][1] = serde_json::json!(1e308);
+        let e = CalibrationFile::parse(&v.to_string(), "r.json")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("sections[0].model.coefficients_m[3][1]: 1e+308 is beyond"),
+            "{e}"
+        );
+    }
+
+    /// Everything `save` writes, `parse` reads: a summary with a non-finite value (which
+    /// JSON writes as null) is refused before anything is written.
+    #[test]
+    fn save_refuses_what_could_not_be_read_back() {
+        let mut file = crate::thesis::robot().unwrap();
+        if let ModelEntry::Poly27 { fit: Some(f), .. } = &mut file.sections[0].model {
+            f.cv_rms_m = Some(OutputValues::from([f64::NAN, 0.0, 0.0, 0.0]));
+        } else {
+            panic!("the thesis robot's distal section is a fitted poly27");
+        }
+        let dir = std::env::temp_dir().join(format!("cable-io-save-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("c.json");
+        let e = file.save(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("not written") && e.contains("sections[0].model.fit.cv_rms_m.c: null"),
+            "{e}"
+        );
+        assert!(!path.exists());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     /// Every fitted row of the selected models is covered; a corner of the count box on

@@ -34,9 +34,9 @@ impl SpatialData {
     /// Reads columns `sigma1`, `sigma2`, `sigma3`, `phi_*`, `theta_*` and either
     /// `lambda_*` or `s_*` (arc length; lambda = s / phi).
     pub fn from_table(t: &Table) -> Result<Self> {
-        let s1 = t.require_numbers("sigma1")?;
-        let s2 = t.require_numbers("sigma2")?;
-        let s3 = t.require_numbers("sigma3")?;
+        let s1 = t.require_counts("sigma1")?;
+        let s2 = t.require_counts("sigma2")?;
+        let s3 = t.require_counts("sigma3")?;
         let phi = t.require_quantity("phi", Dimension::Angle, false)?;
         let theta = t.require_quantity("theta", Dimension::Angle, false)?;
         let lambda = match t.quantity("lambda", Dimension::Length, true)? {
@@ -194,7 +194,7 @@ impl PlanarData {
     /// Reads columns `sigma`, `phi_*`, `s_*` and optionally `lambda_*` (computed as
     /// s / phi when absent).
     pub fn from_table(t: &Table) -> Result<Self> {
-        let sigma = t.require_numbers("sigma")?;
+        let sigma = t.require_counts("sigma")?;
         let phi = t.require_quantity("phi", Dimension::Angle, false)?;
         let s = t.require_quantity("s", Dimension::Length, false)?;
         let lambda = match t.quantity("lambda", Dimension::Length, true)? {
@@ -249,4 +249,35 @@ impl PlanarData {
 /// Whether a table looks planar (has `sigma` but not `sigma1`).
 pub fn is_planar(t: &Table) -> bool {
     t.column("sigma").is_some() && t.column("sigma1").is_none()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Issue 12, item 7: counts beyond the plausible 10^6 are refused naming the line
+    /// and the column; the bound itself is read.
+    #[test]
+    fn implausible_counts_are_refused_naming_line_and_column() {
+        let spatial = |c: &str| {
+            format!("sigma1,sigma2,sigma3,phi_rad,theta_rad,s_m\n1,2,3,0.1,0,0.3\n1,{c},3,0.1,0,0.3\n")
+        };
+        for bad in ["1e154", "1e20", "-1000001", "1e300"] {
+            let e = SpatialData::parse(&spatial(bad), "d.csv")
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with("d.csv:3: column `sigma2`: count "), "{e}");
+            assert!(e.contains("beyond the plausible +-1000000"), "{e}");
+        }
+        assert_eq!(
+            SpatialData::parse(&spatial("1e6"), "d.csv").unwrap().sigma[1][1],
+            1e6
+        );
+        let planar = |c: &str| format!("sigma,phi_rad,s_m\n{c},0.1,0.3\n");
+        let e = PlanarData::parse(&planar("1e154"), "p.csv")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("p.csv:2: column `sigma`: count 1"), "{e}");
+        assert!(PlanarData::parse(&planar("10"), "p.csv").is_ok());
+    }
 }

@@ -14,7 +14,25 @@
 //! spreadsheets write. Keeping each behaviour would mean re-scanning every line by hand,
 //! which is what this module does in about 50 lines.
 
+use cable_core::model::MAX_ABS_COUNT;
+
 use crate::error::{Error, Result};
+
+/// Why `v` is not a plausible encoder count, if it is not: counts are finite and at most
+/// [`MAX_ABS_COUNT`] (10^6) in magnitude, more than ten thousand full travels of a
+/// tendon (the firmware's counters are 16-bit; see the constant's documentation).
+pub fn count_error(v: f64) -> Option<String> {
+    if !v.is_finite() {
+        Some(format!("count `{v}` is not a finite number"))
+    } else if v.abs() > MAX_ABS_COUNT as f64 {
+        Some(format!(
+            "count {v} is beyond the plausible +-{MAX_ABS_COUNT} (encoder counts of a tendon; a unit \
+             mistake or a corrupt file?)"
+        ))
+    } else {
+        None
+    }
+}
 
 /// A parsed CSV table.
 #[derive(Debug, Clone)]
@@ -287,6 +305,17 @@ impl Table {
             .column(name)
             .ok_or_else(|| Error::csv(&self.source, 1, None, format!("missing column `{name}`")))?;
         self.numbers(i)
+    }
+
+    /// A required column of encoder counts (e.g. `sigma1`): finite numbers of magnitude
+    /// at most [`MAX_ABS_COUNT`]; errors name line and column.
+    pub fn require_counts(&self, name: &str) -> Result<Vec<f64>> {
+        let values = self.require_numbers(name)?;
+        if let Some(k) = values.iter().position(|v| count_error(*v).is_some()) {
+            let message = count_error(values[k]).unwrap_or_default();
+            return Err(self.error_at(k, Some(name), message));
+        }
+        Ok(values)
     }
 
     /// An error about record `row` (0-based) and optional column, for callers.

@@ -30,6 +30,9 @@ pub enum FamilyFitError {
         /// Row index (0-based, in the training rows).
         row: usize,
     },
+    /// The rows cannot be fitted at all (counts that do not vary, all zero included).
+    #[error(transparent)]
+    Data(#[from] cable_core::FitError),
     /// The numerics failed (a matrix that should be positive definite was not).
     #[error("{family}: numerical failure ({what})")]
     Numerical {
@@ -87,6 +90,9 @@ fn check_finite(counts: &[[f64; 3]], observed: &[[f64; 3]]) -> Result<(), Family
         if c.iter().chain(y).any(|v| !v.is_finite()) {
             return Err(FamilyFitError::NonFinite { row });
         }
+    }
+    if !cable_core::fit::counts_vary(counts) {
+        return Err(cable_core::FitError::NothingDetermined { rows: counts.len() }.into());
     }
     Ok(())
 }

@@ -379,6 +379,9 @@ fn stream(args: &FkArgs, robot: &Robot<f64>, names: &[String], out: &mut Output)
                     format!("`{f}` is not a finite number"),
                 ));
             }
+            if let Some(m) = cable_io::table::count_error(v) {
+                return Err(csv_error(&file_name, line_no, Some(&headers[col]), m));
+            }
             *slot = v;
         }
         let counts = &counts[..count_len];
