@@ -13,7 +13,9 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 /// Units are SI throughout: metres, radians (degrees are printed beside them where a
 /// person reads them); encoder counts are pulses, positive while a tendon shortens.
 /// Exit status: 0 on success, 2 on bad input (the message names the file, line, column
-/// or flag), 1 when writing the output fails or the robot does not do what was asked.
+/// or flag; an output path that cannot be opened for writing is bad input), 1 when a
+/// write fails part way (a full disk, a device error: fk, fit and record alike) or the
+/// robot does not do what was asked.
 ///
 /// The live commands (ports, sim, monitor, send, goto, record, teleop, demo) talk to the
 /// thesis robot's boards (firmware listing D.9, one board per section) or, without

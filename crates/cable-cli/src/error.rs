@@ -73,6 +73,18 @@ impl CliError {
         matches!(self, CliError::Output { source, .. } if source.kind() == io::ErrorKind::BrokenPipe)
     }
 
+    /// A failure of an output that was already open (a write, the flush, the rename onto
+    /// the target): exit status 1, as for any write that fails part way.
+    pub fn from_write(e: cable_io::Error) -> CliError {
+        match e {
+            cable_io::Error::Io { path, source } => CliError::Output {
+                target: path.display().to_string(),
+                source,
+            },
+            other => CliError::File(other),
+        }
+    }
+
     /// An output error on `target`.
     pub fn output(target: impl Into<String>) -> impl FnOnce(io::Error) -> CliError {
         let target = target.into();

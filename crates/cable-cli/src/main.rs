@@ -2,8 +2,8 @@
 //!
 //! `main` parses the command line, dispatches to one module of [`commands`] per
 //! subcommand and turns an error into one line on stderr and an exit status: 0 success,
-//! 2 bad input (clap's usage errors too), 1 output failure or a robot that did not do
-//! what was asked. A closed output pipe ends the command quietly.
+//! 2 bad input (clap's usage errors too; an output path that cannot be opened for
+//! writing), 1 a write that failed part way or a robot that did not do what was asked. A closed output pipe ends the command quietly.
 
 mod cli;
 mod commands;

@@ -79,7 +79,8 @@ impl Output {
         let e = CliError::output(self.target);
         match self.sink {
             Sink::Stdout(mut w) => w.flush().map_err(e),
-            Sink::File(f) => f.commit().map_err(CliError::File),
+            // the file was open: a failure now (flush, sync, rename) is a failed write
+            Sink::File(f) => f.commit().map_err(CliError::from_write),
         }
     }
 

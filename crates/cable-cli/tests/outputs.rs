@@ -178,3 +178,49 @@ fn ctrl_c_during_fk_leaves_the_old_output_whole() {
     assert_eq!(fs::read_to_string(&out).unwrap(), "old contents\n");
     assert_eq!(names(&d), ["big.csv", "out.csv"]);
 }
+
+/// One rule for fk, fit and record (issue 12, item 12): an output path that cannot be
+/// opened for writing is bad input (exit 2); a write that fails part way (the full
+/// device: every write fails with ENOSPC) is a failure (exit 1).
+#[cfg(unix)]
+#[test]
+fn unopenable_output_exits_2_and_a_failed_write_exits_1() {
+    let d = scratch("exit-rule");
+    let input = counts(&d, "in.csv", 3, "");
+    let full = Path::new("/dev/full");
+    let missing = d.join("no/such/dir/out");
+    let fk = |out: &Path| run(&["fk", "--calib", p(&calib()), p(&input), "--out", p(out)]);
+    let fit = |out: &Path| {
+        run(&[
+            "fit",
+            p(&data("appendix_a_distal.csv")),
+            "--length",
+            "0.34",
+            "--tendon-radius",
+            "0.00213",
+            "--out",
+            p(out),
+        ])
+    };
+    let record = |out: &Path| {
+        Command::new(BIN)
+            .args(["record", "--duration", "0.5", "--out", p(out)])
+            .env_remove("CABLE_PORT")
+            .env("CABLE_STATE_DIR", d.join("state"))
+            .stdin(Stdio::null())
+            .output()
+            .unwrap()
+    };
+    let cases: [(&str, &dyn Fn(&Path) -> std::process::Output); 3] =
+        [("fk", &fk), ("fit", &fit), ("record", &record)];
+    for (name, cmd) in cases {
+        let o = cmd(&missing);
+        assert_eq!(o.status.code(), Some(2), "{name}: {}", stderr(&o));
+        assert!(stderr(&o).contains("no/such/dir/out"), "{name}: {}", stderr(&o));
+        if full.exists() {
+            let o = cmd(full);
+            assert_eq!(o.status.code(), Some(1), "{name}: {}", stderr(&o));
+            assert!(stderr(&o).contains("/dev/full"), "{name}: {}", stderr(&o));
+        }
+    }
+}

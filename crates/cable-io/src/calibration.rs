@@ -537,15 +537,23 @@ impl CalibrationFile {
     /// one that the readers accept (a non-finite value, which JSON cannot hold, or one
     /// beyond [`MAX_CALIBRATION_VALUE`] is refused here, naming the field).
     pub fn save(&self, path: &Path) -> Result<()> {
+        let text = self.to_checked_json(&path.display().to_string())?;
+        crate::output_file::write_whole(path, text.as_bytes())
+    }
+
+    /// [`CalibrationFile::to_json`], read back with [`CalibrationFile::parse`] first: the
+    /// text of a file the readers accept, or the error naming the field (`file` names
+    /// the destination in it).
+    pub fn to_checked_json(&self, file: &str) -> Result<String> {
         let text = self.to_json();
-        Self::parse(&text, &path.display().to_string()).map_err(|e| match e {
+        Self::parse(&text, file).map_err(|e| match e {
             Error::Calibration { file, message } => Error::Calibration {
                 file,
                 message: format!("not written, it would not be readable: {message}"),
             },
             other => other,
         })?;
-        crate::output_file::write_whole(path, text.as_bytes())
+        Ok(text)
     }
 
     /// The robot described by the file.

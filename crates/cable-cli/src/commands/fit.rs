@@ -78,8 +78,18 @@ fn with_context(report: Value, args: &FitArgs, label: &str, section: Value) -> S
 fn save(args: &FitArgs, entry: SectionEntry, description: String) -> CliResult {
     let mut file = CalibrationFile::single(entry);
     file.description = Some(description);
-    file.save(&args.out)?;
-    Ok(())
+    write_calibration(&args.out, &file)
+}
+
+/// Writes a fitted calibration file whole or not at all. Its text is read back before
+/// anything is opened (what fit writes, fk reads); a path that cannot be opened is bad
+/// input (exit 2), a write that fails after that is a failure (exit 1).
+pub(crate) fn write_calibration(path: &std::path::Path, file: &CalibrationFile) -> CliResult {
+    let text = file.to_checked_json(&path.display().to_string())?;
+    let mut out = cable_io::output_file::OutputFile::create(path)?;
+    std::io::Write::write_all(&mut out, text.as_bytes())
+        .map_err(CliError::output(path.display().to_string()))?;
+    out.commit().map_err(CliError::from_write)
 }
 
 fn fit_27(

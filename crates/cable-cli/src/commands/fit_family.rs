@@ -50,7 +50,7 @@ pub fn run(
         args.model,
         sel.best().report.family
     ));
-    file.save(&args.out)?;
+    super::fit::write_calibration(&args.out, &file)?;
     Ok(match args.format.format {
         ReportFormat::Json => {
             let mut v = sel.to_json();

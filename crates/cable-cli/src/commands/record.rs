@@ -18,13 +18,17 @@ pub fn run(args: &RecordArgs) -> CliResult {
     let mut live = live::open(&args.ports, &args.calibration, cancel.clone())?;
     let robot = &mut live.robot;
     let path = &args.out;
-    let mut rec = Recorder::create(path, robot.calibration().is_some()).map_err(|source| {
+    // a path that cannot be opened is bad input (2); the header failing to write is a
+    // failed write (1), like every later line
+    let file = std::fs::File::create(path).map_err(|source| {
         CliError::File(cable_io::Error::Io {
             path: path.clone(),
             source,
         })
     })?;
     let target = path.display().to_string();
+    let mut rec =
+        Recorder::new(file, robot.calibration().is_some()).map_err(CliError::output(target.clone()))?;
     let progress = std::io::stderr().is_terminal();
     let start = Instant::now();
     let mut shown = 0u64;
