@@ -582,7 +582,12 @@ fn fk_warns_about_rows_outside_the_fitted_coverage() {
     let e = stderr(&o);
     assert_eq!(e.lines().count(), 1, "{e}");
     assert!(e.starts_with("warning: ") && e.contains("2 of 3 rows"), "{e}");
-    assert!(e.contains("line 3 (section `middle`"), "{e}");
+    assert!(
+        e.contains(
+            "line 3 (section `middle`: sigma1, sigma2, sigma3 all non-zero never occurs in the fitted data)"
+        ),
+        "{e}"
+    );
     assert!(
         e.contains("line 4 (section `distal`: sigma4 = 70 outside the fitted range [0, 57]"),
         "{e}"

@@ -211,8 +211,8 @@ fn unopenable_output_exits_2_and_a_failed_write_exits_1() {
             .output()
             .unwrap()
     };
-    let cases: [(&str, &dyn Fn(&Path) -> std::process::Output); 3] =
-        [("fk", &fk), ("fit", &fit), ("record", &record)];
+    type Run<'a> = &'a dyn Fn(&Path) -> std::process::Output;
+    let cases: [(&str, Run); 3] = [("fk", &fk), ("fit", &fit), ("record", &record)];
     for (name, cmd) in cases {
         let o = cmd(&missing);
         assert_eq!(o.status.code(), Some(2), "{name}: {}", stderr(&o));

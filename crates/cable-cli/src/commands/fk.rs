@@ -226,12 +226,7 @@ fn coverage_note(robot: &Robot<f64>, names: &[String], counts: &[f64]) -> Option
                     c[ch]
                 ));
             }
-            Coverage::UnseenPattern => {
-                return Some(format!(
-                    "section `{}`: this combination of non-zero counts never occurs in the fitted data",
-                    names[j]
-                ))
-            }
+            Coverage::UnseenPattern => return Some(unseen_pattern_note(&names[j], 3 * j, c)),
             Coverage::BeyondData => {
                 return Some(format!(
                     "section `{}`: farther from the fitted data than any fitted row (leverage)",
@@ -241,6 +236,28 @@ fn coverage_note(robot: &Robot<f64>, names: &[String], counts: &[f64]) -> Option
         }
     }
     None
+}
+
+/// The warning for counts whose pattern of non-zero channels the fitted data never had:
+/// the home pose (no count non-zero) is said as such, otherwise the non-zero channels
+/// are named (`first` is the index of the section's first count, 0-based).
+fn unseen_pattern_note(name: &str, first: usize, c: [f64; 3]) -> String {
+    let nonzero: Vec<String> = (0..3)
+        .filter(|&ch| c[ch] != 0.0)
+        .map(|ch| format!("sigma{}", first + ch + 1))
+        .collect();
+    match nonzero.as_slice() {
+        [] => format!("section `{name}`: the home pose (all counts zero) does not occur in the fitted data"),
+        [one] => format!("section `{name}`: {one} alone non-zero never occurs in the fitted data"),
+        [_, _, _] => format!(
+            "section `{name}`: {} all non-zero never occurs in the fitted data",
+            nonzero.join(", ")
+        ),
+        many => format!(
+            "section `{name}`: {} non-zero together (the others zero) never occurs in the fitted data",
+            many.join(", ")
+        ),
+    }
 }
 
 /// A CSV error at `line` of `file`.
@@ -473,6 +490,21 @@ mod tests {
 
     fn h(names: &[&str]) -> Vec<String> {
         names.iter().map(|s| s.to_string()).collect()
+    }
+
+    /// Issue 12, item 12: the home pose is not described as "non-zero counts".
+    #[test]
+    fn unseen_patterns_name_the_channels_or_the_home_pose() {
+        assert_eq!(
+            unseen_pattern_note("distal", 3, [0.0; 3]),
+            "section `distal`: the home pose (all counts zero) does not occur in the fitted data"
+        );
+        assert_eq!(
+            unseen_pattern_note("middle", 0, [5.0, 0.0, 2.0]),
+            "section `middle`: sigma1, sigma3 non-zero together (the others zero) never occurs in the \
+             fitted data"
+        );
+        assert!(unseen_pattern_note("d", 3, [0.0, 4.0, 0.0]).contains("sigma5 alone non-zero"));
     }
 
     #[test]
