@@ -355,7 +355,7 @@ impl<L: Learner> Learner for Auto<L> {
 /// The calibration problem of a spatial data set on `section`.
 pub fn problem_from_data(section: &Section<f64>, data: &SpatialData) -> Result<Problem> {
     if !cable_core::fit::counts_vary(&data.sigma) {
-        return Err(cable_io::Error::Fit {
+        return Err(crate::Error::Fit {
             context: data.source.clone(),
             source: cable_core::FitError::NothingDetermined { rows: data.len() },
         });
