@@ -157,7 +157,7 @@ pub enum TrackEvent {
     /// The announced reset showed in the stream.
     ResetObserved(ResetMode),
     /// Adding these pulses would take the position beyond
-    /// [`MAX_ABS_COUNT`](cable_core::model::MAX_ABS_COUNT) counts (or overflow): they are
+    /// [`MAX_ABS_COUNT`] counts (or overflow): they are
     /// not added, the position is kept.
     PositionOutOfRange {
         /// 0-based channel.
