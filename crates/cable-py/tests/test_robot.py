@@ -201,31 +201,37 @@ def test_shipped_calibration_file_if_present(three, rng):
 
 
 def test_batch_releases_the_gil(three, rng):
-    """While batches run in another thread, the main thread keeps running Python.
+    """While a batch runs in another thread, the main thread keeps running Python.
 
-    A call that held the GIL would let the main thread run only between calls, a
-    handful of iterations in all; with the GIL released it runs throughout. No time is
-    asserted: only that Python kept running while the worker was inside the calls.
+    The main thread counts ticks (a short sleep each); the worker notes the count just
+    before and just after each call. A call that held the GIL would let at most one tick
+    through (a tick already past its sleep when the call began); a call that releases it
+    lets the ticks run throughout. No time is asserted: the worker repeats calls until one
+    of them saw several ticks, and fails only if none of 40 did.
     """
     counts = ref.random_counts(three, 300_000, rng)
-    inside = threading.Event()
+    state = {"ticks": 0, "during": []}
+    started = threading.Event()
     done = threading.Event()
 
     def worker():
-        inside.set()
-        for _ in range(5):
+        started.wait()
+        for _ in range(40):
+            before = state["ticks"]
             three.tip(counts)
+            state["during"].append(state["ticks"] - before)
+            if state["during"][-1] >= 5:
+                break
         done.set()
 
     th = threading.Thread(target=worker)
     th.start()
-    inside.wait()
-    ticks = 0
+    started.set()
     while not done.is_set():
-        ticks += 1
+        state["ticks"] += 1
         time.sleep(0.0002)
     th.join()
-    assert ticks >= 25, ticks
+    assert max(state["during"]) >= 5, state["during"]
 
 
 def test_huge_batch_is_correct(three, rng):
