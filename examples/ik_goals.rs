@@ -10,7 +10,8 @@
 //!
 //! `cargo run --release --example ik_goals [-- N]`; `IK_GOALS_WRITE=dir` also writes each
 //! robot's targets to `dir/ik_targets_{sections}.csv`, `IK_GOALS_ONLY=k` runs the
-//! k-section robot only.
+//! k-section robot only; `IK_GOALS_STARTS`, `IK_GOALS_ITER` and `IK_GOALS_PATIENCE` override
+//! the solver's `max_starts`, `max_iterations` and `patience`.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -35,6 +36,12 @@ fn main() {
         }
         if let Some(k) = std::env::var("IK_GOALS_ITER").ok().and_then(|v| v.parse().ok()) {
             solver.options.max_iterations = k;
+        }
+        if let Some(k) = std::env::var("IK_GOALS_PATIENCE")
+            .ok()
+            .and_then(|v| v.parse().ok())
+        {
+            solver.options.patience = k;
         }
         let w = solver.robot().count_len();
         let problems = in_coverage_targets(&solver, &file, n, 14);

@@ -66,3 +66,34 @@ fn unreachable_targets_report_the_closest_point_and_its_distance() {
         }
     }
 }
+
+#[test]
+fn patience_saves_iterations_and_loses_no_target() {
+    // The two-section robot, where about 6% of the targets need a second start: cutting
+    // short the starts that have stopped converging fast must spend fewer iterations in
+    // all and reach as many targets as running each start to the end (not always the
+    // same ones: a start cut short hands over to another seed, which may converge where
+    // the first would not, and the other way round).
+    let (name, file) = ik_robots().into_iter().nth(1).unwrap();
+    let fast = cable_calib::ik::solver(&file, name).unwrap();
+    let mut full = fast.clone();
+    full.options.patience = full.options.max_iterations;
+    assert!(fast.options.patience < fast.options.max_iterations);
+    let zeros = vec![0.0; fast.robot().count_len()];
+    let problems = in_coverage_targets(&fast, &file, 2_000, 14);
+    let (mut it_fast, mut it_full, mut reached_fast, mut reached_full) = (0, 0, 0, 0);
+    for (p, _) in &problems {
+        let target = IkTarget::position(*p);
+        let a = fast.solve(&target, &zeros).unwrap();
+        let b = full.solve(&target, &zeros).unwrap();
+        it_fast += a.iterations;
+        it_full += b.iterations;
+        reached_fast += a.converged as usize;
+        reached_full += b.converged as usize;
+    }
+    assert!(
+        reached_fast >= reached_full,
+        "{name}: {reached_fast} reached with patience, {reached_full} without"
+    );
+    assert!(it_fast < it_full, "{name}: {it_fast} iterations vs {it_full}");
+}

@@ -137,6 +137,11 @@ pub struct IkOptions<T: Real> {
     pub envelope_weight: T,
     /// Levenberg-Marquardt iterations per start (default 30).
     pub max_iterations: usize,
+    /// Iterations after which a start that no longer converges fast (its last accepted
+    /// step cut the cost by less than a tenth) gives way to the next start (default 15).
+    /// Near a reachable target the steps converge superlinearly, so this only cuts short
+    /// starts that crawl along an envelope or into a local minimum.
+    pub patience: usize,
     /// Number of starts, the warm start included (default 12, at most [`MAX_STARTS`]).
     pub max_starts: usize,
     /// For [`IkSolver::path`]: how far one step may move each count from the previous
@@ -154,6 +159,7 @@ impl<T: Real> Default for IkOptions<T> {
             regularization: T::lit(1e-4),
             envelope_weight: T::lit(0.1),
             max_iterations: 30,
+            patience: 15,
             max_starts: 12,
             path_window: T::lit(0.1),
         }

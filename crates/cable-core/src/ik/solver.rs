@@ -91,6 +91,10 @@ struct Run<T: Real> {
     converged: bool,
     stalled: bool,
     iterations: usize,
+    /// Ended by [`IkOptions::patience`]: still improving, slowly.
+    cut: bool,
+    /// The faces the run was confined to.
+    faces: [u8; MAX_SECTIONS],
 }
 
 /// What one damped step is computed from: the current evaluation, the gradient and
@@ -486,6 +490,7 @@ impl<T: Real> IkSolver<T> {
         faces: &[u8; MAX_SECTIONS],
         reference: &[T; MAX_COUNTS],
         goal: &Goal<T>,
+        (max_iterations, patience): (usize, usize),
     ) -> Option<Run<T>> {
         let n = self.robot.count_len();
         let opt = &self.options;
@@ -511,7 +516,10 @@ impl<T: Real> IkSolver<T> {
         let mut nu = two;
         let mut iterations = 0;
         let mut stalled = false;
+        let mut cut = false;
         let mut slow = 0;
+        // the cost after the last accepted step over the cost before it
+        let mut last_ratio = T::zero();
         // which variables may move at all (on the face, with a non-empty range)
         let mut movable = [false; MAX_COUNTS];
         let mut inv_scale = [T::zero(); MAX_COUNTS];
@@ -523,7 +531,11 @@ impl<T: Real> IkSolver<T> {
         let mut h = [[T::zero(); MAX_COUNTS]; MAX_COUNTS];
         let mut m = [[T::zero(); MAX_COUNTS]; MAX_COUNTS];
         while !self.reached(&bufs[cur], goal) {
-            if iterations >= opt.max_iterations {
+            if iterations >= max_iterations {
+                break;
+            }
+            if iterations >= patience && last_ratio > T::lit(0.9) {
+                cut = true;
                 break;
             }
             iterations += 1;
@@ -638,6 +650,7 @@ impl<T: Real> IkSolver<T> {
                         } else {
                             0
                         };
+                        last_ratio = ct / cost;
                         x = trial;
                         cost = ct;
                         accepted = true;
@@ -686,6 +699,8 @@ impl<T: Real> IkSolver<T> {
             converged: self.reached(e, goal),
             stalled,
             iterations,
+            cut,
+            faces: *faces,
         })
     }
 
@@ -977,7 +992,8 @@ impl<T: Real> IkSolver<T> {
             tried[starts] = start;
             starts += 1;
             let bounds = self.bounds(&faces, local.then_some(reference));
-            let Some(run) = self.run(&start, &bounds, &faces, reference, goal) else {
+            let budget = (self.options.max_iterations, self.options.patience);
+            let Some(run) = self.run(&start, &bounds, &faces, reference, goal, budget) else {
                 continue;
             };
             iterations += run.iterations;
@@ -993,6 +1009,18 @@ impl<T: Real> IkSolver<T> {
             }
             if run.converged {
                 break;
+            }
+        }
+        // No start converged, and the best one was cut short while still improving: let
+        // it finish the iterations it had left (the patience only orders the work).
+        if let Some(b) = best.filter(|b| !b.converged && b.cut) {
+            let bounds = self.bounds(&b.faces, local.then_some(reference));
+            let budget = (self.options.max_iterations - b.iterations, usize::MAX);
+            if let Some(run) = self.run(&b.x, &bounds, &b.faces, reference, goal, budget) {
+                iterations += run.iterations;
+                if run.converged || run.target_ss < b.target_ss {
+                    best = Some(run);
+                }
             }
         }
         let best =
@@ -1051,6 +1079,8 @@ impl<T: Real> IkSolver<T> {
             converged: false,
             stalled: true,
             iterations: 0,
+            cut: false,
+            faces: *faces,
         }
     }
 }
