@@ -1,10 +1,12 @@
-# Builds the D.9-compatible sketch for the Arduino Uno (ATmega328P, 16 MHz) with
+# Builds the D.9-compatible sketch (d9) and our own firmware (cable-fw) for the Arduino Uno (ATmega328P, 16 MHz) with
 # Debian's avr-gcc, avr-libc and the Arduino core of arduino-core-avr, and the simavr
 # harness that runs it (libsimavr-dev). Outputs go to $(BUILD) (default
 # target/firmware at the repository root, outside version control).
 #
 #   make            # both
-#   make firmware   # $(BUILD)/d9.elf and d9.hex
+#   make firmware   # $(BUILD)/d9.elf, d9.hex, cable-fw.elf and cable-fw.hex
+#   make cable-fw   # $(BUILD)/cable-fw.elf and cable-fw.hex only
+#   make size       # flash and RAM use of both (avr-size -C)
 #   make harness    # $(BUILD)/cable-d9-harness
 #
 # Debian packages: gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev.
@@ -20,6 +22,7 @@ F_CPU := 16000000L
 AVR_CC  := avr-gcc
 AVR_CXX := avr-g++
 OBJCOPY := avr-objcopy
+AVR_SIZE := avr-size
 
 AVR_FLAGS := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DARDUINO=10819 -DARDUINO_AVR_UNO -DARDUINO_ARCH_AVR \
   -Os -g -Wall -ffunction-sections -fdata-sections \
@@ -33,14 +36,18 @@ CORE_S   := wiring_pulse.S
 CORE_OBJ := $(CORE_C:%.c=$(BUILD)/core/%.c.o) $(CORE_CXX:%.cpp=$(BUILD)/core/%.cpp.o) $(CORE_S:%.S=$(BUILD)/core/%.S.o)
 LIB_OBJ  := $(BUILD)/lib/Servo.o $(BUILD)/lib/PinChangeInt.o
 SKETCH_OBJ := $(BUILD)/d9.o
+FW_OBJ := $(BUILD)/cable-fw.o
 
 CC ?= cc
 HARNESS_CFLAGS ?= -O2 -g -Wall -Wextra -std=gnu11
 SIMAVR_INC ?= /usr/include/simavr
 
-.PHONY: all firmware harness clean
+.PHONY: all firmware cable-fw harness size clean
 all: firmware harness
-firmware: $(BUILD)/d9.elf $(BUILD)/d9.hex
+firmware: $(BUILD)/d9.elf $(BUILD)/d9.hex cable-fw
+cable-fw: $(BUILD)/cable-fw.elf $(BUILD)/cable-fw.hex
+size: $(BUILD)/d9.elf $(BUILD)/cable-fw.elf
+	$(AVR_SIZE) -C --mcu=$(MCU) $^
 harness: $(BUILD)/cable-d9-harness
 
 $(BUILD)/core/%.c.o: $(CORE)/%.c
@@ -62,9 +69,15 @@ $(SKETCH_OBJ): $(ROOT)/d9/d9.cpp $(ROOT)/lib/Servo/Servo.h $(ROOT)/lib/PinChange
 	@mkdir -p $(dir $@)
 	$(AVR_CXX) $(AVR_CXXFLAGS) -c $< -o $@
 
+$(FW_OBJ): $(ROOT)/cable-fw/cable-fw.cpp $(ROOT)/lib/Servo/Servo.h $(ROOT)/lib/PinChangeInt/PinChangeInt.h
+	@mkdir -p $(dir $@)
+	$(AVR_CXX) $(AVR_CXXFLAGS) -Wextra -c $< -o $@
+
 $(BUILD)/d9.elf: $(SKETCH_OBJ) $(LIB_OBJ) $(CORE_OBJ)
 	$(AVR_CC) -mmcu=$(MCU) -Os -Wl,--gc-sections -o $@ $^ -lm
-$(BUILD)/d9.hex: $(BUILD)/d9.elf
+$(BUILD)/cable-fw.elf: $(FW_OBJ) $(LIB_OBJ) $(CORE_OBJ)
+	$(AVR_CC) -mmcu=$(MCU) -Os -Wl,--gc-sections -o $@ $^ -lm
+$(BUILD)/%.hex: $(BUILD)/%.elf
 	$(OBJCOPY) -O ihex -R .eeprom $< $@
 
 $(BUILD)/cable-d9-harness: $(ROOT)/harness/harness.c

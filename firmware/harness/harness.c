@@ -4,7 +4,10 @@
  *
  *   cable-d9-harness --firmware d9.elf [--no-reset-on-open] [--pulses FILE]
  *                    [--counts-per-move C] [--coast-tau S] [--duration S]
- *                    [--watch-stdin]
+ *                    [--watch-stdin] [--control-stdin] [--noise-rate P]
+ *                    [--noise-seed N] [--reset-at S] [--stall I:FROM[:TO]]
+ *
+ * The same harness runs any sketch for these pins (d9.elf, cable-fw.elf).
  *
  * It prints "pty PATH" on stdout once the board runs; a host opens PATH like a real
  * port. The board, in emulated time paced to the wall clock:
@@ -33,6 +36,21 @@
  * thesis' Appendix A, see docs/simulated-boards.md) is the number of counts of one 200
  * ms move at the listing's usual trim offset of 3 Servo steps (3 * 1856 / 180 us); servo
  * 2 winds at 4 steps and so a third faster.
+ *
+ * The reset cause: the harness sets the MCU status register as the hardware would, PORF
+ * at power-up and EXTRF for a reset by the reset pin (the host opening the port, or an
+ * injected reset); simavr has no bootloader, so the sketch reads it unchanged.
+ *
+ * Faults, for the tests of cable-fw (without them the board behaves as before):
+ * - --noise-rate P: each byte from the board to the host is, with probability P, hit by
+ *   line noise: half of the hits flip one random bit of it, half insert one random byte
+ *   before it. --noise-seed N seeds the generator (default 1).
+ * - --reset-at S: a reset by the reset pin at S seconds of emulated time (as the reset
+ *   button: positions on the board restart at zero, the bootloader's silence follows).
+ * - --stall I:FROM[:TO]: tendon I (1-3) is jammed from FROM to TO seconds (no TO: for
+ *   ever): it does not move whatever its servo is told, and its encoder stays still.
+ * - --control-stdin (implies --watch-stdin): lines on standard input inject faults now:
+ *   "stall I", "free I", "reset", "noise P".
  *
  * Exit: SIGINT/SIGTERM, --duration, or (--watch-stdin) standard input closing, so that
  * a harness never outlives the program that started it; status 0. Bad arguments: 2.
@@ -86,6 +104,8 @@ struct tendon {
 	long long pulses_at_zero; /* `pulses` when '7' last reached the firmware */
 	unsigned long long edges; /* edges since the counters were last zeroed */
 	avr_irq_t *encoder;
+	int jammed;               /* a stall injected: the tendon does not move */
+	double stall_from, stall_to; /* --stall window (s); from < 0: none */
 };
 
 static struct {
@@ -103,6 +123,12 @@ static struct {
 	avr_irq_t *uart_in;
 	const char *pulses_path;
 	int watch_stdin;          /* exit when standard input closes */
+	int control_stdin;        /* standard input carries fault commands */
+	char ctl[256];            /* a partial control line */
+	size_t ctl_len;
+	double noise_rate;        /* per byte, board to host */
+	unsigned long long rng;   /* xorshift64* state */
+	double reset_at;          /* an injected reset (s); < 0: none */
 	double next_report;
 	/* Time: emulated cycles, including those of the halted bootloader. */
 	avr_cycle_count_t base, last_cycle;
@@ -146,12 +172,28 @@ static void servo_pin(struct avr_irq_t *irq, uint32_t value, void *param) {
 	t->high = value != 0;
 }
 
+static double uniform(void) {
+	h.rng ^= h.rng >> 12;
+	h.rng ^= h.rng << 25;
+	h.rng ^= h.rng >> 27;
+	return (double)((h.rng * 2685821657736338717ULL) >> 11) / 9007199254740992.0;
+}
+
 static void uart_out(struct avr_irq_t *irq, uint32_t value, void *param) {
 	(void)irq;
 	(void)param;
 	if (!h.host)
 		return; /* nobody has the port: the byte is lost */
 	unsigned char b = (unsigned char)value;
+	if (h.noise_rate > 0 && uniform() < h.noise_rate) {
+		if (uniform() < 0.5) {
+			b ^= (unsigned char)(1u << (int)(uniform() * 8.0));
+		} else {
+			unsigned char extra = (unsigned char)(uniform() * 256.0);
+			if (write(h.master, &extra, 1) < 0 && errno != EAGAIN && errno != EIO)
+				perror("cable-d9-harness: write");
+		}
+	}
 	/* Non-blocking: a host that does not read loses bytes, as on USB. */
 	if (write(h.master, &b, 1) < 0 && errno != EAGAIN && errno != EIO)
 		perror("cable-d9-harness: write");
@@ -194,6 +236,14 @@ static const int servo_bit[3] = {3, 5, 6}, encoder_bit[3] = {2, 4, 7};
 static void plant_step(double dt, double t_now) {
 	for (int i = 0; i < 3; i++) {
 		struct tendon *t = &h.t[i];
+		if (t->stall_from >= 0 && t_now >= t->stall_from && (t->stall_to < 0 || t_now < t->stall_to))
+			t->jammed = 1;
+		else if (t->stall_from >= 0 && t->stall_to >= 0 && t_now >= t->stall_to)
+			t->jammed = 0;
+		if (t->jammed) {
+			t->v = 0.0; /* jammed: neither the servo nor the encoder moves */
+			continue;
+		}
 		double cmd = 0.0;
 		if (t_now - t->last_pulse_t < PULSE_TIMEOUT_S && t->width_us > 0) {
 			double d = t->stop_us - t->width_us; /* wind below the stop */
@@ -224,8 +274,13 @@ static void plant_step(double dt, double t_now) {
 	}
 }
 
+#define MCUSR_ADDR 0x54 /* MCUSR in the ATmega328P's data space */
+#define MCUSR_PORF 0x01
+#define MCUSR_EXTRF 0x02
+
 static void reset_board(double t_now) {
 	avr_reset(h.avr);
+	h.avr->data[MCUSR_ADDR] = MCUSR_EXTRF; /* the reset pin (DTR, or the button) */
 	h.rx_len = 0;
 	for (int i = 0; i < 3; i++)
 		h.t[i].edges = 0; /* the counters restart at zero */
@@ -241,14 +296,45 @@ static void reset_board(double t_now) {
 	h.avr->data[PIND_ADDR] = (uint8_t)((h.avr->data[PIND_ADDR] & ~ENCODER_MASK) | (encoder_levels & ENCODER_MASK));
 }
 
-static void poll_stdin(void) {
+static void control_line(const char *l, double t_now) {
+	int i;
+	double p;
+	if (sscanf(l, "stall %d", &i) == 1 && i >= 1 && i <= 3) {
+		h.t[i - 1].jammed = 1;
+		h.t[i - 1].stall_from = -1.0;
+	} else if (sscanf(l, "free %d", &i) == 1 && i >= 1 && i <= 3) {
+		h.t[i - 1].jammed = 0;
+		h.t[i - 1].stall_from = -1.0;
+	} else if (!strncmp(l, "reset", 5)) {
+		reset_board(t_now);
+	} else if (sscanf(l, "noise %lf", &p) == 1 && p >= 0 && p <= 1) {
+		h.noise_rate = p;
+	} else if (*l) {
+		fprintf(stderr, "cable-d9-harness: unknown control line '%s'\n", l);
+	}
+}
+
+static void poll_stdin(double t_now) {
 	struct pollfd p = {.fd = 0, .events = POLLIN};
 	if (poll(&p, 1, 0) <= 0)
 		return;
 	char buf[256];
 	ssize_t n = read(0, buf, sizeof buf);
-	if (n <= 0)
+	if (n <= 0) {
 		stop_requested = 1;
+		return;
+	}
+	if (!h.control_stdin)
+		return;
+	for (ssize_t k = 0; k < n; k++) {
+		if (buf[k] == '\n') {
+			h.ctl[h.ctl_len] = 0;
+			control_line(h.ctl, t_now);
+			h.ctl_len = 0;
+		} else if (h.ctl_len + 1 < sizeof h.ctl) {
+			h.ctl[h.ctl_len++] = buf[k];
+		}
+	}
 }
 
 static void poll_terminal(double t_now) {
@@ -278,7 +364,8 @@ static int usage(const char *why) {
 		"cable-d9-harness: %s\n"
 		"usage: cable-d9-harness --firmware ELF [--no-reset-on-open] [--pulses FILE]\n"
 		"                        [--counts-per-move C] [--coast-tau S] [--duration S]\n"
-		"                        [--watch-stdin]\n",
+		"                        [--watch-stdin] [--control-stdin] [--noise-rate P]\n"
+		"                        [--noise-seed N] [--reset-at S] [--stall I:FROM[:TO]]\n",
 		why);
 	return 2;
 }
@@ -297,6 +384,10 @@ int main(int argc, char **argv) {
 	double counts_per_move = 5.0, duration = 0.0;
 	h.tau = 0.04;
 	h.reset_on_open = 1;
+	h.rng = 1;
+	h.reset_at = -1.0;
+	for (int i = 0; i < 3; i++)
+		h.t[i].stall_from = h.t[i].stall_to = -1.0;
 	for (int i = 1; i < argc; i++) {
 		const char *a = argv[i];
 		const char *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -320,6 +411,35 @@ int main(int argc, char **argv) {
 			i++;
 		} else if (!strcmp(a, "--watch-stdin")) {
 			h.watch_stdin = 1;
+		} else if (!strcmp(a, "--control-stdin")) {
+			h.watch_stdin = h.control_stdin = 1;
+		} else if (!strcmp(a, "--noise-rate") && v) {
+			char *end;
+			h.noise_rate = strtod(v, &end);
+			if (end == v || *end || !(h.noise_rate >= 0 && h.noise_rate <= 1))
+				return usage("--noise-rate needs a probability from 0 to 1");
+			i++;
+		} else if (!strcmp(a, "--noise-seed") && v) {
+			char *end;
+			h.rng = strtoull(v, &end, 10);
+			if (end == v || *end)
+				return usage("--noise-seed needs a whole number");
+			if (!h.rng)
+				h.rng = 1; /* xorshift needs a non-zero state */
+			i++;
+		} else if (!strcmp(a, "--reset-at") && v) {
+			if (parse_positive(v, &h.reset_at))
+				return usage("--reset-at needs a positive number of seconds");
+			i++;
+		} else if (!strcmp(a, "--stall") && v) {
+			int k, used = 0;
+			double from, to = -1.0;
+			int got = sscanf(v, "%d:%lf%n:%lf%n", &k, &from, &used, &to, &used);
+			if (got < 2 || k < 1 || k > 3 || from < 0 || (size_t)used != strlen(v) || (got == 3 && to <= from))
+				return usage("--stall needs TENDON:FROM[:TO], tendon 1-3, seconds FROM < TO");
+			h.t[k - 1].stall_from = from;
+			h.t[k - 1].stall_to = got == 3 ? to : -1.0;
+			i++;
 		} else if (!strcmp(a, "--no-reset-on-open")) {
 			h.reset_on_open = 0;
 		} else {
@@ -351,6 +471,7 @@ int main(int argc, char **argv) {
 	avr_init(h.avr);
 	avr_load_firmware(h.avr, &fw);
 	h.avr->frequency = (uint32_t)F_CPU;
+	h.avr->data[MCUSR_ADDR] = MCUSR_PORF; /* power-on */
 	h.avr->log = 0;
 
 	/* The serial port: no echo of output on simavr's console. */
@@ -451,7 +572,11 @@ int main(int argc, char **argv) {
 		if (c >= next_io) {
 			next_io = c + IO_CYCLES;
 			if (h.watch_stdin)
-				poll_stdin();
+				poll_stdin(t);
+			if (h.reset_at >= 0 && t >= h.reset_at) {
+				h.reset_at = -1.0;
+				reset_board(t);
+			}
 			if (t >= h.next_report) {
 				write_pulses(0);
 				h.next_report = t + 0.02;
