@@ -56,7 +56,7 @@ static const int16_t FULL_US = 200;
 // slow enough that the servo coasts less than a count after its pulse returns to the stop.
 static const int16_t CREEP_US = 26;
 // Deceleration: the offset from the stop grows by this much per count still to go.
-static const int16_t DECEL_US_PER_COUNT = 8;
+static const int16_t DECEL_US_PER_COUNT = 16;
 // The servo's coast after its pulse returns to the stop (first-order lag, plus the up to
 // 20 ms until the Servo library's next pulse carries the new width): the predicted coast
 // is speed * COAST_MS, and the servo is stopped that many counts before the target.
