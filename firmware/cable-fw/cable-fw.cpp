@@ -61,8 +61,16 @@ static const int16_t DECEL_US_PER_COUNT = 16;
 // 20 ms until the Servo library's next pulse carries the new width): the predicted coast
 // is speed * COAST_MS, and the servo is stopped that many counts before the target.
 static const uint16_t COAST_MS = 50;
-// The quiet-time rule: an encoder without an edge this long means the tendon rests.
-static const uint16_t QUIET_MS = 100;
+// The quiet-time rule: an encoder without an edge this long means the tendon rests. The
+// protocol's 100 ms is too short for a servo whose coast has a 40 ms time constant and
+// whose stop reaches it up to a 20 ms frame late (an edge can follow the previous one by
+// 105 ms): 150 ms (docs/cable-fw-protocol.md, "Moves").
+static const uint16_t QUIET_MS = 150;
+// The last count: the servo is driven at CREEP_US in bursts (BURST_ON_MS driven, then
+// BURST_OFF_MS at its stop) so that it crosses the target's edge slowly enough to coast
+// less than a count beyond it, even when the edge comes at the end of a burst.
+static const uint16_t BURST_ON_MS = 60;
+static const uint16_t BURST_OFF_MS = 60;
 static const uint16_t STATUS_MS = 100;
 static const uint16_t FRAME_TIMEOUT_MS = 100;
 static const uint8_t FRAME_MAX = 48;  // a whole frame, '#' to '\n'
@@ -191,7 +199,9 @@ struct Tendon {
   int16_t id;             // of the command that started the move, -1 for a key
   uint32_t move_start_ms;
   uint32_t budget_ms;
-  uint32_t drive_start_ms;  // DRIVE entered (for the stall time)
+  uint32_t drive_start_ms;  // DRIVE entered (the bursts' phase)
+  uint32_t driven_ms;       // time driven since the last edge or since DRIVE (stall)
+  uint32_t last_control_ms;
   uint32_t stop_ms;         // servo last returned to its stop
   uint32_t last_edge_ms;
   uint32_t last_edge_us, edge_period_us;  // for the speed
@@ -332,6 +342,8 @@ static void control(uint8_t i, uint32_t now, uint32_t now_us) {
     t.dir = rem > 0 ? 1 : -1;
     t.mode = DRIVE;
     t.drive_start_ms = now;
+    t.driven_ms = 0;
+    t.last_control_ms = now;
   }
   // DRIVE.
   int32_t ahead = rem * t.dir;  // counts still to go in the driven direction
@@ -341,10 +353,17 @@ static void control(uint8_t i, uint32_t now, uint32_t now_us) {
     t.mode = SETTLE;
     return;
   }
-  uint32_t last = t.last_edge_ms;
-  if ((int32_t)(t.drive_start_ms - last) > 0) last = t.drive_start_ms;
-  if (now - last >= stall_ms) {
+  // Stall: driven this long (bursts' pauses not counted) without an edge.
+  if (t.last_edge_ms == now) t.driven_ms = 0;
+  if (t.driven_ms >= stall_ms) {
     end_move(i, R_STALL, 's', now);
+    return;
+  }
+  bool burst_off = ahead == 1 && (now - t.drive_start_ms) % (BURST_ON_MS + BURST_OFF_MS) >= BURST_ON_MS;
+  if (!burst_off) t.driven_ms += now - t.last_control_ms;
+  t.last_control_ms = now;
+  if (burst_off) {
+    servo_us(i, 0);
     return;
   }
   int32_t cruise = (int32_t)FULL_US * speed_percent / 100;
