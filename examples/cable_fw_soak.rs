@@ -6,7 +6,8 @@
 //!   cargo run --release --example cable_fw_soak -- [--targets N] [--seed S]
 //!       [--limit C] [--no-faults] [--targets-file FILE]
 //!
-//! `--targets-file` writes the targets (one `p1,p2,p3` a line) for the D.9 run. Needs
+//! `--targets-file` writes the targets (one `p1,p2,p3` a line) for the D.9 run;
+//! `--print-targets` only prints them (no emulator). Needs
 //! `bash scripts/build-firmware.sh`. Prints one summary line per measurement.
 #[path = "../tests/cable_fw_board/mod.rs"]
 mod cable_fw_board;
@@ -288,15 +289,12 @@ fn faults() {
 }
 
 fn main() {
-    if !cable_fw_board::built() {
-        eprintln!("cable-fw is not built: bash scripts/build-firmware.sh");
-        std::process::exit(2);
-    }
     let mut n = 1000;
     let mut seed = 0x15_cab1e;
     let mut limit = 200;
     let mut run_faults = true;
     let mut targets_file = None;
+    let mut print_only = false;
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
     while i < args.len() {
@@ -306,6 +304,11 @@ fn main() {
             ("--seed", Some(v)) => seed = v.parse().expect("--seed S"),
             ("--limit", Some(v)) => limit = v.parse().expect("--limit C"),
             ("--targets-file", Some(v)) => targets_file = Some(v.clone()),
+            ("--print-targets", _) => {
+                print_only = true;
+                i += 1;
+                continue;
+            }
             ("--no-faults", _) => {
                 run_faults = false;
                 i += 1;
@@ -317,6 +320,18 @@ fn main() {
             }
         }
         i += 2;
+    }
+    if print_only {
+        let mut rng = Rng(seed);
+        for _ in 0..n {
+            let t = [0, 1, 2].map(|_| rng.range(-limit, limit));
+            println!("{},{},{}", t[0], t[1], t[2]);
+        }
+        return;
+    }
+    if !cable_fw_board::built() {
+        eprintln!("cable-fw is not built: bash scripts/build-firmware.sh");
+        std::process::exit(2);
     }
     exactness(n, seed, limit, targets_file.as_deref());
     if run_faults {
