@@ -87,7 +87,8 @@ fn at_rest(b: &mut Board) -> ([i64; 3], [i64; 3], String) {
     (b.positions(), truth.pulses, s.field(4).to_owned())
 }
 
-fn exactness(n: usize, seed: u64, limit: i64, targets_file: Option<&str>) {
+/// Returns the number of failed checks.
+fn exactness(n: usize, seed: u64, limit: i64, targets_file: Option<&str>) -> usize {
     let mut b = boot("exact", &[]);
     for t in 1..=3 {
         // The limits a little beyond the targets' range: a coast past a target on the
@@ -180,9 +181,12 @@ fn exactness(n: usize, seed: u64, limit: i64, targets_file: Option<&str>) {
         percentile(&mut wall, 1.0),
         percentile(&mut per_count_s, 0.5) * 1000.0
     );
+    usize::from(worst_target != 0) + usize::from(worst_truth != 0) + not_ok
 }
 
-fn faults() {
+/// Returns the number of faults not detected, or detected with a wrong position.
+fn faults() -> usize {
+    let mut failed = 0;
     // Stall: a tendon jammed mid-move.
     let mut b = boot("stall", &[]);
     let (id, _) = b.cmd("G 150 150 150");
@@ -200,6 +204,7 @@ fn faults() {
         if pos == truth && r.contains(&"2 stall".to_owned()) {
             "detected, exact"
         } else {
+            failed += 1;
             "WRONG"
         }
     );
@@ -226,7 +231,12 @@ fn faults() {
     println!(
         "fault host silent mid-move (W 500): D lines {:?}, state {state}, positions {pos:?}, plant {truth:?}: {}",
         done.iter().map(|d| d.field(1).to_owned()).collect::<Vec<_>>(),
-        if pos == truth && all_wd && state == "www" { "detected, exact, nothing moving" } else { "WRONG" }
+        if pos == truth && all_wd && state == "www" {
+            "detected, exact, nothing moving"
+        } else {
+            failed += 1;
+            "WRONG"
+        }
     );
     drop(b);
 
@@ -246,18 +256,21 @@ fn faults() {
             wrong += 1;
         }
     }
-    // Every accepted status line's positions are ones the plant passed through: between
-    // moves they equal the target; a corrupted line would show up as a jump. Check that
-    // no accepted line carries a position outside the travelled range.
-    let bad = b
-        .log
-        .iter()
-        .filter(|l| l.kind == 'S')
-        .filter(|l| (1..4).any(|i| l.int(i).abs() > 200))
+    // No accepted status line carries a position the tendon could not have reached: from
+    // one status line to the next a tendon moves at most 0.25 counts per ms (full speed is
+    // about 0.16), plus 2. A corrupted line that passed the CRC would show as a jump.
+    let statuses: Vec<&Line> = b.log.iter().filter(|l| l.kind == 'S').collect();
+    let bad = statuses
+        .windows(2)
+        .filter(|w| {
+            let dt = (w[1].int(0) - w[0].int(0)).max(0);
+            (1..4).any(|i| (w[1].int(i) - w[0].int(i)).abs() > dt / 4 + 2)
+        })
         .count();
+    failed += wrong + bad;
     println!(
         "fault line noise 1e-3/byte: {moves} G moves in 60 s, {} lines rejected (CRC or form), {} lines missing \
-         by sequence, {} accepted; moves not exact {wrong}; accepted status lines with impossible positions {bad}",
+         by sequence, {} accepted; moves not exact {wrong}; accepted status lines with impossible jumps {bad}",
         b.noise,
         b.gaps,
         b.log.len()
@@ -286,6 +299,11 @@ fn faults() {
         boot_line.seq,
         if lost_d { "sent" } else { "none (the board reset)" }
     );
+    let detected = boot_line.seq == 0 && pos == [0, 0, 0] && state == "...";
+    if !detected {
+        println!("fault reset mid-move: WRONG");
+    }
+    failed + usize::from(!detected)
 }
 
 fn main() {
@@ -333,8 +351,12 @@ fn main() {
         eprintln!("cable-fw is not built: bash scripts/build-firmware.sh");
         std::process::exit(2);
     }
-    exactness(n, seed, limit, targets_file.as_deref());
+    let mut failed = exactness(n, seed, limit, targets_file.as_deref());
     if run_faults {
-        faults();
+        failed += faults();
+    }
+    if failed > 0 {
+        eprintln!("cable_fw_soak: {failed} checks failed");
+        std::process::exit(1);
     }
 }

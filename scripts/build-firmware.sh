@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Builds the thesis firmware (firmware/d9: our D.9-compatible sketch for the Arduino Uno)
-# and its simavr harness into target/firmware/, where `cable-cli sim --firmware thesis`
-# looks for them (CABLE_D9_HARNESS and CABLE_D9_FIRMWARE override the paths).
+# Builds the thesis firmware (firmware/d9: our D.9-compatible sketch for the Arduino Uno),
+# our own firmware (firmware/cable-fw) and their simavr harness into target/firmware/,
+# where `cable-cli sim --firmware thesis` looks for them (CABLE_D9_HARNESS and CABLE_D9_FIRMWARE override the paths).
 #
 # Needs the Debian packages gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev
 # (`.ci/run` installs them); without them it says which are missing and exits 2.
@@ -23,4 +23,4 @@ if [ ${#missing[@]} -gt 0 ]; then
     exit 2
 fi
 make -s -C firmware BUILD="$PWD/target/firmware"
-echo "built target/firmware/d9.elf and target/firmware/cable-d9-harness"
+echo "built target/firmware/d9.elf, target/firmware/cable-fw.elf and target/firmware/cable-d9-harness"
