@@ -57,7 +57,7 @@ while IFS= read -r target; do
 done <"$WORK/targets.txt"
 python3 - "$WORK/d9.jsonl" <<'EOF'
 import json, statistics, sys
-errs, host_errs, secs, per_count, reached = [], [], [], [], 0
+errs, host_errs, secs, per_count, reached, kinds = [], [], [], [], 0, {}
 prev = [0, 0, 0]
 for line in open(sys.argv[1]):
     r = json.loads(line)
@@ -69,6 +69,10 @@ for line in open(sys.argv[1]):
     if g.get("position"):
         host_errs += [abs(g["position"][i] - true_pos[i]) for i in range(3)]
     reached += bool(g.get("reached"))
+    kind = (g.get("outcome") or {}).get("kind", "no output")
+    kinds[kind] = kinds.get(kind, 0) + 1
+    print(f"D.9 target {target}: true {true_pos}, host {g.get('position')}, {kind}, "
+          f"{r['seconds']:.1f} s", file=sys.stderr)
     secs.append(r["seconds"])
     dist = max(abs(target[i] - prev[i]) for i in range(3))
     if dist >= 20:
@@ -80,5 +84,6 @@ print(f"D.9: {n} targets: counts off target (true travel) median {statistics.med
       f"95th percentile {errs[int(0.95 * (len(errs) - 1))]}, worst {errs[-1]}; "
       f"'reached' (within its tolerance) {reached}/{n}; the host's position vs the true one, "
       f"worst {max(host_errs) if host_errs else 'n/a'}; goto median {statistics.median(secs):.1f} s wall, "
-      f"{statistics.median(per_count) if per_count else float('nan'):.0f} ms per count of the longest distance")
+      f"{statistics.median(per_count) if per_count else float('nan'):.0f} ms per count of the longest distance; "
+      f"outcomes {kinds}")
 EOF
