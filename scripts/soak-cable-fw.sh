@@ -49,7 +49,8 @@ PORT=$(awk '/^board 0 /{print $3}' "$WORK/sim.out")
 : >"$WORK/d9.jsonl"
 while IFS= read -r target; do
     start=$(date +%s.%N)
-    out=$("$CLI" goto --port "$PORT" --target "$target" --format json 2>/dev/null || true)
+    # No time limit that a slow emulator could hit first: the error is the move size's.
+    out=$("$CLI" goto --port "$PORT" --target "$target" --timeout 600 --format json 2>/dev/null || true)
     end=$(date +%s.%N)
     sleep 0.3 # the truth file is rewritten every 20 ms of board time
     truth=$(cat "$WORK/truth/board0.txt")
