@@ -21,7 +21,8 @@ pub enum CliError {
     /// device that vanished or fell silent).
     #[error(transparent)]
     Robot(#[from] cable_serial::Error),
-    /// The simulated boards could not start. Exit status 1.
+    /// The simulated boards could not start. Exit status 1; 2 for an unknown kind or an
+    /// emulated firmware that is not built.
     #[error(transparent)]
     Sim(#[from] cable_serial::sim::SimError),
     /// The command ran but did not do what was asked (goto did not reach its target).
@@ -65,6 +66,9 @@ impl CliError {
                 | cable_serial::Error::CalibrationMismatch { .. } => EXIT_BAD_INPUT,
                 _ => EXIT_FAILURE,
             },
+            CliError::Sim(
+                cable_serial::sim::SimError::Firmware(_) | cable_serial::sim::SimError::UnknownKind { .. },
+            ) => EXIT_BAD_INPUT,
             CliError::Sim(_) | CliError::Failed(_) | CliError::Output { .. } => EXIT_FAILURE,
             CliError::Interrupted(_) => EXIT_INTERRUPTED,
         }

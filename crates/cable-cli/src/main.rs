@@ -12,7 +12,6 @@ mod interrupt;
 mod live;
 mod output;
 mod progress;
-mod thesis_boards;
 mod view;
 
 use std::process::ExitCode;

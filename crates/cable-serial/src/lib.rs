@@ -14,6 +14,8 @@
 //! * [`sim`]: simulated boards on pseudo-terminals (Unix; elsewhere starting one is
 //!   [`sim::SimError::Unsupported`]), with fault injection, and the in-process
 //!   [`sim::VirtualBoard`] (everywhere).
+//! * [`goto_summary`]: what a goto reports (the keys `cable-cli goto --format json`
+//!   prints).
 //! * [`session`]: positions that persist between program runs.
 //! * [`recorder`]: CSV recordings flushed line by line.
 //! * [`clock`]: real or faster-than-real time for the driver and the simulator.
@@ -95,6 +97,7 @@
 
 pub mod clock;
 pub mod driver;
+pub mod goto_summary;
 pub mod protocol;
 pub mod recorder;
 pub mod session;

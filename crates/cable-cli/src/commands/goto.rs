@@ -1,6 +1,7 @@
 //! `cable-cli goto`: move one board's tendons to target positions.
 
 use cable_serial::driver::{GotoOptions, GotoOutcome, Update};
+use cable_serial::goto_summary::{BoardGoto, XyzPlan};
 
 use crate::cli::{GotoArgs, ReportFormat};
 use crate::error::{CliError, CliResult};
@@ -48,20 +49,13 @@ pub fn run(args: &GotoArgs) -> CliResult {
     };
     match args.format.format {
         ReportFormat::Json => {
-            let mut v = serde_json::json!({
-                "reached": r.reached,
-                "position": position,
-                "target": target,
-                "board": board,
-                "outcome": r.outcome,
-                "tolerance": tolerance,
-                "moves": r.moves,
-                "elapsed_s": r.elapsed_s,
-            });
-            if let (Some(tip), Some(obj)) = (tip, v.as_object_mut()) {
-                obj.insert("tip".into(), serde_json::json!(tip));
-            }
-            println!("{v}");
+            let summary = BoardGoto::new(&r, board, target, tip);
+            println!(
+                "{}",
+                serde_json::to_string(&summary)
+                    .map_err(std::io::Error::from)
+                    .map_err(CliError::output("stdout"))?
+            );
         }
         ReportFormat::Text => {
             println!(
@@ -106,33 +100,14 @@ fn run_xyz(args: &GotoArgs, mut live: live::Live, xyz: [f64; 3]) -> CliResult {
         .flatten()
         .map(|&p| p as f64)
         .collect();
-    let target = cable_core::IkTarget::position(cable_core::nalgebra::Vector3::from(xyz));
-    let solution = solver
-        .solve(&target, &current)
-        .map_err(|e| CliError::Input(format!("--xyz: {e}")))?;
-    // whole counts, kept inside each section's count range
-    let mut targets = Vec::with_capacity(robot.len());
-    for (j, sec) in robot.sections().enumerate() {
-        let mut t = [0i64; 3];
-        for ch in 0..3 {
-            let mut v = solution.counts()[3 * j + ch].round();
-            if let Some(d) = sec.model.domain() {
-                let [lo, hi] = d.range[ch];
-                v = v.clamp(lo.ceil(), hi.floor());
-            }
-            t[ch] = v.max(0.0) as i64;
-        }
-        targets.push(Some(t));
-    }
-    let planned: Vec<f64> = targets.iter().flatten().flatten().map(|&c| c as f64).collect();
-    let planned_tip = robot
-        .tip(&planned)
-        .map_err(|e| CliError::Input(format!("--xyz: {e}")))?;
-    if !solution.converged {
+    let plan =
+        XyzPlan::solve(&robot, &solver, &current, xyz).map_err(|e| CliError::Input(format!("--xyz: {e}")))?;
+    let targets = plan.goto_targets();
+    if !plan.converged {
         eprintln!(
             "warning: --xyz {xyz:?} is not reachable within the calibration's limits and coverage; moving \
              to the closest configuration ({:.1} mm away)",
-            solution.residual * 1e3
+            plan.residual_m * 1e3
         );
     }
     let options = GotoOptions {
@@ -148,37 +123,19 @@ fn run_xyz(args: &GotoArgs, mut live: live::Live, xyz: [f64; 3]) -> CliResult {
     };
     let r = live.robot.goto_all(&targets, &options, &mut report)?;
     let tip = live.robot.tip().and_then(Result::ok).map(|v| [v.x, v.y, v.z]);
-    let error_m = tip.map(|t| distance(t, xyz));
-    let tolerance_m = match args.tolerance_mm {
-        Some(mm) => mm * 1e-3,
-        None => move_tolerance_m(&robot, &r.positions, &r.tolerance).min(DEFAULT_TIP_TOLERANCE_M),
-    };
-    // the closest point the inverse kinematics found (its counts before rounding)
-    let closest = robot.tip(solution.counts()).map(|v| [v.x, v.y, v.z]).unwrap_or([
-        planned_tip.x,
-        planned_tip.y,
-        planned_tip.z,
-    ]);
+    let summary = plan.summary(&robot, &r, tip, args.tolerance_mm);
+    let (error_m, tolerance_m, closest) = (summary.tip_error_m, summary.tip_tolerance_m, plan.closest_m);
     let tip_ok = error_m.is_some_and(|e| e <= tolerance_m);
-    let reached = r.reached && tip_ok;
-    let targets_plain: Vec<[i64; 3]> = targets.iter().flatten().copied().collect();
+    let reached = summary.reached;
+    let targets_plain = plan.targets.clone();
     match args.format.format {
         ReportFormat::Json => {
-            let v = serde_json::json!({
-                "reached": reached,
-                "position": r.positions,
-                "target_counts": targets_plain,
-                "target_m": xyz,
-                "ik_converged": solution.converged,
-                "ik_residual_m": solution.residual,
-                "planned_tip_m": [planned_tip.x, planned_tip.y, planned_tip.z],
-                "tip_m": tip,
-                "tip_error_m": error_m,
-                "tip_tolerance_m": tolerance_m,
-                "moves": r.moves,
-                "elapsed_s": r.elapsed_s,
-            });
-            println!("{v}");
+            println!(
+                "{}",
+                serde_json::to_string(&summary)
+                    .map_err(std::io::Error::from)
+                    .map_err(CliError::output("stdout"))?
+            );
         }
         ReportFormat::Text => {
             println!(
@@ -214,13 +171,13 @@ fn run_xyz(args: &GotoArgs, mut live: live::Live, xyz: [f64; 3]) -> CliResult {
     };
     if tip_ok {
         Ok(())
-    } else if !solution.converged {
+    } else if !plan.converged {
         Err(CliError::Failed(format!(
             "goto --xyz {xyz:?}: unreachable within the calibration's limits and coverage; the closest \
              point the inverse kinematics found is {} ({:.1} mm from the target); the tip ended {:.1} mm \
              from the target (tolerance {:.2} mm)",
             fmt_mm(closest),
-            solution.residual * 1e3,
+            plan.residual_m * 1e3,
             e * 1e3,
             tolerance_m * 1e3
         )))
@@ -234,42 +191,4 @@ fn run_xyz(args: &GotoArgs, mut live: live::Live, xyz: [f64; 3]) -> CliResult {
             r.tolerance
         )))
     }
-}
-
-/// The largest default tip tolerance of `goto --xyz` (m): 10 mm, below the calibrations'
-/// own tip errors (13-26 mm RMS in training, README), so that a default "reached" never
-/// claims less than the model can tell apart, nor accepts a miss of several centimetres
-/// when the moves are coarse where the tendons stopped.
-const DEFAULT_TIP_TOLERANCE_M: f64 = 0.010;
-
-/// Euclidean distance between two points (m).
-fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-}
-
-/// The tip tolerance (m) the moves can achieve: from the final positions, each tendon
-/// moved by its count tolerance (half a count at least, the rounding of the IK
-/// solution) in whichever direction moves the tip more, the displacements combined over
-/// the tendons as a root sum of squares (the tendons stop independently of each other).
-/// A side outside the model's domain is skipped.
-fn move_tolerance_m(robot: &cable_core::Robot<f64>, positions: &[[i64; 3]], tolerance: &[[i64; 3]]) -> f64 {
-    let counts: Vec<f64> = positions.iter().flatten().map(|&p| p as f64).collect();
-    let Ok(at) = robot.tip(&counts) else {
-        return 0.0;
-    };
-    let at = [at.x, at.y, at.z];
-    let widths: Vec<f64> = tolerance.iter().flatten().map(|&t| (t as f64).max(0.5)).collect();
-    let mut total = 0.0;
-    for (i, w) in widths.iter().enumerate() {
-        let mut worst: f64 = 0.0;
-        for sign in [-1.0, 1.0] {
-            let mut c = counts.clone();
-            c[i] += sign * w;
-            if let Ok(v) = robot.tip(&c) {
-                worst = worst.max(distance([v.x, v.y, v.z], at));
-            }
-        }
-        total += worst * worst;
-    }
-    total.sqrt()
 }

@@ -1,33 +1,18 @@
 //! `cable-cli sim`: simulated boards on pseudo-terminals, for the other commands'
-//! `--port`: the built-in simulator, or the thesis firmware in simavr
-//! ([`crate::thesis_boards`]).
+//! `--port`: any kind cable-serial's [`sim::kinds`] offers by name (the built-in
+//! simulator, the thesis firmware in simavr).
 
 use std::io::{self, Write};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
 use cable_serial::session::SessionStore;
-use cable_serial::sim::{self, SimConfig};
+use cable_serial::sim::{self, SimBoards, SimConfig};
+use clap::ValueEnum;
 
 use crate::cli::{SimArgs, SimFirmware};
 use crate::error::{CliError, CliResult};
 use crate::live;
-use crate::thesis_boards::ThesisBoards;
-
-/// The boards of either kind, kept running while held.
-enum Boards {
-    Builtin(Box<sim::SimRobot>),
-    Thesis(ThesisBoards),
-}
-
-impl Boards {
-    fn paths(&self) -> Vec<String> {
-        match self {
-            Boards::Builtin(s) => s.paths(),
-            Boards::Thesis(t) => t.paths().to_vec(),
-        }
-    }
-}
 
 /// Writes `p1 p2 p3 moving z1 z2 z3 c1 c2 c3` for every built-in board to
 /// `dir/board<i>.txt`, replacing each file at once: the true positions, whether
@@ -77,16 +62,15 @@ pub fn run(args: &SimArgs) -> CliResult {
     }
     let cancel = live::cancel_flag();
     let reset = !args.no_reset_on_open;
-    let mut boards = match args.firmware {
-        SimFirmware::Builtin => {
-            let config = SimConfig {
-                auto_reset: reset,
-                ..SimConfig::default()
-            };
-            Boards::Builtin(Box::new(sim::spawn_boards(n, Some(calibration), &config)?))
-        }
-        SimFirmware::Thesis => Boards::Thesis(ThesisBoards::spawn(n, reset, args.truth.as_deref())?),
+    let config = SimConfig {
+        auto_reset: reset,
+        ..SimConfig::default()
     };
+    let kind = args
+        .firmware
+        .to_possible_value()
+        .map_or_else(|| "builtin".to_string(), |v| v.get_name().to_string());
+    let mut boards = sim::spawn_kind(&kind, n, Some(calibration), &config, args.truth.as_deref())?;
     // A new simulated board starts with its tendons at zero: positions saved for a board
     // that had the same pseudo-terminal path before do not apply to it.
     let store = SessionStore::from_env();
@@ -115,19 +99,19 @@ pub fn run(args: &SimArgs) -> CliResult {
     );
     let start = Instant::now();
     while !live::cancelled(&cancel) && !live::expired(start, args.duration) {
-        if let Boards::Thesis(t) = &mut boards {
+        if let SimBoards::Thesis(t) = &mut boards {
             if !t.all_running() {
                 return Err(CliError::Failed(
                     "--firmware thesis: a board's harness stopped (see its message above)".into(),
                 ));
             }
         }
-        if let (Boards::Builtin(sims), Some(dir)) = (&boards, &args.truth) {
+        if let (SimBoards::Builtin(sims), Some(dir)) = (&boards, &args.truth) {
             write_truth(dir, sims)?;
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    if let (Boards::Builtin(sims), Some(dir)) = (&boards, &args.truth) {
+    if let (SimBoards::Builtin(sims), Some(dir)) = (&boards, &args.truth) {
         write_truth(dir, sims)?;
     }
     drop(boards);

@@ -34,8 +34,10 @@
 //! line), [`SimHandle::stall`] (the board hangs), [`SimHandle::tear_next`] (a torn read).
 
 pub mod firmware;
+pub mod kinds;
 pub mod plant;
 mod pty;
+pub mod thesis;
 mod virtual_board;
 
 use std::io::{Read, Write};
@@ -52,6 +54,7 @@ use crate::protocol::{Tendon, BAUD_RATE};
 use crate::transport::is_no_data;
 use firmware::Firmware;
 pub use firmware::SimStats;
+pub use kinds::{spawn_kind, SimBoards, KINDS};
 pub use virtual_board::VirtualBoard;
 
 /// Encoder counts of one 200 ms move of the distal section: 5, the median over
@@ -158,6 +161,18 @@ pub enum SimError {
         boards: usize,
         /// Sections of the calibration.
         sections: usize,
+    },
+    /// A firmware in an emulator is not built or does not start; the message names what
+    /// is missing and how to build it.
+    #[error("{0}")]
+    Firmware(String),
+    /// No kind of simulated board has this name.
+    #[error("--firmware {kind}: no such simulated board; the kinds are {known}")]
+    UnknownKind {
+        /// The name given.
+        kind: String,
+        /// The kinds there are, comma separated.
+        known: String,
     },
 }
 

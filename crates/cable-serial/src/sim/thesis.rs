@@ -8,14 +8,14 @@
 //!
 //! Each harness prints `pty PATH` once its board runs; it exits when its standard input
 //! closes, which is how [`ThesisBoards`] stops it (and how a harness never outlives a
-//! `cable-cli sim` that was killed).
+//! host that was killed).
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::error::{CliError, CliResult};
+use super::SimError;
 
 /// The Debian packages the thesis firmware needs, to build it and to run it.
 pub const DEBIAN_PACKAGES: &str = "gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev";
@@ -50,14 +50,14 @@ pub struct ThesisBoards {
 impl ThesisBoards {
     /// Starts `n` boards. `truth` gets each board's net signed pulses
     /// (`DIR/board<i>.txt`).
-    pub fn spawn(n: usize, reset_on_open: bool, truth: Option<&Path>) -> CliResult<ThesisBoards> {
+    pub fn spawn(n: usize, reset_on_open: bool, truth: Option<&Path>) -> Result<ThesisBoards, SimError> {
         let (harness, firmware) = locate();
         for (what, path, var) in [
             ("the simavr harness", &harness, "CABLE_D9_HARNESS"),
             ("the firmware", &firmware, "CABLE_D9_FIRMWARE"),
         ] {
             if !path.is_file() {
-                return Err(CliError::Input(format!(
+                return Err(SimError::Firmware(format!(
                     "--firmware thesis: {what} is not built ({} does not exist; {var} overrides it): run \
                      `bash scripts/build-firmware.sh`, which needs the Debian packages {DEBIAN_PACKAGES} \
                      (`sudo apt-get install {DEBIAN_PACKAGES}`)",
@@ -84,7 +84,7 @@ impl ThesisBoards {
                 .stderr(Stdio::inherit())
                 .spawn()
                 .map_err(|e| {
-                    CliError::Input(format!(
+                    SimError::Firmware(format!(
                         "--firmware thesis: cannot run {}: {e} (it needs the Debian packages {DEBIAN_PACKAGES})",
                         harness.display()
                     ))
@@ -106,7 +106,7 @@ impl ThesisBoards {
             match path {
                 Some(p) => boards.paths.push(p),
                 None => {
-                    return Err(CliError::Input(format!(
+                    return Err(SimError::Firmware(format!(
                         "--firmware thesis: {} started but never named its pseudo-terminal (is libsimavr \
                          installed? Debian packages: {DEBIAN_PACKAGES})",
                         harness.display()

@@ -1,0 +1,132 @@
+//! Every kind of simulated board, chosen by name: the one place a front end (`cable-cli
+//! sim --firmware`, `cable.connect(firmware=...)`) turns a name into running boards, so
+//! that a new kind added here is offered by all of them.
+//!
+//! | name | what runs |
+//! |---|---|
+//! | `builtin` | the Rust model of the D.9 loop ([`super::spawn_boards`]) |
+//! | `thesis` | our D.9-compatible sketch in simavr ([`super::thesis`]) |
+
+use std::path::Path;
+
+use super::thesis::ThesisBoards;
+use super::{spawn_boards, SimConfig, SimError, SimRobot};
+
+/// The names of the kinds of simulated board, the default first.
+pub const KINDS: &[&str] = &["builtin", "thesis"];
+
+/// Running simulated boards of any kind; dropping them stops them.
+#[derive(Debug)]
+#[non_exhaustive]
+pub enum SimBoards {
+    /// The built-in simulator.
+    Builtin(Box<SimRobot>),
+    /// The thesis firmware in simavr.
+    Thesis(ThesisBoards),
+}
+
+impl SimBoards {
+    /// The kind's name (one of [`KINDS`]).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            SimBoards::Builtin(_) => "builtin",
+            SimBoards::Thesis(_) => "thesis",
+        }
+    }
+
+    /// The ports to open, base to tip.
+    pub fn paths(&self) -> Vec<String> {
+        match self {
+            SimBoards::Builtin(s) => s.paths(),
+            SimBoards::Thesis(t) => t.paths().to_vec(),
+        }
+    }
+
+    /// Whether every board still runs (an emulator process may exit).
+    pub fn all_running(&mut self) -> bool {
+        match self {
+            SimBoards::Builtin(s) => s.boards().iter().all(super::SimHandle::is_running),
+            SimBoards::Thesis(t) => t.all_running(),
+        }
+    }
+
+    /// The built-in boards (their truth, fault injection), if they are built-in.
+    pub fn builtin(&self) -> Option<&SimRobot> {
+        match self {
+            SimBoards::Builtin(s) => Some(s),
+            SimBoards::Thesis(_) => None,
+        }
+    }
+}
+
+/// Starts `n` simulated boards of the kind named `kind` (one of [`KINDS`]). The
+/// calibration (one section per board) gives the built-in boards their true pose;
+/// `config.auto_reset` says whether a board resets when a host opens its port, for every
+/// kind; the other settings of `config` are the built-in simulator's. `truth` makes an
+/// emulated firmware write each board's net pulses to `DIR/board<i>.txt`.
+pub fn spawn_kind(
+    kind: &str,
+    n: usize,
+    calibration: Option<cable_core::Robot<f64>>,
+    config: &SimConfig,
+    truth: Option<&Path>,
+) -> Result<SimBoards, SimError> {
+    if let Some(c) = &calibration {
+        if c.len() != n {
+            return Err(SimError::SectionCount {
+                boards: n,
+                sections: c.len(),
+            });
+        }
+    }
+    match kind {
+        "builtin" => Ok(SimBoards::Builtin(Box::new(spawn_boards(
+            n,
+            calibration,
+            config,
+        )?))),
+        "thesis" => Ok(SimBoards::Thesis(ThesisBoards::spawn(
+            n,
+            config.auto_reset,
+            truth,
+        )?)),
+        other => Err(SimError::UnknownKind {
+            kind: other.to_string(),
+            known: KINDS.join(", "),
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_kind_names_the_known_ones() {
+        let e = spawn_kind("nope", 1, None, &SimConfig::default(), None).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "--firmware nope: no such simulated board; the kinds are builtin, thesis"
+        );
+    }
+
+    #[test]
+    fn builtin_boards_by_name() {
+        let mut b = spawn_kind("builtin", 2, None, &SimConfig::default(), None).unwrap();
+        assert_eq!(b.kind(), "builtin");
+        assert_eq!(b.paths().len(), 2);
+        assert!(b.all_running());
+        let c = super::super::demo_robot(1).unwrap();
+        let e = spawn_kind("builtin", 2, Some(c), &SimConfig::default(), None).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                SimError::SectionCount {
+                    boards: 2,
+                    sections: 1
+                }
+            ),
+            "{e}"
+        );
+    }
+}
