@@ -17,6 +17,7 @@ pyo3::import_exception!(cable.errors, CoverageError);
 pyo3::import_exception!(cable.errors, FitError);
 pyo3::import_exception!(cable.errors, CalibrationError);
 pyo3::import_exception!(cable.errors, UnknownNameError);
+pyo3::import_exception!(cable.errors, ArgumentTypeError);
 
 pub(crate) fn core_error(error: Error, message: String, row: Option<usize>, section: Option<usize>) -> PyErr {
     let args = (message, row, section);

@@ -10,7 +10,7 @@
 //! `cable.errors` (one hierarchy rooted at `cable.CableError`), all in `errors`.
 //!
 //! Modules by domain: `shape` (one section's shapes and actuation), `poly` (count
-//! models), `calibration` (a file's sections, typed), `robot` (calibrated robots), `selection` (model selection), `thesis`
+//! models), `calibration` (a file's sections, typed), `robot` (calibrated robots), `rig` (the boards, over cable-serial), `selection` (model selection), `thesis`
 //! (shipped data), with `arrays` and `errors` at the boundary.
 
 use cable_core::{
@@ -23,6 +23,7 @@ mod arrays;
 mod calibration;
 mod errors;
 mod poly;
+mod rig;
 mod robot;
 mod selection;
 mod shape;
@@ -57,6 +58,7 @@ fn _cable(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(reproduction_json, m)?)?;
     m.add_class::<PolyCore>()?;
     m.add_class::<RobotCore>()?;
+    m.add_class::<rig::RigCore>()?;
     m.add_class::<calibration::SectionCore>()?;
     m.add_class::<calibration::BasisCore>()?;
     m.add_class::<selection::SelectionCore>()?;

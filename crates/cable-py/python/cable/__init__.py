@@ -14,6 +14,9 @@ a thin layer that takes and returns numpy arrays, vectorised over N rows, in SI 
   :class:`BasisModel`; tip covariances by ``robot.tip(counts, return_cov=True)``.
 * Robots: :class:`Robot`, :class:`Section`; shipped calibrations in :mod:`cable.thesis`.
 * Data: :mod:`cable.datasets`. Errors: :mod:`cable.errors` (root :class:`CableError`).
+* The boards: :func:`connect` -> :class:`Rig` (samples, goto, send, record; real or
+  simulated boards, the session files of ``cable-cli``); a live 3D view in the browser:
+  ``python -m cable.view`` (``pip install cable[view]``).
 * Plots (``pip install cable[plot]``): :mod:`cable.plot`; ``python -m cable.reproduce``.
 """
 
@@ -34,6 +37,7 @@ from cable.errors import (
     UnknownNameError,
 )
 from cable.fit import BEYOND_DATA, COVERED, OUTSIDE_RANGE, UNSEEN_PATTERN, BasisModel, PlanarModel, PolyModel, fit_planar
+from cable.rig import Rig, connect
 from cable.robot import Robot, Section
 from cable.selection import SectionFit, fit_section
 from cable.shape import Shapes, lengths_from_shape, shape_from_lengths, shape_poses, split_compression
@@ -65,6 +69,8 @@ __all__ = [
     "SectionFit",
     "Robot",
     "Section",
+    "Rig",
+    "connect",
     "Shapes",
     "lengths_from_shape",
     "shape_from_lengths",

@@ -22,6 +22,7 @@ from cable.fit import (
     PolyModel as PolyModel,
     fit_planar as fit_planar,
 )
+from cable.rig import Rig as Rig, connect as connect
 from cable.robot import Robot as Robot, Section as Section
 from cable.selection import SectionFit as SectionFit, fit_section as fit_section
 from cable.shape import (
@@ -58,6 +59,8 @@ __all__ = [
     "SectionFit",
     "Robot",
     "Section",
+    "Rig",
+    "connect",
     "Shapes",
     "lengths_from_shape",
     "shape_from_lengths",

@@ -8,6 +8,9 @@ against the built-ins keeps working.
 Errors about one row of a batch carry its 0-based index in ``row`` (and the section,
 0 = base, in ``section`` for robot batches); the message starts with ``row <i>``.
 
+The boards (:func:`cable.connect`, :class:`cable.Rig`) raise :class:`RigError` and its
+subclasses, each with the message ``cable-cli`` prints for the same failure.
+
 File-system errors of :meth:`cable.Robot.load` / :meth:`cable.Robot.save` are the
 ordinary ``OSError`` subclasses (``FileNotFoundError``, ...).
 """
@@ -26,6 +29,14 @@ __all__ = [
     "FitError",
     "CalibrationError",
     "UnknownNameError",
+    "RigError",
+    "PortError",
+    "BoardSilentError",
+    "LimitError",
+    "CommandError",
+    "GotoError",
+    "RigTimeoutError",
+    "SimulatorError",
 ]
 
 
@@ -90,3 +101,47 @@ class CalibrationError(CableError, ValueError):
 class UnknownNameError(CableError, LookupError):
     """No data set, matrix or shipped robot has this name; the message lists the known
     ones."""
+
+
+class RigError(CableError):
+    """The boards of a :class:`cable.Rig` failed or refused (the driver's errors)."""
+
+
+class PortError(RigError, OSError):
+    """A port is missing, busy or not permitted, or its device vanished."""
+
+
+class BoardSilentError(RigError):
+    """A board sends no valid line (wrong port, wrong firmware, hung)."""
+
+
+class LimitError(RigError, ValueError):
+    """A target or a move is outside the count range the calibration was fitted on
+    (pass ``force=True`` to go anyway)."""
+
+
+class CommandError(RigError, ValueError):
+    """A request the boards cannot take: an unknown command byte, no such board, a
+    calibration that does not match the boards, a board busy."""
+
+
+class GotoError(RigError):
+    """A goto ended without reaching its target (a stalled tendon, a tip outside its
+    tolerance). ``report`` holds the dict the goto would have returned."""
+
+    def __init__(self, message, report=None):
+        super().__init__(message)
+        self.report = report
+
+    def __reduce__(self):
+        return (type(self), (str(self), self.report))
+
+
+class RigTimeoutError(GotoError, TimeoutError):
+    """A goto did not reach its target within ``timeout_s``; ``report`` as for
+    :class:`GotoError`."""
+
+
+class SimulatorError(RigError):
+    """Simulated boards could not start (no pseudo-terminal, an emulated firmware not
+    built: the message names what to install or build)."""
