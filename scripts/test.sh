@@ -11,11 +11,20 @@ if [ -x target/firmware/cable-d9-harness ] && [ -f target/firmware/d9.elf ]; the
     export CABLE_TEST_THESIS=1
 fi
 
+echo "== the live view's browser: headless Chromium (a Debian package when root)"
+view_flag=""
+[ "${CABLE_TEST_VIEW:-}" = "1" ] && view_flag="--require"
+bash scripts/view-setup.sh $view_flag
+if [ -n "${CABLE_CHROMIUM:-}" ] || command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1; then
+    # Installed: the view tests must run, not skip.
+    export CABLE_TEST_VIEW=1
+fi
+
 echo "== Rust: cargo test --workspace"
 cargo test --workspace --locked
 
 echo "== Python: build the package into .venv and run pytest"
 python3 -m venv .venv
 .venv/bin/python -m pip install --quiet --upgrade pip
-.venv/bin/python -m pip install --quiet "./crates/cable-py[test,plot]"
+.venv/bin/python -m pip install --quiet "./crates/cable-py[test,plot,view]"
 .venv/bin/python -m pytest -q crates/cable-py/tests

@@ -3,7 +3,7 @@
 
 use cable_batch::BatchError;
 use cable_core::{Error, FitError as CoreFitError};
-use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyPermissionError};
+use pyo3::exceptions::{PyFileNotFoundError, PyKeyboardInterrupt, PyOSError, PyPermissionError};
 use pyo3::prelude::*;
 
 // The exception classes live in Python (`cable/errors.py`) so that they can inherit
@@ -70,5 +70,43 @@ pub(crate) fn io_error(e: cable_io::Error) -> PyErr {
             _ => PyOSError::new_err(message),
         },
         _ => CalibrationError::new_err((message, None::<usize>, None::<usize>)),
+    }
+}
+
+pyo3::import_exception!(cable.errors, RigError);
+pyo3::import_exception!(cable.errors, PortError);
+pyo3::import_exception!(cable.errors, BoardSilentError);
+pyo3::import_exception!(cable.errors, LimitError);
+pyo3::import_exception!(cable.errors, CommandError);
+pyo3::import_exception!(cable.errors, SimulatorError);
+
+/// A driver error as the `cable.errors` class that fits, with the message `cable-cli`
+/// prints.
+pub(crate) fn rig_error(e: cable_serial::Error) -> PyErr {
+    use cable_serial::Error as E;
+    let m = e.to_string();
+    match e {
+        E::Open(_) | E::DeviceVanished { .. } => PortError::new_err(m),
+        E::BoardSilent { .. } => BoardSilentError::new_err(m),
+        E::BeyondLimits { .. } => LimitError::new_err(m),
+        E::Cancelled => PyKeyboardInterrupt::new_err(m),
+        E::UnknownCommand(_)
+        | E::NoSuchBoard { .. }
+        | E::NoBoards
+        | E::TooManyBoards { .. }
+        | E::TargetCount { .. }
+        | E::LimitCount { .. }
+        | E::CalibrationMismatch { .. }
+        | E::Busy { .. } => CommandError::new_err(m),
+        _ => RigError::new_err(m),
+    }
+}
+
+pub(crate) fn sim_error(e: cable_serial::sim::SimError) -> PyErr {
+    match e {
+        cable_serial::sim::SimError::UnknownKind { .. } => {
+            UnknownNameError::new_err((e.to_string(), None::<usize>, None::<usize>))
+        }
+        e => SimulatorError::new_err(e.to_string()),
     }
 }

@@ -16,49 +16,10 @@ use cable_serial::driver::{GotoOptions, GotoOutcome, Options, Reading, Robot, Up
 use cable_serial::goto_summary::{BoardGoto, XyzPlan};
 use cable_serial::recorder::Recorder;
 use cable_serial::session::SessionStore;
-use cable_serial::sim::{self, SimBoards, SimConfig, SimError};
-use pyo3::exceptions::PyKeyboardInterrupt;
+use cable_serial::sim::{self, SimBoards, SimConfig};
 use pyo3::prelude::*;
 
-use crate::errors::{calib_error, io_error, ArgumentTypeError, UnknownNameError};
-
-pyo3::import_exception!(cable.errors, RigError);
-pyo3::import_exception!(cable.errors, PortError);
-pyo3::import_exception!(cable.errors, BoardSilentError);
-pyo3::import_exception!(cable.errors, LimitError);
-pyo3::import_exception!(cable.errors, CommandError);
-pyo3::import_exception!(cable.errors, SimulatorError);
-
-/// A driver error as the `cable.errors` class that fits, with the message `cable-cli`
-/// prints.
-fn rig_error(e: cable_serial::Error) -> PyErr {
-    use cable_serial::Error as E;
-    let m = e.to_string();
-    match e {
-        E::Open(_) | E::DeviceVanished { .. } => PortError::new_err(m),
-        E::BoardSilent { .. } => BoardSilentError::new_err(m),
-        E::BeyondLimits { .. } => LimitError::new_err(m),
-        E::Cancelled => PyKeyboardInterrupt::new_err(m),
-        E::UnknownCommand(_)
-        | E::NoSuchBoard { .. }
-        | E::NoBoards
-        | E::TooManyBoards { .. }
-        | E::TargetCount { .. }
-        | E::LimitCount { .. }
-        | E::CalibrationMismatch { .. }
-        | E::Busy { .. } => CommandError::new_err(m),
-        _ => RigError::new_err(m),
-    }
-}
-
-fn sim_error(e: SimError) -> PyErr {
-    match e {
-        SimError::UnknownKind { .. } => {
-            UnknownNameError::new_err((e.to_string(), None::<usize>, None::<usize>))
-        }
-        e => SimulatorError::new_err(e.to_string()),
-    }
-}
+use crate::errors::{calib_error, io_error, rig_error, sim_error, ArgumentTypeError, CommandError, RigError};
 
 /// Ctrl-C while the GIL is released: checked at most every 50 ms from the observer of a
 /// blocking driver call; the first KeyboardInterrupt (or other exception a signal

@@ -230,15 +230,15 @@ _State = tuple[float, list[tuple[int, int, int]], list[tuple[int, int, int]], tu
 
 @final
 class RigCore:
-    def __init__(
-        self,
+    def __new__(
+        cls,
         ports: list[str] | None,
         calib_json: str | None,
         calib_source: str,
         sim_boards: int | None,
         firmware: str,
         silence_timeout_s: float = 1.0,
-    ) -> None: ...
+    ) -> RigCore: ...
     @property
     def ports(self) -> list[str]: ...
     @property

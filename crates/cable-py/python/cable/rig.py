@@ -23,6 +23,7 @@ import json
 import math
 import os
 import time
+from typing import Optional, TypedDict
 
 import numpy as np
 
@@ -35,6 +36,15 @@ __all__ = ["Rig", "connect", "SIM_KINDS"]
 #: The kinds of simulated board ``connect(firmware=...)`` accepts (cable-serial's
 #: ``sim::KINDS``; the first is the default).
 SIM_KINDS = tuple(_cable.RigCore.sim_kinds())
+
+
+class Sample(TypedDict):
+    """The state after a line: what :meth:`Rig.sample` and :meth:`Rig.stream` give."""
+
+    t_s: float
+    counts: np.ndarray
+    position: np.ndarray
+    tip_m: Optional[np.ndarray]
 
 
 def _ports(ports):

@@ -191,6 +191,7 @@ class View:
         self._draws = 0
         self._lines_drawn = -1
         self._latency = []
+        self._recent = []
         self._last_state_write = 0.0
         self._last_gui = 0.0
         self._history = []
@@ -320,15 +321,19 @@ class View:
         if received_unix_s:
             self._latency.append(now - received_unix_s)
             self._latency = self._latency[-1000:]
+            self._recent.append((lines, received_unix_s, now))
+            self._recent = self._recent[-1000:]
+        # the readout follows every redraw (a short message), naming the line drawn
+        line = "" if lines is None else f" · line {lines}"
+        self.readout.content = (
+            f"**tip** x {tip[0] * 1e3:.1f} mm, y {tip[1] * 1e3:.1f} mm, z {tip[2] * 1e3:.1f} mm{line}"
+        )
         if t_s is not None:
             self._history.append((t_s, pos.copy()))
             self._history = self._history[-600:]
         self._drawn = {"position": pos.astype(int).tolist(), "tip_m": tip.tolist(), "lines": lines, "t_s": t_s}
         if now - self._last_gui >= 0.1:
             self._last_gui = now
-            self.readout.content = (
-                f"**tip** x {tip[0] * 1e3:7.1f} mm, y {tip[1] * 1e3:7.1f} mm, z {tip[2] * 1e3:7.1f} mm"
-            )
             if len(self._history) >= 2:
                 h = np.array([p for _, p in self._history])
                 ts = np.array([t for t, _ in self._history])
@@ -355,6 +360,7 @@ class View:
             "latency_s": {"median": float(np.median(lat)), "p95": float(np.percentile(lat, 95)),
                           "max": float(lat.max()), "n": len(self._latency)},
             "clients": len(self.server.get_clients()),
+            "recent": self._recent[-500:],
         }
         tmp = self.state_file + ".tmp"
         with open(tmp, "w", encoding="utf-8") as f:
