@@ -109,10 +109,17 @@ def measure(boards, window, screenshot=None, calib=None):
             stop.set()
             t.join()
             if screenshot:
-                for label in ["z wind T1"] * 4 + ["x wind T2"] * 2:
-                    page.click_button(label)
-                    time.sleep(0.5)
-                time.sleep(2.0)
+                # bend every section: each board's tendons 1 and 2, a few moves each
+                for b in range(boards):
+                    for label, n in (("z wind T1", 5), ("x wind T2", 2)):
+                        for _ in range(n):
+                            page.click_button(label, nth=b)
+                            time.sleep(0.45)
+                # the page may lag on a busy machine: wait until it shows the last redraw
+                last = read_state(state)["drawn"]["lines"]
+                page.wait_for(f"(window.__cable.shown['{last}'] !== undefined) || "
+                              f"Object.keys(window.__cable.shown).some(k => +k >= {last})", timeout_s=60)
+                time.sleep(1.0)
                 page.evaluate(
                     "document.querySelectorAll('.mantine-Notification-root, .mantine-Notifications-root')"
                     ".forEach(e => e.remove()); true"
@@ -123,6 +130,9 @@ def measure(boards, window, screenshot=None, calib=None):
         view.send_signal(signal.SIGINT)
         view.wait(15)
     dt = t1 - t0
+    # the server's rates on the boards' own clock (t_s of the lines drawn): the state file
+    # may be written late on a busy machine
+    dt_board = s1["drawn"]["t_s"] - s0["drawn"]["t_s"]
     # line received -> shown in the page, for the redraws the page showed in the window
     received = {int(n): r for n, r, _ in s1["recent"]}
     lat = sorted(shown[k] - received[int(k)] for k in shown if int(k) in received)
@@ -130,8 +140,8 @@ def measure(boards, window, screenshot=None, calib=None):
     return {
         "boards": boards,
         "window_s": round(dt, 2),
-        "lines_per_s": (s1["drawn"]["lines"] - s0["drawn"]["lines"]) / dt,
-        "redraws_per_s": (s1["draws"] - s0["draws"]) / dt,
+        "lines_per_s": (s1["drawn"]["lines"] - s0["drawn"]["lines"]) / dt_board,
+        "redraws_per_s": (s1["draws"] - s0["draws"]) / dt_board,
         "latency_ms": {k: 1e3 * s1["latency_s"][k] for k in ("median", "p95", "max")},
         "page_redraws_per_s": (p1["shown"] - p0["shown"]) / dt,
         "page_frames_per_s": (p1["frames"] - p0["frames"]) / dt,

@@ -107,13 +107,13 @@ class Chromium:
                 raise TimeoutError(f"page: {expression} stayed false for {timeout_s} s")
             time.sleep(0.2)
 
-    def click_button(self, text):
-        """Clicks the first <button> whose text is ``text`` (whitespace collapsed);
-        returns whether one was found."""
+    def click_button(self, text, nth=0):
+        """Clicks the ``nth`` (0-based) <button> whose text is ``text`` (whitespace
+        collapsed); returns whether there was one."""
         js = (
-            "(() => { const want = %s; for (const b of document.querySelectorAll('button')) {"
-            " if (b.innerText.replace(/\\s+/g, ' ').trim() === want) { b.click(); return true; } }"
-            " return false; })()" % json.dumps(text)
+            "(() => { const want = %s; let n = %d; for (const b of document.querySelectorAll('button')) {"
+            " if (b.innerText.replace(/\\s+/g, ' ').trim() === want && n-- === 0) { b.click(); return true; } }"
+            " return false; })()" % (json.dumps(text), nth)
         )
         return self.evaluate(js)
 

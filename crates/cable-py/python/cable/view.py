@@ -157,6 +157,9 @@ class View:
         state_file: write the drawn scene's state as JSON here after redraws (at most
             every 0.1 s): node names, the drawn tip, positions, redraw statistics; for
             tests and tools.
+        max_redraws_per_s: the most redraws a second (a screen shows 60 frames a second;
+            the boards together send up to ~120 lines a second each): lines in between
+            are drawn as the latest state at the next redraw.
     """
 
     def __init__(
@@ -171,6 +174,7 @@ class View:
         points_per_section=16,
         trail=300,
         state_file=None,
+        max_redraws_per_s=30.0,
     ):
         import viser
 
@@ -180,6 +184,7 @@ class View:
         self.recording = recording
         self.k = points_per_section
         self.state_file = state_file
+        self._min_redraw_s = 1.0 / max_redraws_per_s
         # viser prints its own banner; it goes to stderr, so that stdout's first line is
         # the address this module prints
         with contextlib.redirect_stdout(sys.stderr):
@@ -392,10 +397,13 @@ class View:
 
     def _run_live(self, end):
         core = self.rig._core
+        last = 0.0
         while not self._expired(end):
-            core.pump(0.01)
+            # read the boards until the next redraw is due (at once when one is)
+            core.pump(max(0.0, min(0.01, last + self._min_redraw_s - time.monotonic())))
             lines, received, (t, _counts, position, _tip) = core.latest()
-            if lines != self._lines_drawn:
+            if lines != self._lines_drawn and time.monotonic() >= last + self._min_redraw_s:
+                last = time.monotonic()
                 self._lines_drawn = lines
                 self.draw(position, t_s=t, received_unix_s=received, lines=lines)
             else:
