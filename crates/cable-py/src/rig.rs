@@ -181,6 +181,9 @@ fn demo_file(n: usize) -> Result<CalibrationFile, String> {
     })
 }
 
+/// The silence timeout (s) of simulated boards that emulate a firmware (`thesis`, ...).
+const EMULATED_SILENCE_TIMEOUT_S: f64 = 5.0;
+
 /// The boards of one robot. Private: use `cable.connect`.
 #[pyclass(name = "RigCore", module = "cable._cable", frozen)]
 #[derive(Debug)]
@@ -311,6 +314,12 @@ impl RigCore {
         let sims = sim::spawn_kind(&firmware, n, Some(calibration), &SimConfig::default(), None)
             .map_err(sim_error)?;
         let paths = sims.paths();
+        // An emulated firmware runs slower than real time on a loaded machine: its
+        // silence is not a fault until it lasts a few seconds.
+        let silence_timeout_s = match sims.builtin() {
+            Some(_) => silence_timeout_s,
+            None => silence_timeout_s.max(EMULATED_SILENCE_TIMEOUT_S),
+        };
         let options = Options {
             cancel: Arc::clone(&cancel),
             session: None,

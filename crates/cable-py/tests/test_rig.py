@@ -236,3 +236,27 @@ def test_keyboard_interrupt_stops_as_the_cli_does(cable_cli, tmp_path):
     finally:
         sim.send_signal(signal.SIGINT)
         sim.wait(10)
+
+
+def test_waits_release_the_gil():
+    import threading
+
+    with cable.connect(sim_boards=1) as rig:
+        done = threading.Event()
+
+        def move():
+            rig.send("zzz")  # three 200 ms moves, each waited for: ~1 s
+            done.set()
+
+        ticks = 0
+        t = threading.Thread(target=move)
+        start = time.monotonic()
+        t.start()
+        while not done.is_set():
+            ticks += 1
+            time.sleep(0.005)
+        t.join()
+        elapsed = time.monotonic() - start
+    assert elapsed > 0.5, elapsed
+    # the main thread kept running Python while the send waited on the board
+    assert ticks > 0.25 * elapsed / 0.005, (ticks, elapsed)
