@@ -128,13 +128,10 @@ def test_live_view_draws_the_cable_and_jogs_the_board(view, tmp_path):
         assert drawn[0] > 0 and np.all(drawn[1:] == 0), drawn
         expected = robot.tip(drawn)
         np.testing.assert_allclose(s["tip_node_m"], expected, atol=1e-6)
-        # and the readout in mm says the same
+        # and the readout (written by the same redraw) says the same in mm, naming the line
         mm = [float(v) for v in re.findall(r"(-?\d+\.\d) mm", s["readout"])]
-        time.sleep(0.3)
-        s2 = read()
-        if s2["drawn"]["position"] == s["drawn"]["position"]:
-            mm = [float(v) for v in re.findall(r"(-?\d+\.\d) mm", s2["readout"])]
-            np.testing.assert_allclose(mm, expected * 1e3, atol=0.051)
+        np.testing.assert_allclose(mm, expected * 1e3, atol=0.051)
+        assert s["readout"].endswith(f"line {s['drawn']['lines']}"), s["readout"]
         time.sleep(1.0)
         shot = tmp_path / "view.png"
         page.screenshot(str(shot))
