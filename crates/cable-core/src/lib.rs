@@ -31,6 +31,7 @@
 
 pub mod actuation;
 pub mod chain;
+pub mod control;
 #[doc(hidden)]
 pub mod dense;
 pub mod error;
@@ -50,6 +51,7 @@ pub mod transform;
 // The root holds the nouns a user meets; the rest is reached through its module.
 pub use actuation::Actuation;
 pub use chain::{chain_backbone, chain_pose, chain_section_poses, chain_tip, planar_chain_pose};
+pub use control::{ControlOptions, ControlStep, CountVector, StopReason, TipController};
 pub use error::{Error, Quantity};
 pub use family::{Assessment, BasisModel, TipPrediction, UncertaintyStatus};
 pub use fit::{FitError, PlanarFit, Poly27Fit};

@@ -1,0 +1,643 @@
+//! Closed-loop tip control from a measured tip: the step of a controller that moves the
+//! robot to a target tip position (m, base frame) in whole encoder counts, from tip
+//! measurements of the real robot (a tracker), when the model alone misses by
+//! centimetres. No allocation; at most [`MAX_COUNTS`] counts.
+//!
+//! # The model of the plant
+//!
+//! The robot's true tip g(q) differs from the model's tip f(q) (eq. 5.46 through the
+//! count models, [`Robot::tip`]) by an offset c(q) = g(q) - f(q). After each move the
+//! controller knows the measured tip y at the counts q, so at the best configuration seen
+//! so far, q_b (the smallest measured error), it writes the plant as
+//!
+//! g(q) ~ f(q) + c_b + D (q - q_b),  c_b = y_b - f(q_b),
+//!
+//! with D (3 x 3S, m per count) a correction of the model's Jacobian (J_f, the analytic
+//! d(tip)/d(counts) of [`Robot::tip_jacobian`], chained through eqs. 5.20-5.25, 5.45 and
+//! 5.46) learnt from the measured response by Broyden's update on the offset: after a move
+//! from q_b to q with measured displacement dy, the part of it the model and D did not
+//! predict, r = dy - (f(q) - f(q_b)) - D dq, is added as D += w r dq^T / (dq^T dq), with
+//! the weight w = |dy|^2 / (|dy|^2 + 9 sigma^2) that ignores displacements within the
+//! measurement noise sigma.
+//!
+//! # The steps
+//!
+//! * **Far** (measured error above [`ControlOptions::correction_switch_m`]): the
+//!   model's inverse kinematics ([`IkSolver`]) on the corrected target x* - c_b, warm
+//!   from q_b; the offset changes slowly with q, so this fixed-point iteration removes
+//!   most of the model's error in a few moves.
+//! * **Near**, or when a far step did not improve the error: a damped least-squares step
+//!   with the corrected Jacobian J = J_f(q_b) + D,
+//!   dq = J^T (J J^T + lambda^2 I)^-1 (x* - y_b), within a trust region in counts that
+//!   grows after a step that improved the error and shrinks after one that did not.
+//!
+//! Either continuous solution becomes whole counts by rounding and then a coordinate
+//! search over +-1 count per channel on the linear prediction y_b + J (q - q_b), inside the
+//! supported region of the solver (count box, faces, coverage envelope,
+//! [`IkSolver::is_supported`]). The controller stops with [`ControlStep::Reached`] when
+//! the measured error is within [`ControlOptions::tolerance_m`], and with
+//! [`ControlStep::Stop`] (the best configuration and why) when
+//! [`ControlOptions::stall_moves`] moves in a row did not improve the best error.
+
+use nalgebra::{Matrix3, SMatrix, Vector3};
+
+use crate::error::{Error, Quantity};
+use crate::ik::{IkSolver, IkTarget};
+use crate::jacobian::MAX_COUNTS;
+use crate::Real;
+
+/// Above this measured error (m) far steps are always tried, even after one failed: 20 mm,
+/// about the model's own error (the two thesis calibrations differ by 23 mm RMS).
+const FAR_ALWAYS_M: f64 = 0.020;
+
+/// Settings of a [`TipController`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlOptions<T: Real> {
+    /// Reached when the measured tip is within this distance of the target (m). Default
+    /// 1.5 mm.
+    pub tolerance_m: T,
+    /// Above this measured error, steps re-solve the model's inverse kinematics on the
+    /// corrected target; below, damped Jacobian steps (m). Default 3 mm.
+    pub correction_switch_m: T,
+    /// The damping lambda of the Jacobian step (m). Default 0.2 mm.
+    pub damping_m: T,
+    /// The initial trust region of a Jacobian step: the largest change of any count
+    /// (counts). Default 6.
+    pub trust_counts: T,
+    /// The largest trust region (counts). Default 30.
+    pub max_trust_counts: T,
+    /// Standard deviation of the filtered measurement per axis (m), for the Broyden
+    /// weight and the improvement test. Default 0.2 mm.
+    pub noise_m: T,
+    /// Moves in a row without a better best error after which the controller stops.
+    /// Default 8.
+    pub stall_moves: usize,
+}
+
+impl<T: Real> Default for ControlOptions<T> {
+    fn default() -> Self {
+        Self {
+            tolerance_m: T::lit(1.5e-3),
+            correction_switch_m: T::lit(3e-3),
+            damping_m: T::lit(2e-4),
+            trust_counts: T::lit(6.0),
+            max_trust_counts: T::lit(30.0),
+            noise_m: T::lit(2e-4),
+            stall_moves: 8,
+        }
+    }
+}
+
+/// Why a controller stopped short of the tolerance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum StopReason {
+    /// The corrected target lies outside the supported region: the model's inverse
+    /// kinematics did not converge on it, and the moves stopped improving.
+    Unreachable,
+    /// The steps were cut by the count limits or the coverage envelope.
+    Limits,
+    /// The moves stopped improving the error (whole counts cannot resolve the
+    /// tolerance here, or the measurements are too noisy for it).
+    Stalled,
+}
+
+impl StopReason {
+    /// A short description for messages.
+    pub const fn describe(self) -> &'static str {
+        match self {
+            StopReason::Unreachable => {
+                "unreachable: the corrected target is outside the calibration's limits and coverage"
+            }
+            StopReason::Limits => {
+                "limits: the steps towards the target are cut by the count limits or the coverage envelope"
+            }
+            StopReason::Stalled => "stalled: the moves stopped improving the measured error",
+        }
+    }
+}
+
+/// Whole encoder counts of a robot, 3 per section, base to tip.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CountVector {
+    counts: [i64; MAX_COUNTS],
+    len: usize,
+}
+
+impl CountVector {
+    /// The counts.
+    pub fn as_slice(&self) -> &[i64] {
+        &self.counts[..self.len]
+    }
+}
+
+/// What to do after a measurement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ControlStep {
+    /// The measured tip is within the tolerance: stay.
+    Reached,
+    /// Move to these counts and measure again.
+    Move(CountVector),
+    /// Give up: move back to `best` (the configuration with the smallest measured
+    /// error) and report `reason`.
+    Stop {
+        /// Why.
+        reason: StopReason,
+        /// The best configuration measured.
+        best: CountVector,
+    },
+}
+
+/// The state of a closed-loop move to one target (module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TipController<T: Real> {
+    /// Settings.
+    pub options: ControlOptions<T>,
+    target: Vector3<T>,
+    len: usize,
+    /// The Broyden correction D of the model's Jacobian (m per count).
+    correction: SMatrix<T, 3, MAX_COUNTS>,
+    best: Option<Measured<T>>,
+    trust: T,
+    since_best: usize,
+    moves: usize,
+    far_failed: bool,
+    last_was_far: bool,
+    /// The best configuration the last far step started from (a second far step from it
+    /// would repeat the first).
+    far_from: Option<[T; MAX_COUNTS]>,
+    last_ik_converged: bool,
+    last_limited: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Measured<T: Real> {
+    counts: [T; MAX_COUNTS],
+    tip: Vector3<T>,
+    model: Vector3<T>,
+    error: T,
+}
+
+impl<T: Real> TipController<T> {
+    /// A controller towards `target` (m, base frame) for the robot of `solver`. Fails on
+    /// a non-finite target or invalid options.
+    pub fn new(solver: &IkSolver<T>, target: Vector3<T>, options: ControlOptions<T>) -> Result<Self, Error> {
+        for k in 0..3 {
+            crate::error::finite(target[k], Quantity::Target)?;
+        }
+        for v in [
+            options.tolerance_m,
+            options.correction_switch_m,
+            options.trust_counts,
+            options.max_trust_counts,
+        ] {
+            if !(v > T::zero() && v.is_finite()) {
+                return Err(Error::NotPositive(Quantity::Target));
+            }
+        }
+        if !(options.damping_m >= T::zero() && options.noise_m >= T::zero()) {
+            return Err(Error::Negative(Quantity::Target));
+        }
+        Ok(Self {
+            options,
+            target,
+            len: solver.robot().count_len(),
+            correction: SMatrix::zeros(),
+            best: None,
+            trust: options.trust_counts,
+            since_best: 0,
+            moves: 0,
+            far_failed: false,
+            last_was_far: false,
+            far_from: None,
+            last_ik_converged: true,
+            last_limited: false,
+        })
+    }
+
+    /// The target (m).
+    pub fn target(&self) -> Vector3<T> {
+        self.target
+    }
+
+    /// Moves proposed so far.
+    pub fn moves(&self) -> usize {
+        self.moves
+    }
+
+    /// The smallest measured error so far (m), if any.
+    pub fn best_error(&self) -> Option<T> {
+        self.best.map(|b| b.error)
+    }
+
+    /// The next step from the (filtered) tip `measured` (m, base frame) at the whole
+    /// counts `counts` where the robot is now. Fails on a wrong number of counts, a
+    /// non-finite measurement, or counts where the model has no tip.
+    pub fn step(
+        &mut self,
+        solver: &IkSolver<T>,
+        counts: &[i64],
+        measured: Vector3<T>,
+    ) -> Result<ControlStep, Error> {
+        if counts.len() != self.len || solver.robot().count_len() != self.len {
+            return Err(Error::CountsLength);
+        }
+        for k in 0..3 {
+            crate::error::finite(measured[k], Quantity::Target)?;
+        }
+        let mut q = [T::zero(); MAX_COUNTS];
+        for (d, &c) in q.iter_mut().zip(counts) {
+            *d = T::lit(c as f64);
+        }
+        let model = solver.robot().tip(&q[..self.len])?;
+        let error = (self.target - measured).norm();
+        let now = Measured {
+            counts: q,
+            tip: measured,
+            model,
+            error,
+        };
+        if let Some(best) = self.best {
+            self.learn(&best, &now);
+            let improved = error < best.error - self.options.noise_m.min(best.error * T::lit(0.05));
+            // a far step must cut the error clearly; once one fails, the steps stay local
+            if self.last_was_far && !(error < best.error) {
+                self.far_failed = true;
+            }
+            if improved {
+                self.best = Some(now);
+                self.since_best = 0;
+                if !self.last_was_far {
+                    self.trust = (self.trust * T::lit(1.5)).min(self.options.max_trust_counts);
+                }
+            } else {
+                self.since_best += 1;
+                if !self.last_was_far {
+                    self.trust = (self.trust * T::lit(0.5)).max(T::one());
+                }
+            }
+        } else {
+            self.best = Some(now);
+        }
+        if error <= self.options.tolerance_m {
+            return Ok(ControlStep::Reached);
+        }
+        let best = self.best.unwrap_or(now);
+        if self.since_best >= self.options.stall_moves {
+            return Ok(self.stop(&best));
+        }
+        let proposal = self.propose(solver, &best)?;
+        match proposal {
+            Some(next) if next.as_slice() != counts => {
+                self.moves += 1;
+                Ok(ControlStep::Move(next))
+            }
+            _ => Ok(self.stop(&best)),
+        }
+    }
+
+    fn stop(&self, best: &Measured<T>) -> ControlStep {
+        let reason = if !self.last_ik_converged {
+            StopReason::Unreachable
+        } else if self.last_limited {
+            StopReason::Limits
+        } else {
+            StopReason::Stalled
+        };
+        ControlStep::Stop {
+            reason,
+            best: to_counts(&best.counts, self.len),
+        }
+    }
+
+    /// Broyden's update of the correction D from the move best -> now (module docs).
+    fn learn(&mut self, best: &Measured<T>, now: &Measured<T>) {
+        let n = self.len;
+        let mut dq2 = T::zero();
+        let mut dq = [T::zero(); MAX_COUNTS];
+        for i in 0..n {
+            dq[i] = now.counts[i] - best.counts[i];
+            dq2 += dq[i] * dq[i];
+        }
+        let largest = dq[..n].iter().fold(T::zero(), |m, d| m.max(d.abs()));
+        if dq2 == T::zero() || largest > self.options.max_trust_counts {
+            // a long move's secant says nothing about the local slope
+            return;
+        }
+        let dy = now.tip - best.tip;
+        let mut r = dy - (now.model - best.model);
+        for i in 0..n {
+            r -= self.correction.column(i) * dq[i];
+        }
+        let s2 = T::lit(9.0) * self.options.noise_m * self.options.noise_m;
+        let dy2 = dy.norm_squared();
+        let w = if dy2 + s2 > T::zero() {
+            dy2 / (dy2 + s2)
+        } else {
+            T::one()
+        };
+        for i in 0..n {
+            let col = r * (w * dq[i] / dq2);
+            let mut c = self.correction.column_mut(i);
+            c += col;
+        }
+    }
+
+    /// The corrected Jacobian J_f(q) + D at `counts`.
+    fn jacobian(&self, solver: &IkSolver<T>, counts: &[T]) -> Result<SMatrix<T, 3, MAX_COUNTS>, Error> {
+        let j = solver.robot().tip_jacobian(counts)?;
+        Ok(j.position + self.correction)
+    }
+
+    /// The next whole-count configuration, or `None` when no step is predicted to help.
+    fn propose(&mut self, solver: &IkSolver<T>, best: &Measured<T>) -> Result<Option<CountVector>, Error> {
+        let n = self.len;
+        let offset = best.tip - best.model;
+        let far = best.error > self.options.correction_switch_m
+            && (!self.far_failed || best.error > T::lit(FAR_ALWAYS_M));
+        self.last_limited = false;
+        self.last_was_far = false;
+        if far {
+            if let Some(next) = self.far_step(solver, best, offset)? {
+                return Ok(Some(next));
+            }
+        }
+        let (qc, predicted, limited) = self.local_solve(solver, best, offset)?;
+        let jac = self.jacobian(solver, &qc[..n])?;
+        let next = self.integer_search(solver, &qc, predicted, &jac, best);
+        let moved = next
+            .as_slice()
+            .iter()
+            .zip(&best.counts[..n])
+            .any(|(&c, &b)| T::lit(c as f64) != b);
+        if !moved && !far && best.error > self.options.correction_switch_m && self.since_best > 0 {
+            // the local steps are stuck far from the target: one more try from the model's
+            // inverse kinematics on the corrected target
+            if let Some(next) = self.far_step(solver, best, offset)? {
+                return Ok(Some(next));
+            }
+        }
+        self.last_limited = limited && !moved;
+        Ok(moved.then_some(next))
+    }
+
+    /// The far step (module docs): the model's inverse kinematics on the corrected target,
+    /// or `None` when it does not move.
+    fn far_step(
+        &mut self,
+        solver: &IkSolver<T>,
+        best: &Measured<T>,
+        offset: Vector3<T>,
+    ) -> Result<Option<CountVector>, Error> {
+        let n = self.len;
+        if self.far_from == Some(best.counts) {
+            return Ok(None);
+        }
+        self.far_from = Some(best.counts);
+        {
+            let goal = IkTarget::position(self.target - offset);
+            let solution = solver.solve(&goal, &best.counts[..n])?;
+            self.last_ik_converged = solution.converged;
+            let mut qc = [T::zero(); MAX_COUNTS];
+            qc[..n].copy_from_slice(solution.counts());
+            // The predicted measured tip at qc: the model there plus the offset at q_b.
+            let jac = self.jacobian(solver, &qc[..n])?;
+            let predicted = solution.tip + offset;
+            let next = self.integer_search(solver, &qc, predicted, &jac, best);
+            if next
+                .as_slice()
+                .iter()
+                .zip(&best.counts[..n])
+                .any(|(&c, &b)| T::lit(c as f64) != b)
+            {
+                self.last_was_far = true;
+                return Ok(Some(next));
+            }
+        }
+        Ok(None)
+    }
+
+    /// The corrected plant h(q) = f(q) + c_b + D (q - q_b) (module docs).
+    fn corrected(
+        &self,
+        solver: &IkSolver<T>,
+        best: &Measured<T>,
+        offset: Vector3<T>,
+        q: &[T],
+    ) -> Result<Vector3<T>, Error> {
+        let mut h = solver.robot().tip(q)? + offset;
+        for i in 0..self.len {
+            h += self.correction.column(i) * (q[i] - best.counts[i]);
+        }
+        Ok(h)
+    }
+
+    /// Minimises |x* - h(q)| over the trust region around q_b inside the count box and
+    /// on a supported face, by damped Gauss-Newton steps with J = J_f(q) + D, an active
+    /// set for the bounds and halving line searches. Returns the continuous solution, its
+    /// corrected tip h, and whether a bound of the count box cut the step.
+    fn local_solve(
+        &self,
+        solver: &IkSolver<T>,
+        best: &Measured<T>,
+        offset: Vector3<T>,
+    ) -> Result<([T; MAX_COUNTS], Vector3<T>, bool), Error> {
+        let n = self.len;
+        let mut lower = [T::zero(); MAX_COUNTS];
+        let mut upper = [T::zero(); MAX_COUNTS];
+        let mut box_lower = [T::zero(); MAX_COUNTS];
+        let mut box_upper = [T::zero(); MAX_COUNTS];
+        for j in 0..n / 3 {
+            let l = solver.limits(j).copied().ok_or(Error::SectionCount)?;
+            for ch in 0..3 {
+                let i = 3 * j + ch;
+                box_lower[i] = l.lower[ch];
+                box_upper[i] = l.upper[ch];
+                lower[i] = l.lower[ch].max(best.counts[i] - self.trust);
+                upper[i] = l.upper[ch].min(best.counts[i] + self.trust);
+            }
+        }
+        let l2 = self.options.damping_m * self.options.damping_m;
+        let mut q = best.counts;
+        let mut h = self.corrected(solver, best, offset, &q[..n])?;
+        let mut cut = false;
+        for _restart in 0..4 {
+            for _iteration in 0..8 {
+                let r = self.target - h;
+                if r.norm() < self.options.noise_m * T::lit(0.1) {
+                    break;
+                }
+                let jac = self.jacobian(solver, &q[..n])?;
+                // active set: channels held at a bound
+                let mut fixed = [false; MAX_COUNTS];
+                let mut dq = [T::zero(); MAX_COUNTS];
+                for _ in 0..=n {
+                    let mut rr = r;
+                    for i in 0..n {
+                        if fixed[i] {
+                            rr -= jac.column(i) * dq[i];
+                        }
+                    }
+                    let mut jjt = Matrix3::identity() * l2;
+                    for i in (0..n).filter(|&i| !fixed[i]) {
+                        let c = jac.column(i);
+                        jjt += c * c.transpose();
+                    }
+                    let Some(inv) = jjt.try_inverse() else {
+                        break;
+                    };
+                    let a = inv * rr;
+                    let mut violated = false;
+                    let held = fixed;
+                    for i in (0..n).filter(|&i| !held[i]) {
+                        dq[i] = jac.column(i).dot(&a);
+                        let v = q[i] + dq[i];
+                        if v < lower[i] || v > upper[i] {
+                            let bound = if v < lower[i] { lower[i] } else { upper[i] };
+                            if bound == box_lower[i] || bound == box_upper[i] {
+                                cut = true;
+                            }
+                            dq[i] = bound - q[i];
+                            fixed[i] = true;
+                            violated = true;
+                        }
+                    }
+                    if !violated {
+                        break;
+                    }
+                }
+                // halving line search on the corrected plant
+                let mut alpha = T::one();
+                let mut accepted = false;
+                for _ in 0..5 {
+                    let mut t = q;
+                    for i in 0..n {
+                        t[i] = (q[i] + alpha * dq[i]).max(lower[i]).min(upper[i]);
+                    }
+                    if let Ok(ht) = self.corrected(solver, best, offset, &t[..n]) {
+                        if (self.target - ht).norm() < r.norm() {
+                            q = t;
+                            h = ht;
+                            accepted = true;
+                            break;
+                        }
+                    }
+                    alpha *= T::lit(0.5);
+                }
+                if !accepted {
+                    break;
+                }
+            }
+            // a section off its supported faces: hold its smallest channel at 0 and redo
+            let mut redo = false;
+            for j in 0..n / 3 {
+                let l = solver.limits(j).copied().ok_or(Error::SectionCount)?;
+                let c = [q[3 * j], q[3 * j + 1], q[3 * j + 2]];
+                if l.contains(c) {
+                    continue;
+                }
+                let mut k = 3 * j;
+                for ch in 0..3 {
+                    let i = 3 * j + ch;
+                    if upper[i] > T::zero() && (upper[k] == T::zero() || c[ch] < q[k]) {
+                        k = i;
+                    }
+                }
+                lower[k] = T::zero();
+                upper[k] = T::zero();
+                redo = true;
+            }
+            if !redo {
+                break;
+            }
+            q = best.counts;
+            for i in 0..n {
+                q[i] = q[i].max(lower[i]).min(upper[i]);
+            }
+            h = self.corrected(solver, best, offset, &q[..n])?;
+        }
+        Ok((q, h, cut))
+    }
+
+    /// Whole counts near the continuous `qc` (rounded, then +-1 per channel while the
+    /// linear prediction `predicted + jac (q - qc)` of the measured tip gets closer to
+    /// the target), inside the supported region; towards q_b where the rounding leaves it.
+    fn integer_search(
+        &self,
+        solver: &IkSolver<T>,
+        qc: &[T; MAX_COUNTS],
+        predicted: Vector3<T>,
+        jac: &SMatrix<T, 3, MAX_COUNTS>,
+        best: &Measured<T>,
+    ) -> CountVector {
+        let n = self.len;
+        let predict = |q: &[T; MAX_COUNTS]| {
+            let mut p = predicted;
+            for i in 0..n {
+                p += jac.column(i) * (q[i] - qc[i]);
+            }
+            (self.target - p).norm()
+        };
+        let mut q = [T::zero(); MAX_COUNTS];
+        for i in 0..n {
+            q[i] = qc[i].round();
+        }
+        // back towards q_b (supported, whole) until supported
+        let mut f = T::one();
+        while !solver.is_supported(&q[..n]) {
+            f *= T::lit(0.5);
+            if f < T::lit(0.01) {
+                return to_counts(&best.counts, n);
+            }
+            for i in 0..n {
+                q[i] = (best.counts[i] + (qc[i] - best.counts[i]) * f).round();
+            }
+        }
+        let mut cost = predict(&q);
+        // +-1 on one channel, then on pairs of channels (the redundant directions of a
+        // robot with more counts than the tip has coordinates), while the prediction improves
+        for _pass in 0..6 {
+            let mut found: Option<([T; MAX_COUNTS], T)> = None;
+            let consider = |t: [T; MAX_COUNTS], found: &mut Option<([T; MAX_COUNTS], T)>| {
+                let c = predict(&t);
+                if c < found.map_or(cost, |f| f.1) && solver.is_supported(&t[..n]) {
+                    *found = Some((t, c));
+                }
+            };
+            for i in 0..n {
+                for d in [-T::one(), T::one()] {
+                    let mut t = q;
+                    t[i] += d;
+                    consider(t, &mut found);
+                }
+            }
+            if found.is_none() {
+                for i in 0..n {
+                    for k in i + 1..n {
+                        for (di, dk) in [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)] {
+                            let mut t = q;
+                            t[i] += T::lit(di);
+                            t[k] += T::lit(dk);
+                            consider(t, &mut found);
+                        }
+                    }
+                }
+            }
+            match found {
+                Some((t, c)) => {
+                    q = t;
+                    cost = c;
+                }
+                None => break,
+            }
+        }
+        to_counts(&q, n)
+    }
+}
+
+fn to_counts<T: Real>(q: &[T; MAX_COUNTS], n: usize) -> CountVector {
+    let mut counts = [0i64; MAX_COUNTS];
+    for i in 0..n {
+        counts[i] = q[i].round().to_f64() as i64;
+    }
+    CountVector { counts, len: n }
+}

@@ -1,0 +1,213 @@
+//! The closed loop: measure the tip, let the controller of `cable_core::control` choose
+//! whole counts, move there, repeat, until the filtered measured error is within the
+//! tolerance, the controller gives up, or the moves run out.
+
+use cable_core::nalgebra::Vector3;
+use cable_core::{ControlOptions, ControlStep, IkSolver, StopReason, TipController};
+
+use crate::error::{Result, TrackError};
+use crate::tip_source::{FilterOptions, Measurement, TipStream};
+
+/// What moves the robot: to whole counts, 3 per section, base to tip.
+pub trait Actuator {
+    /// The counts now.
+    fn counts(&mut self) -> Result<Vec<i64>>;
+    /// Moves to `counts` and returns once the robot is at rest (where it ended, which a
+    /// quantised actuator may leave beside `counts`, is read by [`Actuator::counts`]).
+    fn move_to(&mut self, counts: &[i64]) -> Result<()>;
+}
+
+/// What measures the tip (filtered, m, base frame).
+pub trait TipMeter {
+    /// One filtered measurement of the robot at rest.
+    fn measure(&mut self) -> Result<Measurement>;
+}
+
+/// A [`TipStream`] with its filter.
+#[derive(Debug)]
+pub struct StreamMeter<'a> {
+    /// The stream.
+    pub stream: &'a TipStream,
+    /// The filter.
+    pub filter: FilterOptions,
+}
+
+impl TipMeter for StreamMeter<'_> {
+    fn measure(&mut self) -> Result<Measurement> {
+        self.stream.measure(&self.filter)
+    }
+}
+
+/// Settings of a closed-loop move.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopOptions {
+    /// The controller's settings (its tolerance is the loop's).
+    pub control: ControlOptions<f64>,
+    /// The most moves (iterations), the return to the best configuration included.
+    /// Default 30.
+    pub max_moves: usize,
+}
+
+impl Default for LoopOptions {
+    fn default() -> Self {
+        Self {
+            control: ControlOptions::default(),
+            max_moves: 30,
+        }
+    }
+}
+
+/// How a closed-loop move ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LoopOutcome {
+    /// The filtered measured error is within the tolerance.
+    Reached,
+    /// The controller gave up (and the robot went back to the best configuration).
+    Stopped(StopReason),
+    /// The moves ran out (the robot ends at the best configuration).
+    MoveLimit,
+}
+
+impl LoopOutcome {
+    /// A short description.
+    pub fn describe(&self) -> String {
+        match self {
+            LoopOutcome::Reached => "reached".into(),
+            LoopOutcome::Stopped(r) => r.describe().into(),
+            LoopOutcome::MoveLimit => "move limit: the moves ran out before the tolerance was met".into(),
+        }
+    }
+
+    /// A one-word name (`reached`, `unreachable`, `limits`, `stalled`, `move_limit`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            LoopOutcome::Reached => "reached",
+            LoopOutcome::Stopped(StopReason::Unreachable) => "unreachable",
+            LoopOutcome::Stopped(StopReason::Limits) => "limits",
+            LoopOutcome::Stopped(StopReason::Stalled) => "stalled",
+            LoopOutcome::MoveLimit => "move_limit",
+        }
+    }
+}
+
+/// One iteration: where the robot was and what was measured there.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Iteration {
+    /// Counts at rest.
+    pub counts: Vec<i64>,
+    /// The filtered measured tip (m).
+    pub tip_measured_m: [f64; 3],
+    /// Its distance from the target (m).
+    pub error_m: f64,
+}
+
+/// The result of a closed-loop move.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopReport {
+    /// How it ended.
+    pub outcome: LoopOutcome,
+    /// `outcome == Reached`: the final filtered measured error is within the tolerance.
+    pub reached: bool,
+    /// Moves made.
+    pub iterations: usize,
+    /// The final counts.
+    pub counts: Vec<i64>,
+    /// The final filtered measured tip (m).
+    pub tip_measured_m: [f64; 3],
+    /// Its distance from the target (m).
+    pub error_m: f64,
+    /// The tolerance (m).
+    pub tolerance_m: f64,
+    /// Every measurement, the first (before any move) included.
+    pub history: Vec<Iteration>,
+}
+
+/// Moves the robot until the tip measured by `meter` is within the tolerance of `target`
+/// (m, base frame), by the controller of `cable_core::control` on the model of `solver`
+/// (its limits and coverage envelope). `on_iteration` hears every measurement.
+pub fn close_loop(
+    solver: &IkSolver<f64>,
+    target: [f64; 3],
+    actuator: &mut dyn Actuator,
+    meter: &mut dyn TipMeter,
+    options: &LoopOptions,
+    on_iteration: &mut dyn FnMut(&Iteration),
+) -> Result<LoopReport> {
+    let mut controller = TipController::new(solver, Vector3::from(target), options.control)
+        .map_err(|e| TrackError::Input(format!("closed loop: target {target:?} or options: {e}")))?;
+    let mut history = Vec::new();
+    let mut iterations = 0;
+    let mut measure = |actuator: &mut dyn Actuator, history: &mut Vec<Iteration>| -> Result<Iteration> {
+        let counts = actuator.counts()?;
+        let m = meter.measure()?;
+        let it = Iteration {
+            error_m: distance(m.tip_m, target),
+            tip_measured_m: m.tip_m,
+            counts,
+        };
+        on_iteration(&it);
+        history.push(it.clone());
+        Ok(it)
+    };
+    let mut now = measure(actuator, &mut history)?;
+    let outcome = loop {
+        let step = controller.step(solver, &now.counts, Vector3::from(now.tip_measured_m))?;
+        let (next, stop) = match step {
+            ControlStep::Reached => break LoopOutcome::Reached,
+            ControlStep::Move(q) => (q, None),
+            ControlStep::Stop { reason, best } => (best, Some(LoopOutcome::Stopped(reason))),
+        };
+        let last_move = iterations + 1 >= options.max_moves;
+        let best = best_iteration(&history);
+        let target_counts: Vec<i64> = if stop.is_none() && last_move {
+            // the last move goes back to the best configuration if the robot is not there
+            best.counts.clone()
+        } else {
+            next.as_slice().to_vec()
+        };
+        if iterations >= options.max_moves {
+            break stop.unwrap_or(LoopOutcome::MoveLimit);
+        }
+        if target_counts != now.counts {
+            actuator.move_to(&target_counts)?;
+            iterations += 1;
+            now = measure(actuator, &mut history)?;
+        }
+        if let Some(s) = stop {
+            break if now.error_m <= options.control.tolerance_m {
+                LoopOutcome::Reached
+            } else {
+                s
+            };
+        }
+        if last_move {
+            break if now.error_m <= options.control.tolerance_m {
+                LoopOutcome::Reached
+            } else {
+                LoopOutcome::MoveLimit
+            };
+        }
+    };
+    Ok(LoopReport {
+        reached: outcome == LoopOutcome::Reached,
+        outcome,
+        iterations,
+        counts: now.counts.clone(),
+        tip_measured_m: now.tip_measured_m,
+        error_m: now.error_m,
+        tolerance_m: options.control.tolerance_m,
+        history,
+    })
+}
+
+fn best_iteration(history: &[Iteration]) -> &Iteration {
+    history
+        .iter()
+        .min_by(|a, b| a.error_m.total_cmp(&b.error_m))
+        .expect("the first measurement is in the history")
+}
+
+/// Euclidean distance (m).
+pub fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
