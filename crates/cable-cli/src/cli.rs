@@ -62,6 +62,12 @@ pub enum Command {
     Teleop(TeleopArgs),
     /// The demo: simulated boards, the cable moved through a few poses, true vs tracked tip.
     Demo(DemoArgs),
+    /// Fit the rigid transform from a tip tracker's frame to the robot's base frame from
+    /// paired points (docs/tip-tracking.md); prints it with its RMS residual.
+    Register(RegisterArgs),
+    /// Follow a path of tip waypoints in closed loop on a tip tracker, recording the
+    /// measured error at each waypoint.
+    Trace(TraceArgs),
 }
 
 /// Output format of commands that print a report.
@@ -447,6 +453,103 @@ pub struct SimArgs {
     /// zeroed ('7' or a reset), as the int16 the firmware's counters should show.
     #[arg(long, value_name = "DIR")]
     pub truth: Option<PathBuf>,
+    #[command(flatten)]
+    pub plant: PlantArgs,
+}
+
+/// A simulated robot whose truth differs from the host's model, and its simulated tip
+/// tracker (issue 16, docs/tip-tracking.md).
+#[derive(Debug, Clone, Args)]
+pub struct PlantArgs {
+    /// The simulated boards' true shapes come from this calibration (independent of the
+    /// --calib the host uses); `sim` then also streams the true tip on a localhost TCP
+    /// port (printed as `tracker tcp://127.0.0.1:<port>` after the board lines). Built-in
+    /// boards only (no --port).
+    #[arg(long, value_name = "FILE.json")]
+    pub plant: Option<PathBuf>,
+    /// The simulated tracker's Gaussian noise per axis (mm).
+    #[arg(long, value_name = "MM", default_value_t = 0.5, value_parser = parse_millimetres)]
+    pub tracker_noise_mm: f64,
+    /// The simulated tracker's sample rate (Hz).
+    #[arg(long, value_name = "HZ", default_value_t = 40.0, value_parser = parse_positive)]
+    pub tracker_rate_hz: f64,
+    /// The simulated tracker's latency (ms).
+    #[arg(long, value_name = "MS", default_value_t = 25.0, value_parser = parse_non_negative)]
+    pub tracker_latency_ms: f64,
+}
+
+/// The tip feedback of `goto --feedback` and `trace`.
+#[derive(Debug, Clone, Args)]
+pub struct FeedbackArgs {
+    /// Apply this registration (from `cable-cli register`) to the tracker's positions.
+    #[arg(long, value_name = "FILE.json")]
+    pub registration: Option<PathBuf>,
+    /// Samples averaged per measurement (after the robot comes to rest).
+    #[arg(long, value_name = "N", default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub samples: u32,
+    /// Samples arriving within this time after the robot came to rest are skipped (s):
+    /// longer than the tracker's latency.
+    #[arg(long, value_name = "S", default_value_t = 0.1, value_parser = parse_non_negative)]
+    pub settle: f64,
+    /// The tracker is silent (an error) after this long without a sample (s).
+    #[arg(long, value_name = "S", default_value_t = 1.0, value_parser = parse_seconds)]
+    pub tracker_timeout: f64,
+    #[command(flatten)]
+    pub plant: PlantArgs,
+}
+
+/// Arguments of `register`.
+#[derive(Debug, Clone, Args)]
+#[command(after_help = "\
+Columns: tracker_x_m,tracker_y_m,tracker_z_m,base_x_m,base_y_m,base_z_m: one physical point \
+per row, as the tracker measured it and where it is in the robot's base frame (at least 3 \
+points not on one line; more average the tracker's noise). The fit is the SVD method of \
+Kabsch and Horn; the registration file is read by --registration of goto and trace.")]
+pub struct RegisterArgs {
+    /// The paired points (CSV).
+    #[arg(value_name = "POINTS.csv")]
+    pub points: PathBuf,
+    /// Write the registration here (JSON).
+    #[arg(long, value_name = "FILE.json")]
+    pub out: Option<PathBuf>,
+    /// The name of the tracker's frame (the `frame` its lines carry, if any).
+    #[arg(long, value_name = "NAME", default_value = "tracker")]
+    pub from_frame: String,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+/// Arguments of `trace`.
+#[derive(Debug, Clone, Args)]
+#[command(after_help = "\
+The path: a CSV with the columns t_s,x_m,y_m,z_m (base frame). Output, one row per \
+waypoint: t_s,x_m,y_m,z_m,reached,iterations,error_m,tip_measured_x_m,tip_measured_y_m,\
+tip_measured_z_m. Exit status 1 when a waypoint was not reached.")]
+pub struct TraceArgs {
+    #[command(flatten)]
+    pub ports: PortArgs,
+    #[command(flatten)]
+    pub calibration: LiveCalibrationArgs,
+    /// The tip measurements: sim, tcp://127.0.0.1:PORT, udp://127.0.0.1:PORT, a file or -.
+    #[arg(long, value_name = "SOURCE")]
+    pub feedback: String,
+    /// The waypoints (CSV: t_s,x_m,y_m,z_m).
+    #[arg(long, value_name = "PATH.csv")]
+    pub path: PathBuf,
+    /// Write the rows here instead of standard output.
+    #[arg(long, value_name = "FILE.csv")]
+    pub out: Option<PathBuf>,
+    /// A waypoint is reached when the filtered measured tip is within T mm of it.
+    #[arg(long, value_name = "T", default_value_t = 1.5, value_parser = parse_millimetres)]
+    pub tolerance_mm: f64,
+    /// The most moves per waypoint.
+    #[arg(long, value_name = "K", default_value_t = 30, value_parser = clap::value_parser!(u32).range(1..))]
+    pub max_moves: u32,
+    /// Give up one move of the boards after this many seconds.
+    #[arg(long, value_name = "S", default_value_t = 30.0, value_parser = parse_seconds)]
+    pub timeout: f64,
+    #[command(flatten)]
+    pub feedback_args: FeedbackArgs,
 }
 
 /// The board kind of `sim --firmware`.
@@ -547,6 +650,16 @@ pub struct GotoArgs {
     pub force: bool,
     #[command(flatten)]
     pub format: FormatArgs,
+    /// With --xyz: close the loop on measured tips from SOURCE (sim, tcp://127.0.0.1:PORT,
+    /// udp://127.0.0.1:PORT, a file or -; docs/tip-tracking.md): reached only when the
+    /// filtered measured tip is within --tolerance-mm [default with it: 1.5 mm].
+    #[arg(long, value_name = "SOURCE", requires = "xyz")]
+    pub feedback: Option<String>,
+    /// With --feedback: the most moves (iterations of the loop) [default: 30].
+    #[arg(long, value_name = "K", requires = "feedback", value_parser = clap::value_parser!(u32).range(1..))]
+    pub max_moves: Option<u32>,
+    #[command(flatten)]
+    pub feedback_args: FeedbackArgs,
 }
 
 /// Arguments of `record`.
@@ -600,6 +713,26 @@ pub fn parse_seconds(s: &str) -> Result<f64, String> {
         Ok(v)
     } else {
         Err(format!("`{s}` is not a positive number of seconds"))
+    }
+}
+
+/// A positive, finite number.
+pub fn parse_positive(s: &str) -> Result<f64, String> {
+    let v = parse_finite(s)?;
+    if v > 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("`{s}` is not a positive number"))
+    }
+}
+
+/// A non-negative, finite number.
+pub fn parse_non_negative(s: &str) -> Result<f64, String> {
+    let v = parse_finite(s)?;
+    if v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("`{s}` is not a non-negative number"))
     }
 }
 

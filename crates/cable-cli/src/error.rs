@@ -24,6 +24,11 @@ pub enum CliError {
     /// The simulated boards could not start. Exit status 1.
     #[error(transparent)]
     Sim(#[from] cable_serial::sim::SimError),
+    /// A tip source, registration or closed loop failed: exit status 2 for bad input (a
+    /// bad line, source spec, registration or value), else 1 (a silent tracker, an ended
+    /// stream, the boards).
+    #[error(transparent)]
+    Track(#[from] cable_track::TrackError),
     /// The command ran but did not do what was asked (goto did not reach its target).
     /// Exit status 1.
     #[error("{0}")]
@@ -63,6 +68,13 @@ impl CliError {
                 | cable_serial::Error::TooManyBoards { .. }
                 | cable_serial::Error::TargetCount { .. }
                 | cable_serial::Error::CalibrationMismatch { .. } => EXIT_BAD_INPUT,
+                _ => EXIT_FAILURE,
+            },
+            CliError::Track(e) => match e {
+                cable_track::TrackError::Line { .. }
+                | cable_track::TrackError::Source { .. }
+                | cable_track::TrackError::Registration { .. }
+                | cable_track::TrackError::Input(_) => EXIT_BAD_INPUT,
                 _ => EXIT_FAILURE,
             },
             CliError::Sim(_) | CliError::Failed(_) | CliError::Output { .. } => EXIT_FAILURE,

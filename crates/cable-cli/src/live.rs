@@ -32,16 +32,46 @@ pub fn calibration(args: &LiveCalibrationArgs) -> CliResult<Option<cable_core::R
 pub struct Live {
     /// The driver.
     pub robot: Robot,
-    /// The built-in simulated boards, when no port was given: held only to keep them
-    /// running.
-    _sims: Option<SimRobot>,
+    /// The built-in simulated boards, when no port was given: held to keep them running
+    /// (and for their true tip, [`Live::true_tip`]).
+    sims: Option<Arc<SimRobot>>,
+}
+
+impl Live {
+    /// The built-in simulated boards' true tip (m, base frame), from their plant (the
+    /// --plant file, else the calibration they follow); `None` with --port.
+    pub fn true_tip(&self) -> Option<cable_track::sim_tracker::TruthFn> {
+        let sims = Arc::clone(self.sims.as_ref()?);
+        Some(Arc::new(move || {
+            let v = sims.true_tip()?.ok()?;
+            Some([v.x, v.y, v.z])
+        }))
+    }
 }
 
 /// Opens the boards of `--port` (positions continue through the session store,
 /// `CABLE_STATE_DIR`), or starts built-in simulated boards when there is none (saying so
 /// on stderr; their positions start at zero and are not saved).
 pub fn open(ports: &PortArgs, calib: &LiveCalibrationArgs, cancel: Arc<AtomicBool>) -> CliResult<Live> {
+    open_with_plant(ports, calib, None, cancel)
+}
+
+/// [`open`], with the built-in simulated boards' truth from `plant` (`--plant`) instead of
+/// the calibration: an error with --port.
+pub fn open_with_plant(
+    ports: &PortArgs,
+    calib: &LiveCalibrationArgs,
+    plant: Option<Box<cable_core::Robot<f64>>>,
+    cancel: Arc<AtomicBool>,
+) -> CliResult<Live> {
     let calibration = calibration(calib)?;
+    if plant.is_some() && !ports.ports.is_empty() {
+        return Err(CliError::Input(
+            "--plant is the truth of the built-in simulated boards: with --port the boards are real (or \
+             start them with `cable-cli sim --plant FILE`)"
+                .into(),
+        ));
+    }
     if ports.ports.is_empty() {
         let n = match (ports.sim_boards.map(usize::from), &calibration) {
             (Some(n), Some(c)) if n != c.len() => {
@@ -61,7 +91,17 @@ pub fn open(ports: &PortArgs, calib: &LiveCalibrationArgs, cancel: Arc<AtomicBoo
                 "with a synthetic calibration: counts 0..100, not a fit",
             ),
         };
-        let sims = sim::spawn_boards(n, Some(calibration), &SimConfig::default())?;
+        let truth = match plant {
+            Some(p) if p.len() != n => {
+                return Err(CliError::Input(format!(
+                    "--plant has {} section(s) but the robot has {n} board(s): one per section",
+                    p.len()
+                )))
+            }
+            Some(p) => *p,
+            None => calibration,
+        };
+        let sims = sim::spawn_boards(n, Some(truth), &SimConfig::default())?;
         eprintln!(
             "note: no --port: running on {n} built-in simulated board{} ({which}); positions start at zero",
             if n == 1 { "" } else { "s" }
@@ -74,7 +114,7 @@ pub fn open(ports: &PortArgs, calib: &LiveCalibrationArgs, cancel: Arc<AtomicBoo
         let robot = Robot::open(&sims.paths(), Some(calibration), options)?;
         return Ok(Live {
             robot,
-            _sims: Some(sims),
+            sims: Some(Arc::new(sims)),
         });
     }
     if ports.sim_boards.is_some() {
@@ -91,7 +131,7 @@ pub fn open(ports: &PortArgs, calib: &LiveCalibrationArgs, cancel: Arc<AtomicBoo
         ..Options::default()
     };
     let robot = Robot::open(&ports.ports, calibration, options)?;
-    Ok(Live { robot, _sims: None })
+    Ok(Live { robot, sims: None })
 }
 
 /// The board of `--board`: required when the robot has several.

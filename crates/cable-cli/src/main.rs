@@ -40,6 +40,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Record(a) => commands::record::run(&a)?,
         Command::Teleop(a) => commands::teleop::run(&a)?,
         Command::Demo(a) => commands::demo::run(&a)?,
+        Command::Register(a) => commands::register::run(&a)?,
+        Command::Trace(a) => commands::trace::run(&a)?,
     }
     Ok(())
 }

@@ -69,6 +69,11 @@ pub struct ControlOptions<T: Real> {
     /// Standard deviation of the filtered measurement per axis (m), for the Broyden
     /// weight and the improvement test. Default 0.2 mm.
     pub noise_m: T,
+    /// The smallest change of a count that the actuator carries out (counts): 1 for
+    /// count-exact moves; for an actuator that stops anywhere within a tolerance of its
+    /// target (the D.9 boards: 3 counts), that tolerance plus one, so that a step is
+    /// never one that leaves the robot where it is. Default 1.
+    pub min_move_counts: T,
     /// Moves in a row without a better best error after which the controller stops.
     /// Default 8.
     pub stall_moves: usize,
@@ -83,6 +88,7 @@ impl<T: Real> Default for ControlOptions<T> {
             trust_counts: T::lit(6.0),
             max_trust_counts: T::lit(30.0),
             noise_m: T::lit(2e-4),
+            min_move_counts: T::one(),
             stall_moves: 8,
         }
     }
@@ -167,6 +173,9 @@ pub struct TipController<T: Real> {
     far_from: Option<[T; MAX_COUNTS]>,
     last_ik_converged: bool,
     last_limited: bool,
+    /// The stretched single-channel moves tried from the best configuration (bit 2i for
+    /// channel i down, 2i + 1 up), so that a failed one is not repeated.
+    stretched: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -189,6 +198,7 @@ impl<T: Real> TipController<T> {
             options.correction_switch_m,
             options.trust_counts,
             options.max_trust_counts,
+            options.min_move_counts,
         ] {
             if !(v > T::zero() && v.is_finite()) {
                 return Err(Error::NotPositive(Quantity::Target));
@@ -211,6 +221,7 @@ impl<T: Real> TipController<T> {
             far_from: None,
             last_ik_converged: true,
             last_limited: false,
+            stretched: 0,
         })
     }
 
@@ -266,6 +277,7 @@ impl<T: Real> TipController<T> {
             if improved {
                 self.best = Some(now);
                 self.since_best = 0;
+                self.stretched = 0;
                 if !self.last_was_far {
                     self.trust = (self.trust * T::lit(1.5)).min(self.options.max_trust_counts);
                 }
@@ -285,7 +297,10 @@ impl<T: Real> TipController<T> {
         if self.since_best >= self.options.stall_moves {
             return Ok(self.stop(&best));
         }
-        let proposal = self.propose(solver, &best)?;
+        let proposal = match self.propose(solver, &best)? {
+            Some(p) => self.at_least_one_move(solver, p, &q),
+            None => None,
+        };
         match proposal {
             Some(next) if next.as_slice() != counts => {
                 self.moves += 1;
@@ -293,6 +308,41 @@ impl<T: Real> TipController<T> {
             }
             _ => Ok(self.stop(&best)),
         }
+    }
+
+    /// A proposal whose every count is within [`ControlOptions::min_move_counts`] of the
+    /// counts now would not move the actuator: its largest change is stretched to that
+    /// size (inside the supported region), so that the robot moves by one step of its
+    /// resolution in the direction the step wanted.
+    fn at_least_one_move(
+        &mut self,
+        solver: &IkSolver<T>,
+        next: CountVector,
+        now: &[T; MAX_COUNTS],
+    ) -> Option<CountVector> {
+        let n = self.len;
+        let m = self.options.min_move_counts;
+        let change = |i: usize| T::lit(next.counts[i] as f64) - now[i];
+        if (0..n).any(|i| change(i).abs() >= m) || (0..n).all(|i| change(i) == T::zero()) {
+            return Some(next);
+        }
+        // the largest change not tried yet from this best configuration
+        let mut pick: Option<(usize, T)> = None;
+        for i in 0..n {
+            let d = change(i);
+            let bit = 2 * i + usize::from(d > T::zero());
+            if d != T::zero()
+                && self.stretched & (1u64 << bit) == 0
+                && pick.is_none_or(|(_, p)| d.abs() > p.abs())
+            {
+                pick = Some((i, d));
+            }
+        }
+        let (k, d) = pick?;
+        self.stretched |= 1u64 << (2 * k + usize::from(d > T::zero()));
+        let mut q = *now;
+        q[k] = (now[k] + m * d.signum()).round();
+        solver.is_supported(&q[..n]).then(|| to_counts(&q, n))
     }
 
     fn stop(&self, best: &Measured<T>) -> ControlStep {

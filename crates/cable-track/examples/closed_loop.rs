@@ -190,6 +190,7 @@ fn run<A: Actuator>(
     model: &IkSolver<f64>,
     targets: &[[f64; 3]],
     max_moves: usize,
+    min_move_counts: f64,
     actuator: impl Fn(Where, u64) -> A,
 ) -> Run {
     let mut out = Run {
@@ -211,10 +212,11 @@ fn run<A: Actuator>(
             samples: FilterOptions::default().samples,
             at: Rc::clone(&at),
         };
-        let options = LoopOptions {
+        let mut options = LoopOptions {
             max_moves,
             ..LoopOptions::default()
         };
+        options.control.min_move_counts = min_move_counts;
         let report =
             close_loop(model, target, &mut act, &mut meter, &options, &mut |_| {}).expect("closed loop");
         out.errors_m
@@ -323,9 +325,9 @@ fn main() {
             distance(true_tip(&plant, &r), *t)
         })
         .collect();
-    let exact30 = run(&plant, &model, &targets, 30, |at, _| ExactActuator { at });
-    let exact12 = run(&plant, &model, &targets, 12, |at, _| ExactActuator { at });
-    let quant30 = run(&plant, &model, &targets, 30, QuantisedActuator::new);
+    let exact30 = run(&plant, &model, &targets, 30, 1.0, |at, _| ExactActuator { at });
+    let exact12 = run(&plant, &model, &targets, 12, 1.0, |at, _| ExactActuator { at });
+    let quant30 = run(&plant, &model, &targets, 30, 4.0, QuantisedActuator::new);
     println!(
         "TRUE final tip error (mm) | median | 95th | 99th | max | <= 2.5 mm | <= 4 mm | moves median (95th)"
     );

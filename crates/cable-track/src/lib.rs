@@ -12,6 +12,7 @@ pub mod registration;
 pub mod sample;
 pub mod sim_tracker;
 pub mod tip_source;
+pub mod waypoints;
 
 pub use closed_loop::{close_loop, Actuator, LoopOptions, LoopOutcome, LoopReport, TipMeter};
 pub use error::{Result, TrackError};

@@ -10,6 +10,14 @@ use crate::view::fmt_mm;
 /// Moves by single moves until every tendon is within the tolerance; prints the report;
 /// fails (status 1) when the target was not reached.
 pub fn run(args: &GotoArgs) -> CliResult {
+    if let (Some(xyz), Some(spec)) = (args.xyz, &args.feedback) {
+        return crate::commands::feedback::goto(args, xyz, spec);
+    }
+    if args.feedback_args.plant.plant.is_some() {
+        return Err(CliError::Input(
+            "--plant (the simulated boards' truth) is for closed-loop moves: give --feedback SOURCE".into(),
+        ));
+    }
     let cancel = live::cancel_flag();
     let mut live = live::open(&args.ports, &args.calibration, cancel)?;
     if let Some(xyz) = args.xyz {

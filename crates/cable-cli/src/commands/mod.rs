@@ -3,6 +3,7 @@
 
 pub mod calibrations;
 pub mod demo;
+pub mod feedback;
 pub mod fit;
 pub mod fit_family;
 pub mod fit_section;
@@ -12,11 +13,13 @@ pub mod ik;
 pub mod monitor;
 pub mod ports;
 pub mod record;
+pub mod register;
 pub mod reproduce;
 pub mod send;
 pub mod shape;
 pub mod sim;
 pub mod teleop;
+pub mod trace;
 
 use cable_core::Section;
 

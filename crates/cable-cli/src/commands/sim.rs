@@ -16,7 +16,7 @@ use crate::thesis_boards::ThesisBoards;
 
 /// The boards of either kind, kept running while held.
 enum Boards {
-    Builtin(Box<sim::SimRobot>),
+    Builtin(std::sync::Arc<sim::SimRobot>),
     Thesis(ThesisBoards),
 }
 
@@ -77,13 +77,31 @@ pub fn run(args: &SimArgs) -> CliResult {
     }
     let cancel = live::cancel_flag();
     let reset = !args.no_reset_on_open;
+    // --plant: the boards' truth, streamed by a simulated tracker (issue 16)
+    let plant = crate::commands::feedback::plant(&args.plant)?;
+    let has_plant = plant.is_some();
+    let truth =
+        match plant {
+            Some(_) if args.firmware != SimFirmware::Builtin => return Err(CliError::Input(
+                "--plant needs the built-in boards (--firmware builtin): the emulated firmware keeps no pose"
+                    .into(),
+            )),
+            Some(p) if p.len() != n => {
+                return Err(CliError::Input(format!(
+                    "--plant: the calibration has {} section(s) but --boards is {n}: one board per section",
+                    p.len()
+                )))
+            }
+            Some(p) => *p,
+            None => calibration,
+        };
     let mut boards = match args.firmware {
         SimFirmware::Builtin => {
             let config = SimConfig {
                 auto_reset: reset,
                 ..SimConfig::default()
             };
-            Boards::Builtin(Box::new(sim::spawn_boards(n, Some(calibration), &config)?))
+            Boards::Builtin(std::sync::Arc::new(sim::spawn_boards(n, Some(truth), &config)?))
         }
         SimFirmware::Thesis => Boards::Thesis(ThesisBoards::spawn(n, reset, args.truth.as_deref())?),
     };
@@ -97,6 +115,22 @@ pub fn run(args: &SimArgs) -> CliResult {
     for (i, path) in boards.paths().iter().enumerate() {
         writeln!(out, "board {i} {path}").map_err(CliError::output("stdout"))?;
     }
+    let _tracker = match (&boards, has_plant) {
+        (Boards::Builtin(sims), true) => {
+            let sims = std::sync::Arc::clone(sims);
+            let truth: cable_track::sim_tracker::TruthFn = std::sync::Arc::new(move || {
+                let v = sims.true_tip()?.ok()?;
+                Some([v.x, v.y, v.z])
+            });
+            let server = cable_track::TrackerServer::spawn(
+                truth,
+                crate::commands::feedback::tracker_settings(&args.plant),
+            )?;
+            writeln!(out, "tracker {}", server.url()).map_err(CliError::output("stdout"))?;
+            Some(server)
+        }
+        _ => None,
+    };
     out.flush().map_err(CliError::output("stdout"))?;
     drop(out);
     let what = match args.firmware {

@@ -1,0 +1,51 @@
+//! `cable-cli register`: the rigid transform from a tracker's frame to the base frame,
+//! fitted to paired points (`cable_track::registration`).
+
+use cable_track::registration;
+
+use crate::cli::{RegisterArgs, ReportFormat};
+use crate::error::{CliError, CliResult};
+
+/// Fits, prints the transform and its residual, and writes `--out`.
+pub fn run(args: &RegisterArgs) -> CliResult {
+    let origin = args.points.display().to_string();
+    let text = std::fs::read_to_string(&args.points)
+        .map_err(|e| CliError::Input(format!("{origin}: cannot read: {e}")))?;
+    let pairs = registration::parse_pairs(&origin, &text)?;
+    let reg = registration::fit(&pairs, &args.from_frame)?;
+    if let Some(out) = &args.out {
+        reg.save(out)?;
+    }
+    match args.format.format {
+        ReportFormat::Json => println!(
+            "{}",
+            serde_json::to_string(&reg).expect("a registration serialises")
+        ),
+        ReportFormat::Text => {
+            println!(
+                "registration `{}` -> `{}` from {} point pairs:",
+                reg.from_frame, reg.to_frame, reg.points
+            );
+            for (i, row) in reg.rotation.iter().enumerate() {
+                let t = reg.translation_m[i];
+                println!(
+                    "  [{:>10.6} {:>10.6} {:>10.6}]   t{} = {:>9.3} mm",
+                    row[0],
+                    row[1],
+                    row[2],
+                    ["x", "y", "z"][i],
+                    t * 1e3
+                );
+            }
+            println!(
+                "RMS residual {:.3} mm (largest {:.3} mm)",
+                reg.rms_residual_m * 1e3,
+                reg.max_residual_m * 1e3
+            );
+            if let Some(out) = &args.out {
+                println!("written to {}", out.display());
+            }
+        }
+    }
+    Ok(())
+}
