@@ -691,3 +691,99 @@ fn to_counts<T: Real>(q: &[T; MAX_COUNTS], n: usize) -> CountVector {
     }
     CountVector { counts, len: n }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{CountModel, PlanarModel};
+    use crate::robot::{CalibratedSection, Robot};
+    use crate::section::Section;
+
+    /// The thesis' planar two-section robot with the inter-section offset `offset`.
+    fn robot(offset: f64) -> Robot<f64> {
+        let m = CalibratedSection {
+            section: Section::thesis_middle(),
+            model: CountModel::Planar(PlanarModel::thesis_middle()),
+        };
+        let d = CalibratedSection {
+            section: Section::thesis_distal(),
+            model: CountModel::Planar(PlanarModel::thesis_distal()),
+        };
+        Robot::new(&[m, d], offset).unwrap()
+    }
+
+    /// Runs the controller against `plant` with count-exact moves and exact measurements.
+    fn run(
+        plant: &Robot<f64>,
+        solver: &IkSolver<f64>,
+        target: Vector3<f64>,
+        tol: f64,
+    ) -> (ControlStep, f64, usize) {
+        let options = ControlOptions {
+            tolerance_m: tol,
+            ..ControlOptions::default()
+        };
+        let mut c = TipController::new(solver, target, options).unwrap();
+        let mut counts = [0i64; 6];
+        for moves in 0..40 {
+            let q: [f64; 6] = counts.map(|v| v as f64);
+            let y = plant.tip(&q).unwrap();
+            match c.step(solver, &counts, y).unwrap() {
+                ControlStep::Move(next) => counts.copy_from_slice(next.as_slice()),
+                other => {
+                    let q: [f64; 6] = counts.map(|v| v as f64);
+                    let at = match other {
+                        ControlStep::Stop { best, .. } => {
+                            let b: [f64; 6] = core::array::from_fn(|i| best.as_slice()[i] as f64);
+                            plant.tip(&b).unwrap()
+                        }
+                        _ => plant.tip(&q).unwrap(),
+                    };
+                    return (other, (at - target).norm(), moves);
+                }
+            }
+        }
+        panic!("no decision in 40 moves");
+    }
+
+    #[test]
+    fn reaches_a_plant_that_differs_from_the_model() {
+        // the plant's sections are turned 25 degrees further against each other than the
+        // model says: its tips differ by centimetres where the distal section bends
+        let model = robot(crate::THESIS_SECTION_OFFSET_RAD);
+        let plant = robot(crate::THESIS_SECTION_OFFSET_RAD + 25f64.to_radians());
+        let solver = IkSolver::new(&model);
+        for counts in [
+            [20.0, 0.0, 10.0, 0.0, 15.0, 5.0],
+            [0.0, 30.0, 0.0, 25.0, 0.0, 12.0],
+        ] {
+            let target = plant.tip(&counts).unwrap();
+            let open = (model.tip(&counts).unwrap() - target).norm();
+            assert!(open > 0.005, "the plant should differ: {open}");
+            let (step, error, moves) = run(&plant, &solver, target, 1.5e-3);
+            assert_eq!(
+                step,
+                ControlStep::Reached,
+                "{counts:?}: {error} after {moves} moves"
+            );
+            assert!(error <= 1.5e-3, "{error}");
+        }
+    }
+
+    #[test]
+    fn an_unreachable_target_stops_with_a_reason_at_the_best_configuration() {
+        let model = robot(crate::THESIS_SECTION_OFFSET_RAD);
+        let solver = IkSolver::new(&model);
+        // far beside the robot: no configuration comes near
+        let target = Vector3::new(0.9, 0.0, 0.1);
+        let (step, error, _) = run(&model, &solver, target, 1.5e-3);
+        assert!(matches!(step, ControlStep::Stop { .. }), "{step:?}");
+        assert!(error > 0.1, "{error}");
+        assert!(TipController::new(
+            &solver,
+            Vector3::new(f64::NAN, 0.0, 0.0),
+            ControlOptions::default()
+        )
+        .is_err());
+    }
+}

@@ -330,7 +330,7 @@ mod tests {
             "tracker_x_m,tracker_y_m,tracker_z_m,base_x_m,base_y_m,base_z_m\n1,2,3,4,5,6\n1,2,x,4,5,6\n";
         let e = parse_pairs("p.csv", text).unwrap_err().to_string();
         assert!(e.contains("p.csv: line 3") && e.contains("tracker_z_m"), "{e}");
-        let ok = parse_pairs("p.csv", &text.replace("x", "3")).unwrap();
+        let ok = parse_pairs("p.csv", &text.replace(",x,", ",3,")).unwrap();
         assert_eq!(ok.len(), 2);
     }
 }

@@ -52,13 +52,7 @@ pub fn run(args: &TraceArgs) -> CliResult {
         if live::cancelled(&cancel) {
             break;
         }
-        let (r, _, _, _) = feedback::close(
-            &mut fb,
-            w.tip_m,
-            tolerance_m,
-            args.max_moves as usize,
-            goto.clone(),
-        )?;
+        let (r, _, _, _) = feedback::close(&mut fb, w.tip_m, tolerance_m, args.max_moves as usize, goto)?;
         missed += usize::from(!r.reached);
         writeln!(
             out,
