@@ -6,14 +6,14 @@
 //! # The model of the plant
 //!
 //! The robot's true tip g(q) differs from the model's tip f(q) (eq. 5.46 through the
-//! count models, [`Robot::tip`]) by an offset c(q) = g(q) - f(q). After each move the
+//! count models, [`Robot::tip`](crate::Robot::tip)) by an offset c(q) = g(q) - f(q). After each move the
 //! controller knows the measured tip y at the counts q, so at the best configuration seen
 //! so far, q_b (the smallest measured error), it writes the plant as
 //!
 //! g(q) ~ f(q) + c_b + D (q - q_b),  c_b = y_b - f(q_b),
 //!
 //! with D (3 x 3S, m per count) a correction of the model's Jacobian (J_f, the analytic
-//! d(tip)/d(counts) of [`Robot::tip_jacobian`], chained through eqs. 5.20-5.25, 5.45 and
+//! d(tip)/d(counts) of [`Robot::tip_jacobian`](crate::Robot::tip_jacobian), chained through eqs. 5.20-5.25, 5.45 and
 //! 5.46) learnt from the measured response by Broyden's update on the offset: after a move
 //! from q_b to q with measured displacement dy, the part of it the model and D did not
 //! predict, r = dy - (f(q) - f(q_b)) - D dq, is added as D += w r dq^T / (dq^T dq), with
