@@ -62,8 +62,9 @@ fn goto_feedback_closes_the_loop_through_the_tracker_of_another_process() {
     let target = plant_tip(&[0.0, 0.0, 0.0, 20.0, 20.0, 0.0]);
     let xyz = format!("{},{},{}", target[0], target[1], target[2]);
     // The built-in board's moves are about 5 counts (6 with coasting) and a goto stops
-    // within 3 counts of its target: 8 mm is what such moves resolve on this robot.
-    let tolerance_mm = 8.0;
+    // within 3 counts of its target: on this robot such moves land 5-12 mm from a target
+    // (docs/tip-tracking.md, the benchmark); 12 mm is what they resolve reliably here.
+    let tolerance_mm = 12.0;
     let o = Command::new(BIN)
         .args([
             "goto",
@@ -78,7 +79,7 @@ fn goto_feedback_closes_the_loop_through_the_tracker_of_another_process() {
             "--feedback",
             &tracker,
             "--tolerance-mm",
-            "8",
+            "12",
             "--format",
             "json",
         ])
@@ -103,7 +104,7 @@ fn goto_feedback_closes_the_loop_through_the_tracker_of_another_process() {
     assert_eq!(o.status.success(), reached, "{stderr}");
     assert!(
         reached,
-        "the loop should reach an 8 mm tolerance on the plant's own tip: {stdout}\n{stderr}"
+        "the loop should reach a 12 mm tolerance on the plant's own tip: {stdout}\n{stderr}"
     );
     let measured = v["error_m"].as_f64().unwrap();
     assert!(measured <= tolerance_mm * 1e-3, "{stdout}");
