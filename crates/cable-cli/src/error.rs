@@ -25,6 +25,11 @@ pub enum CliError {
     /// emulated firmware that is not built.
     #[error(transparent)]
     Sim(#[from] cable_serial::sim::SimError),
+    /// A tip source, registration or closed loop failed: exit status 2 for bad input (a
+    /// bad line, source spec, registration or value), else 1 (a silent tracker, an ended
+    /// stream, the boards).
+    #[error(transparent)]
+    Track(#[from] cable_track::TrackError),
     /// The command ran but did not do what was asked (goto did not reach its target).
     /// Exit status 1.
     #[error("{0}")]
@@ -69,6 +74,13 @@ impl CliError {
             CliError::Sim(
                 cable_serial::sim::SimError::Firmware(_) | cable_serial::sim::SimError::UnknownKind { .. },
             ) => EXIT_BAD_INPUT,
+            CliError::Track(e) => match e {
+                cable_track::TrackError::Line { .. }
+                | cable_track::TrackError::Source { .. }
+                | cable_track::TrackError::Registration { .. }
+                | cable_track::TrackError::Input(_) => EXIT_BAD_INPUT,
+                _ => EXIT_FAILURE,
+            },
             CliError::Sim(_) | CliError::Failed(_) | CliError::Output { .. } => EXIT_FAILURE,
             CliError::Interrupted(_) => EXIT_INTERRUPTED,
         }

@@ -62,6 +62,24 @@ pub fn run(args: &SimArgs) -> CliResult {
     }
     let cancel = live::cancel_flag();
     let reset = !args.no_reset_on_open;
+    // --plant: the boards' truth, streamed by a simulated tracker (issue 16)
+    let plant = crate::commands::feedback::plant(&args.plant)?;
+    let has_plant = plant.is_some();
+    let truth =
+        match plant {
+            Some(_) if args.firmware != SimFirmware::Builtin => return Err(CliError::Input(
+                "--plant needs the built-in boards (--firmware builtin): the emulated firmware keeps no pose"
+                    .into(),
+            )),
+            Some(p) if p.len() != n => {
+                return Err(CliError::Input(format!(
+                    "--plant: the calibration has {} section(s) but --boards is {n}: one board per section",
+                    p.len()
+                )))
+            }
+            Some(p) => *p,
+            None => calibration,
+        };
     let config = SimConfig {
         auto_reset: reset,
         ..SimConfig::default()
@@ -70,7 +88,7 @@ pub fn run(args: &SimArgs) -> CliResult {
         .firmware
         .to_possible_value()
         .map_or_else(|| "builtin".to_string(), |v| v.get_name().to_string());
-    let mut boards = sim::spawn_kind(&kind, n, Some(calibration), &config, args.truth.as_deref())?;
+    let mut boards = sim::spawn_kind(&kind, n, Some(truth), &config, args.truth.as_deref())?;
     // A new simulated board starts with its tendons at zero: positions saved for a board
     // that had the same pseudo-terminal path before do not apply to it.
     let store = SessionStore::from_env();
@@ -81,6 +99,22 @@ pub fn run(args: &SimArgs) -> CliResult {
     for (i, path) in boards.paths().iter().enumerate() {
         writeln!(out, "board {i} {path}").map_err(CliError::output("stdout"))?;
     }
+    let _tracker = match (boards.builtin(), has_plant) {
+        (Some(sims), true) => {
+            let sims = std::sync::Arc::clone(sims);
+            let truth: cable_track::sim_tracker::TruthFn = std::sync::Arc::new(move || {
+                let v = sims.true_tip()?.ok()?;
+                Some([v.x, v.y, v.z])
+            });
+            let server = cable_track::TrackerServer::spawn(
+                truth,
+                crate::commands::feedback::tracker_settings(&args.plant),
+            )?;
+            writeln!(out, "tracker {}", server.url()).map_err(CliError::output("stdout"))?;
+            Some(server)
+        }
+        _ => None,
+    };
     out.flush().map_err(CliError::output("stdout"))?;
     drop(out);
     let what = match args.firmware {

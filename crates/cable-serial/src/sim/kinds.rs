@@ -8,6 +8,7 @@
 //! | `thesis` | our D.9-compatible sketch in simavr ([`super::thesis`]) |
 
 use std::path::Path;
+use std::sync::Arc;
 
 use super::thesis::ThesisBoards;
 use super::{spawn_boards, SimConfig, SimError, SimRobot};
@@ -19,8 +20,8 @@ pub const KINDS: &[&str] = &["builtin", "thesis"];
 #[derive(Debug)]
 #[non_exhaustive]
 pub enum SimBoards {
-    /// The built-in simulator.
-    Builtin(Box<SimRobot>),
+    /// The built-in simulator (shared: a simulated tracker reads its truth).
+    Builtin(Arc<SimRobot>),
     /// The thesis firmware in simavr.
     Thesis(ThesisBoards),
 }
@@ -51,7 +52,7 @@ impl SimBoards {
     }
 
     /// The built-in boards (their truth, fault injection), if they are built-in.
-    pub fn builtin(&self) -> Option<&SimRobot> {
+    pub fn builtin(&self) -> Option<&Arc<SimRobot>> {
         match self {
             SimBoards::Builtin(s) => Some(s),
             SimBoards::Thesis(_) => None,
@@ -80,7 +81,7 @@ pub fn spawn_kind(
         }
     }
     match kind {
-        "builtin" => Ok(SimBoards::Builtin(Box::new(spawn_boards(
+        "builtin" => Ok(SimBoards::Builtin(Arc::new(spawn_boards(
             n,
             calibration,
             config,
