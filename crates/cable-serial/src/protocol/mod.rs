@@ -30,6 +30,7 @@
 //! the command bytes), [`line`](mod@line) (one count line: its format and its parser) and
 //! [`decoder`] (the stream of lines: resynchronisation, faults, torn reads).
 
+pub mod cable_fw;
 pub mod command;
 pub mod decoder;
 pub mod line;
