@@ -39,6 +39,34 @@ pub use command::{Command, Direction, Tendon, UnknownCommand};
 pub use decoder::{Decoder, DecoderConfig, Event, Fault, FaultKind, LineBytes};
 pub use line::{parse_line, Sample};
 
+/// Which firmware a board runs: the thesis' listing D.9 (bare count lines, one-byte
+/// commands) or our cable-fw (docs/cable-fw-protocol.md: framed lines with a CRC,
+/// count-exact moves, signed positions on the board).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Firmware {
+    /// Listing D.9 of the thesis (or our compatible sketch).
+    #[default]
+    D9,
+    /// cable-fw, protocol 1.x.
+    CableFw,
+}
+
+impl Firmware {
+    /// The name users see: `D.9` or `cable-fw`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Firmware::D9 => "D.9",
+            Firmware::CableFw => "cable-fw",
+        }
+    }
+}
+
+impl std::fmt::Display for Firmware {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// The firmware's baud rate (`Serial.begin(9600)`), 8N1: 10 bits per byte on the wire,
 /// so at most 960 bytes per second.
 pub const BAUD_RATE: u32 = 9600;

@@ -211,6 +211,13 @@ impl Firmware {
         if !self.auto_reset {
             return;
         }
+        self.reset();
+        self.stats.auto_resets += 1;
+    }
+
+    /// The board resets now (the reset pin, or a brown-out): the bootloader's silence,
+    /// then the counters restart from zero. The tendons stay where they are.
+    pub(crate) fn reset(&mut self) {
         self.sync();
         if let Cpu::Moving { tendon, .. } = self.cpu {
             self.plants[tendon].stop(self.now, 0.0, self.coast_tau_s);
@@ -222,7 +229,6 @@ impl Firmware {
         self.cpu = Cpu::Resetting {
             until: self.now + self.reset_silence_s,
         };
-        self.stats.auto_resets += 1;
     }
 
     /// Queues bytes to be sent at the next line boundary (line noise, a foreign sender).

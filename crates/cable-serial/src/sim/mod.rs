@@ -33,6 +33,8 @@
 //! [`SimHandle::vanish`] (the device is unplugged), [`SimHandle::inject`] (garbage on the
 //! line), [`SimHandle::stall`] (the board hangs), [`SimHandle::tear_next`] (a torn read).
 
+mod board;
+mod cable_fw_board;
 pub mod firmware;
 pub mod plant;
 mod pty;
@@ -48,9 +50,9 @@ use cable_core::nalgebra::Vector3;
 use cable_core::{CalibratedSection, CountDomain, CountModel, Poly27, Pose, Section, POLY27_TERMS};
 
 use crate::clock::{self, Clock};
-use crate::protocol::{Tendon, BAUD_RATE};
+use crate::protocol::{Firmware, Tendon, BAUD_RATE};
 use crate::transport::is_no_data;
-use firmware::Firmware;
+use board::SimBoard;
 pub use firmware::SimStats;
 pub use virtual_board::VirtualBoard;
 
@@ -105,6 +107,11 @@ pub struct SimConfig {
     pub log_lines: bool,
     /// Seed of the random generators (board `i` uses `seed + i`).
     pub seed: u64,
+    /// Which firmware the board runs: D.9 (the default) or cable-fw.
+    pub firmware: Firmware,
+    /// cable-fw only: the probability that a byte the board sends is hit by line noise
+    /// (a flipped bit or a random byte, half each).
+    pub line_noise: f64,
 }
 
 impl Default for SimConfig {
@@ -130,6 +137,8 @@ impl Default for SimConfig {
             counter_origin: [0; 3],
             log_lines: false,
             seed: 1,
+            firmware: Firmware::D9,
+            line_noise: 0.0,
         }
     }
 }
@@ -163,7 +172,7 @@ pub enum SimError {
 
 #[derive(Debug)]
 struct Shared {
-    fw: Mutex<Firmware>,
+    fw: Mutex<SimBoard>,
     stop: AtomicBool,
     vanish: AtomicBool,
     connected: AtomicBool,
@@ -171,7 +180,7 @@ struct Shared {
 }
 
 impl Shared {
-    fn fw(&self) -> MutexGuard<'_, Firmware> {
+    fn fw(&self) -> MutexGuard<'_, SimBoard> {
         // A panic in the board thread must not take the handle down with it.
         self.fw.lock().unwrap_or_else(|p| p.into_inner())
     }
@@ -190,7 +199,7 @@ impl SimHandle {
     pub fn spawn(config: &SimConfig, seed: u64) -> Result<SimHandle, SimError> {
         let (master, path) = pty::open()?;
         let clock = Arc::clone(&config.clock);
-        let mut fw = Firmware::new(config, seed, clock.now());
+        let mut fw = SimBoard::new(config, seed, clock.now());
         fw.set_connected(false);
         let shared = Arc::new(Shared {
             fw: Mutex::new(fw),
@@ -282,6 +291,23 @@ impl SimHandle {
     /// The next line shows a torn read of `tendon`'s counter (high byte off by one).
     pub fn tear_next(&self, tendon: Tendon) {
         self.shared.fw().tear_next(tendon.index());
+    }
+
+    /// The board resets now, as by its reset pin (positions on the board and D.9's
+    /// counters restart at zero; the tendons stay where they are).
+    pub fn reset_board(&self) {
+        self.shared.fw().reset();
+    }
+
+    /// cable-fw only: jams `tendon` (its servo turns, its encoder sees nothing: a
+    /// caught or snapped tendon), or frees it. No effect on a D.9 board.
+    pub fn jam(&self, tendon: Tendon, jammed: bool) {
+        self.shared.fw().jam(tendon.index(), jammed);
+    }
+
+    /// Which firmware the board runs.
+    pub fn firmware(&self) -> Firmware {
+        self.shared.fw().firmware()
     }
 
     /// Sets the counters (a test hook, not firmware behaviour).

@@ -11,7 +11,8 @@ use std::collections::VecDeque;
 use std::io::{self, Read, Write};
 use std::sync::Arc;
 
-use super::firmware::{Firmware, SimStats};
+use super::board::SimBoard;
+use super::firmware::SimStats;
 use super::SimConfig;
 use crate::clock::{Clock, VirtualClock};
 use crate::protocol::Tendon;
@@ -19,7 +20,7 @@ use crate::protocol::Tendon;
 /// One simulated board in the same process, on a [`VirtualClock`].
 #[derive(Debug)]
 pub struct VirtualBoard {
-    fw: Firmware,
+    fw: SimBoard,
     clock: Arc<VirtualClock>,
     step_s: f64,
     pending: VecDeque<u8>,
@@ -30,7 +31,7 @@ impl VirtualBoard {
     /// A board with `config` (its clock is ignored: `clock` is used) and `seed`, just
     /// opened by the host.
     pub fn new(config: &SimConfig, seed: u64, clock: Arc<VirtualClock>) -> Self {
-        let mut fw = Firmware::new(config, seed, clock.now());
+        let mut fw = SimBoard::new(config, seed, clock.now());
         fw.host_opened();
         Self {
             fw,
@@ -76,6 +77,24 @@ impl VirtualBoard {
     /// The next line shows a torn read of `tendon`'s counter.
     pub fn tear_next(&mut self, tendon: Tendon) {
         self.fw.tear_next(tendon.index());
+    }
+
+    /// The board resets now (see [`super::SimHandle::reset_board`]).
+    pub fn reset_board(&mut self) {
+        self.run();
+        self.fw.reset();
+    }
+
+    /// cable-fw only: jams or frees a tendon (see [`super::SimHandle::jam`]).
+    pub fn jam(&mut self, tendon: Tendon, jammed: bool) {
+        self.run();
+        self.fw.jam(tendon.index(), jammed);
+    }
+
+    /// The board hangs for `seconds`.
+    pub fn stall(&mut self, seconds: f64) {
+        self.run();
+        self.fw.stall(seconds);
     }
 
     /// Sends `bytes` at the next line boundary.
