@@ -1229,7 +1229,7 @@ mod tests {
             BoardLine { seq, message: m }.encode(&mut stream);
         }
         stream.extend_from_slice(b"1 2 3 \r\n");
-        stream.extend(std::iter::repeat(b'x').take(200));
+        stream.extend(std::iter::repeat_n(b'x', 200));
         stream.push(b'\n');
         let whole = {
             let mut v = Vec::new();

@@ -324,6 +324,7 @@ impl CableFwBoard {
         self.position.map(|p| p as i16)
     }
 
+    #[cfg(test)]
     pub(crate) fn board_position(&self) -> [i64; 3] {
         self.position
     }
