@@ -1,11 +1,53 @@
-//! One board: its link, decoder, tracker and the command in flight.
+//! One board: its link, decoder, tracker and the command in flight; which firmware it
+//! runs is detected from its first lines (D.9's bare count lines, or cable-fw's framed
+//! ones, handled in [`cable_fw`]).
+
+mod cable_fw;
+
+pub(crate) use cable_fw::FwGotoState;
 
 use crate::clock::Clock;
-use crate::protocol::{Command, Decoder, DecoderConfig, Event};
+use crate::protocol::cable_fw::{LineReader, Received};
+use crate::protocol::{Command, Decoder, DecoderConfig, Event, Firmware};
 use crate::tracker::{ResetMode, Resumed, Start, TrackEvent, Tracker, TrackerConfig};
 use crate::transport::{is_no_data, Link};
 
-use super::{Error, Reading, Update};
+use super::{Error, FirmwareEvent, Reading, Update};
+use cable_fw::FwHost;
+
+/// After this long (s) with no line either firmware would send, the host asks with `?`
+/// (once): a cable-fw board that did not reset answers with an `I` line.
+const ASK_AFTER_S: f64 = 1.0;
+
+/// The first frame id of a connection: from the wall clock, so that two programs in a
+/// row do not start with the same id (the board takes a repeated id for a
+/// retransmission).
+fn seed_of(t: f64) -> u64 {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    u64::from(nanos) ^ u64::from(std::process::id()) ^ t.to_bits()
+}
+
+/// Bytes kept while the firmware is unknown, to replay into the D.9 decoder.
+const DETECT_BUFFER: usize = 4096;
+
+/// Which firmware the board runs, as far as the host knows.
+#[derive(Debug)]
+enum Wire {
+    /// Not known yet: the bytes go to a D.9 probe and to a cable-fw line reader.
+    Detecting {
+        probe: Decoder,
+        fw_lines: LineReader,
+        held: Vec<u8>,
+        asked: bool,
+    },
+    D9,
+    CableFw {
+        lines: LineReader,
+    },
+}
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum InFlight {
@@ -48,8 +90,16 @@ pub struct BoardStats {
     pub samples: u64,
     /// Faulty lines (partial first line included).
     pub faults: u64,
-    /// Pulses not attributed to any command, per tendon.
+    /// Pulses not attributed to any command, per tendon (D.9).
     pub unattributed: [u64; 3],
+    /// Lines refused as line noise (cable-fw: a bad CRC or field; never used).
+    pub noise_lines: u64,
+    /// Board lines lost, from the gaps in their sequence numbers (cable-fw).
+    pub sequence_gaps: u64,
+    /// Resets of the board seen mid-session (cable-fw's boot line).
+    pub board_resets: u64,
+    /// Frames sent again for want of an answer (cable-fw).
+    pub retransmits: u64,
 }
 
 /// One section's board: the link to it, its decoder and position tracker, and the
@@ -81,6 +131,10 @@ pub struct Board<L: Link> {
     last_change_t: f64,
     /// Lines received since a counter last changed (or a move was sent).
     lines_since_change: u64,
+    wire: Wire,
+    fw: Option<Box<FwHost>>,
+    start: Start,
+    limits: [[f64; 2]; 3],
 }
 
 impl<L: Link> Board<L> {
@@ -91,6 +145,7 @@ impl<L: Link> Board<L> {
         config: TrackerConfig,
         start: Start,
         origin: f64,
+        limits: [[f64; 2]; 3],
     ) -> Self {
         let mut tracker = Tracker::new(config, start);
         tracker.expect_open_reset(origin);
@@ -118,6 +173,126 @@ impl<L: Link> Board<L> {
             moved: false,
             last_change_t: origin,
             lines_since_change: 0,
+            wire: Wire::Detecting {
+                probe: Decoder::new(DecoderConfig {
+                    max_step: config.max_step,
+                    skip_first_line: true,
+                }),
+                fw_lines: LineReader::new(),
+                held: Vec::new(),
+                asked: false,
+            },
+            fw: None,
+            start,
+            limits,
+        }
+    }
+
+    /// Which firmware the board runs (None until its first lines showed it).
+    pub fn firmware(&self) -> Option<Firmware> {
+        match self.wire {
+            Wire::Detecting { .. } => None,
+            Wire::D9 => Some(Firmware::D9),
+            Wire::CableFw { .. } => Some(Firmware::CableFw),
+        }
+    }
+
+    /// cable-fw's version (major, minor), once its boot or information line came.
+    pub fn firmware_version(&self) -> Option<(u8, u8)> {
+        self.fw.as_ref().and_then(|f| f.version)
+    }
+
+    pub(crate) fn fw_start_goto(&mut self, target: [i64; 3]) -> Result<(), [i64; 3]> {
+        self.moved = true;
+        match self.fw.as_deref_mut() {
+            Some(fw) => fw.start_goto(target),
+            None => Err(target),
+        }
+    }
+
+    pub(crate) fn fw_goto_state(&self) -> Option<FwGotoState> {
+        self.fw.as_ref().map(|f| f.goto_state())
+    }
+
+    pub(crate) fn fw_end_goto(&mut self) {
+        if let Some(fw) = self.fw.as_deref_mut() {
+            fw.goto = None;
+        }
+    }
+
+    /// Writes bytes; a failed write ends the board.
+    fn write_bytes(&mut self, bytes: &[u8], now: f64, out: &mut Vec<Update>) {
+        let written = self.link.write_all(bytes).and_then(|()| self.link.flush());
+        if let Err(e) = written {
+            let err = self.vanished(&e.to_string());
+            self.fail(err, now, out);
+        }
+    }
+
+    /// Feeds one chunk (ending at a line end, or the end of a read) while the firmware
+    /// is unknown; switches once a line of either kind is valid.
+    fn detect(&mut self, chunk: &[u8], t: f64, out: &mut Vec<Update>) {
+        let Wire::Detecting {
+            probe,
+            fw_lines,
+            held,
+            ..
+        } = &mut self.wire
+        else {
+            return;
+        };
+        if held.len() < DETECT_BUFFER {
+            held.extend_from_slice(chunk);
+        }
+        let mut fw_line = None;
+        let mut noise = Vec::new();
+        fw_lines.feed(chunk, |r| match r {
+            Received::Line(l) => {
+                if fw_line.is_none() {
+                    fw_line = Some(l);
+                }
+            }
+            n @ Received::Noise { .. } => noise.push(n),
+        });
+        let mut d9 = false;
+        probe.feed(chunk, |e| d9 |= matches!(e, Event::Sample(_)));
+        if let Some(line) = fw_line {
+            let lines = std::mem::take(fw_lines);
+            self.wire = Wire::CableFw { lines };
+            self.fw = Some(Box::new(FwHost::new(self.start, self.limits, t, seed_of(t))));
+            out.push(Update::Firmware {
+                t: t - self.origin,
+                board: self.index,
+                event: FirmwareEvent::Detected {
+                    firmware: Firmware::CableFw,
+                },
+            });
+            self.fw_take(Received::Line(line), t, out);
+        } else if d9 {
+            let Wire::Detecting { held, .. } = std::mem::replace(&mut self.wire, Wire::D9) else {
+                return;
+            };
+            out.push(Update::Firmware {
+                t: t - self.origin,
+                board: self.index,
+                event: FirmwareEvent::Detected {
+                    firmware: Firmware::D9,
+                },
+            });
+            self.feed_d9(&held, t, out);
+        }
+    }
+
+    fn feed_d9(&mut self, bytes: &[u8], t: f64, out: &mut Vec<Update>) {
+        // Decode line by line, so that the bytes after the last valid line (line ends
+        // aside) can be counted for the silence message.
+        let mut events = Vec::new();
+        for chunk in bytes.split_inclusive(|&b| b == b'\r' || b == b'\n') {
+            self.bytes_since_line += chunk.iter().filter(|&&b| b != b'\r' && b != b'\n').count() as u64;
+            self.decoder.feed(chunk, |e| events.push(e));
+            for e in events.drain(..) {
+                self.take(e, t, out);
+            }
         }
     }
 
@@ -146,14 +321,22 @@ impl<L: Link> Board<L> {
         self.counts
     }
 
-    /// Whether the board has sent a line and any reset after opening its port is over.
+    /// Whether the board has sent a line and any reset after opening its port is over
+    /// (cable-fw: a status line came).
     pub fn is_settled(&self) -> bool {
-        self.counts.is_some() && !self.tracker.open_reset_pending()
+        match (&self.wire, &self.fw) {
+            (Wire::CableFw { .. }, Some(fw)) => fw.board_position().is_some(),
+            (Wire::Detecting { .. }, _) => false,
+            _ => self.counts.is_some() && !self.tracker.open_reset_pending(),
+        }
     }
 
     /// Signed positions (counts, wind positive).
     pub fn position(&self) -> [i64; 3] {
-        self.tracker.position()
+        match &self.fw {
+            Some(fw) => fw.position(),
+            None => self.tracker.position(),
+        }
     }
 
     /// How the first sample was taken (None before it).
@@ -163,10 +346,17 @@ impl<L: Link> Board<L> {
 
     /// Traffic counters.
     pub fn stats(&self) -> BoardStats {
-        BoardStats {
+        let mut s = BoardStats {
             unattributed: self.tracker.unattributed(),
             ..self.stats
+        };
+        if let Some(fw) = &self.fw {
+            s.noise_lines = fw.noise;
+            s.sequence_gaps = fw.gaps;
+            s.board_resets = fw.resets;
+            s.retransmits = fw.retransmits();
         }
+        s
     }
 
     /// The error that ended this board, if any.
@@ -184,6 +374,11 @@ impl<L: Link> Board<L> {
     pub(crate) fn is_ready(&self, command: Command, now: f64, settle: f64) -> bool {
         if self.in_flight.is_some() || self.failure.is_some() {
             return false;
+        }
+        if let Some(fw) = &self.fw {
+            // The board never reverses a tendon that still moves; the host only keeps
+            // one command in flight, and a reset (`Z`) waits for rest.
+            return command != Command::Reset || !fw.is_moving();
         }
         match command {
             Command::Move { tendon, direction } => match self.last_move[tendon.index()] {
@@ -207,6 +402,11 @@ impl<L: Link> Board<L> {
         }
         if self.in_flight.is_some() {
             return false;
+        }
+        if let Some(fw) = &self.fw {
+            // A tendon stopped by the board may coast on a little: at rest once its
+            // positions kept still for `settle`, too.
+            return !fw.is_moving() && !fw.has_pending_frames() && now >= self.last_change_t + settle;
         }
         if !self.moved {
             return true;
@@ -232,7 +432,10 @@ impl<L: Link> Board<L> {
     }
 
     pub(crate) fn set_position(&mut self, position: [i64; 3]) {
-        self.tracker.set_position(position);
+        match self.fw.as_deref_mut() {
+            Some(fw) => fw.set_position(position),
+            None => self.tracker.set_position(position),
+        }
     }
 
     /// Writes `command` at `now`. The caller checked readiness.
@@ -253,6 +456,15 @@ impl<L: Link> Board<L> {
         // window opens early, which only moves lines printed before the move into it
         // (they carry no pulses of this tendon, see the tracker's rule).
         let t0 = clock.now();
+        if self.fw.is_some() {
+            self.fw_send(command, reset_mode, t0, out)?;
+            out.push(Update::CommandSent {
+                t: t0 - self.origin,
+                board: self.index,
+                command,
+            });
+            return Ok(());
+        }
         let written = self
             .link
             .write_all(&[command.byte()])
@@ -327,15 +539,40 @@ impl<L: Link> Board<L> {
         let t = clock.now();
         if got > 0 {
             self.stats.bytes += got as u64;
-            // Decode line by line, so that the bytes after the last valid line (line ends
-            // aside) can be counted for the silence message.
-            let mut events = Vec::new();
-            for chunk in buf[..got].split_inclusive(|&b| b == b'\r' || b == b'\n') {
-                self.bytes_since_line += chunk.iter().filter(|&&b| b != b'\r' && b != b'\n').count() as u64;
-                self.decoder.feed(chunk, |e| events.push(e));
-                for e in events.drain(..) {
-                    self.take(e, t, out);
+            for chunk in buf[..got].split_inclusive(|&b| b == b'\n') {
+                match &mut self.wire {
+                    Wire::D9 => self.feed_d9(chunk, t, out),
+                    Wire::Detecting { .. } => {
+                        self.bytes_since_line +=
+                            chunk.iter().filter(|&&b| b != b'\r' && b != b'\n').count() as u64;
+                        self.detect(chunk, t, out);
+                    }
+                    Wire::CableFw { lines } => {
+                        let mut got = Vec::new();
+                        lines.feed(chunk, |r| got.push(r));
+                        if got.is_empty() {
+                            self.bytes_since_line += chunk.len() as u64;
+                        }
+                        for r in got {
+                            self.fw_take(r, t, out);
+                        }
+                    }
                 }
+                if self.failure.is_some() {
+                    return true;
+                }
+            }
+        }
+        if let Wire::Detecting { asked, .. } = &mut self.wire {
+            if !*asked && t - self.origin > ASK_AFTER_S {
+                *asked = true;
+                self.write_bytes(b"?", t, out);
+            }
+        }
+        if self.fw.is_some() {
+            self.fw_housekeeping(t, out);
+            if self.failure.is_some() {
+                return got > 0;
             }
         }
         self.check_reset_window(t, out);

@@ -24,11 +24,13 @@ use std::time::Duration;
 
 use serde::Serialize;
 
+pub(crate) use board::FwGotoState;
 pub use board::{Board, BoardStats};
 pub use robot::{Robot, Updates};
 
 use crate::clock::{self, Clock};
-use crate::protocol::{Command, Fault, Tendon, UnknownCommand};
+use crate::protocol::cable_fw::{LineError, MoveResult, Refusal, ResetCause};
+use crate::protocol::{Command, Fault, Firmware, Tendon, UnknownCommand};
 use crate::session::{SessionError, SessionStore};
 use crate::tracker::{TrackEvent, TrackerConfig};
 use crate::transport::{OpenError, DEFAULT_READ_TIMEOUT};
@@ -107,6 +109,59 @@ pub struct Reading {
     pub tip: Option<[f64; 3]>,
 }
 
+/// Something a board's firmware told, or its stream showed (see [`Update::Firmware`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum FirmwareEvent {
+    /// The board's first lines showed which firmware it runs.
+    Detected {
+        /// Which.
+        firmware: Firmware,
+    },
+    /// cable-fw: the board reset mid-session (its boot line). Its positions restarted
+    /// at zero; the host carries them across as offsets, and no move is left running.
+    BoardReset {
+        /// The reset cause the board gave.
+        cause: ResetCause,
+        /// The positions carried across (counts).
+        carried: [i64; 3],
+        /// Whether a tendon was moving: then the positions carried are those of the
+        /// last status line before the reset, and miss the counts the tendon made
+        /// after it (at most a status period of motion and its coasting).
+        was_moving: bool,
+    },
+    /// cable-fw: a line refused as line noise (never used).
+    Noise {
+        /// Its length (bytes).
+        bytes: usize,
+        /// What was wrong.
+        error: LineError,
+    },
+    /// cable-fw: board lines lost (a gap in their sequence numbers).
+    SequenceGap {
+        /// How many.
+        missing: u8,
+    },
+    /// cable-fw: a move ended (its `D` line).
+    MoveEnded {
+        /// Which tendon.
+        tendon: Tendon,
+        /// How.
+        result: MoveResult,
+        /// Where it rests (host positions, counts).
+        position: i64,
+        /// The frame that started it (None: a single-byte jog).
+        id: Option<u8>,
+    },
+    /// cable-fw: the board refused a frame.
+    Refused {
+        /// The frame's id.
+        id: Option<u8>,
+        /// Why.
+        refusal: Refusal,
+    },
+}
+
 /// Something received or done, in order.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[non_exhaustive]
@@ -150,6 +205,15 @@ pub enum Update {
         /// Which.
         command: Command,
     },
+    /// What the firmware said about itself or its moves, or what its stream showed.
+    Firmware {
+        /// Seconds since open.
+        t: f64,
+        /// Board index.
+        board: usize,
+        /// What.
+        event: FirmwareEvent,
+    },
 }
 
 impl Update {
@@ -160,7 +224,8 @@ impl Update {
             Update::Fault { board, .. }
             | Update::Tracking { board, .. }
             | Update::CommandSent { board, .. }
-            | Update::CommandDone { board, .. } => board,
+            | Update::CommandDone { board, .. }
+            | Update::Firmware { board, .. } => board,
         }
     }
 }
@@ -189,8 +254,9 @@ impl Observer for Quiet {
 /// Settings of [`Robot::goto`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GotoOptions {
-    /// Reached when every tendon is within this many counts of its target. None: what
-    /// one 200 ms move can achieve, half the largest change one move of that tendon has
+    /// Reached when every tendon is within this many counts of its target (D.9; a
+    /// cable-fw board moves by count, so it is reached only exactly on target). None:
+    /// what one 200 ms move can achieve, half the largest change one move of that tendon has
     /// made so far ([`DEFAULT_TOLERANCE`] until a move was seen).
     pub tolerance: Option<i64>,
     /// Give up after this long (s).
@@ -253,8 +319,13 @@ pub struct GotoReport {
     pub targets: Vec<Option<[i64; 3]>>,
     /// The positions at the end, per board.
     pub positions: Vec<[i64; 3]>,
-    /// The tolerance each tendon had at the end (counts), per board.
+    /// The tolerance each tendon had at the end (counts), per board (0 on cable-fw).
     pub tolerance: Vec<[i64; 3]>,
+    /// Target minus position at the end, per tendon (counts; None: board not moved):
+    /// how far the move size left a D.9 board, 0 on cable-fw once reached.
+    pub position_error_counts: Vec<Option<[i64; 3]>>,
+    /// Which firmware each board runs.
+    pub firmware: Vec<Option<Firmware>>,
     /// Moves sent.
     pub moves: u32,
     /// Time taken (s).
@@ -370,6 +441,68 @@ pub enum Error {
     /// The cancel flag was set.
     #[error("cancelled")]
     Cancelled,
+    /// cable-fw: a frame went unanswered, also when sent again.
+    #[error(
+        "board {board} ({port}) did not answer a frame in {attempts} attempts: is it still running cable-fw?"
+    )]
+    NotAnswering {
+        /// Board index.
+        board: usize,
+        /// Its port.
+        port: String,
+        /// How many times the frame was sent.
+        attempts: u32,
+    },
+    /// cable-fw: the board refused a command.
+    #[error("board {board} refused the command: {refusal}{hint}", hint = refusal_hint(*refusal))]
+    Refused {
+        /// Board index.
+        board: usize,
+        /// Why.
+        refusal: Refusal,
+    },
+    /// cable-fw: a move was stopped on the board before its target (a limit passed, the
+    /// host watchdog, an emergency stop).
+    #[error("board {board} {tendon}: the move stopped at {position} counts: {}", move_end_reason(*result))]
+    MoveStopped {
+        /// Board index.
+        board: usize,
+        /// Which tendon.
+        tendon: Tendon,
+        /// The board's `D` result.
+        result: MoveResult,
+        /// Where the tendon rests (counts).
+        position: i64,
+    },
+    /// cable-fw: the board reset during a move; positions were carried across, no move
+    /// is left running.
+    #[error("board {board} reset during the move ({cause}); positions carried across, nothing moves")]
+    BoardReset {
+        /// Board index.
+        board: usize,
+        /// The cause it gave.
+        cause: ResetCause,
+    },
+}
+
+fn refusal_hint(r: Refusal) -> &'static str {
+    match r {
+        Refusal::Limit => " (a target outside the soft limits the host set from the calibration)",
+        Refusal::Busy => " (a tendon is moving)",
+        Refusal::Range => " (a number out of its range)",
+        Refusal::Checksum | Refusal::Syntax => " (the frame was damaged on the way)",
+    }
+}
+
+fn move_end_reason(r: MoveResult) -> &'static str {
+    match r {
+        MoveResult::Limit => "it passed a soft limit",
+        MoveResult::Watchdog => "the host watchdog stopped it (the host fell silent)",
+        MoveResult::Stop => "emergency stop",
+        MoveResult::Stall => "stalled (no encoder edge while driven: a jammed or snapped tendon)",
+        MoveResult::Timeout => "not on target within its time budget",
+        MoveResult::Ok => "on target",
+    }
 }
 
 fn silence_hint(bytes: u64, had_lines: bool) -> String {

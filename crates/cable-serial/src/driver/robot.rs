@@ -8,13 +8,14 @@ use cable_core::nalgebra::Vector3;
 use cable_core::{Coverage, Pose, MAX_SECTIONS};
 
 use crate::clock::Clock;
-use crate::protocol::{Command, Direction, Tendon};
+use crate::protocol::cable_fw::MoveResult;
+use crate::protocol::{Command, Direction, Firmware, Tendon};
 use crate::session::{BoardState, SessionStore};
 use crate::tracker::{ResetMode, Resumed, Start};
 use crate::transport::{Link, SerialLink};
 
 use super::{
-    Board, BoardStats, Error, GotoOptions, GotoOutcome, GotoReport, Observer, Options, Update,
+    Board, BoardStats, Error, FwGotoState, GotoOptions, GotoOutcome, GotoReport, Observer, Options, Update,
     DEFAULT_TOLERANCE,
 };
 
@@ -125,7 +126,15 @@ impl<L: Link> Robot<L> {
                 },
                 None => Start::Fresh,
             };
-            boards.push(Board::new(i, port, link, options.tracker, start, origin));
+            boards.push(Board::new(
+                i,
+                port,
+                link,
+                options.tracker,
+                start,
+                origin,
+                limits[i],
+            ));
         }
         let live = boards.iter().map(Board::position).collect();
         let mut robot = Self {
@@ -325,6 +334,18 @@ impl<L: Link> Robot<L> {
     /// How a board's positions started (fresh, continued, carried as offsets).
     pub fn resumed(&self, board: usize) -> Option<Resumed> {
         self.boards.get(board).and_then(Board::resumed)
+    }
+
+    /// Which firmware a board runs (known once it sent its first lines, so always after
+    /// [`Robot::open`]).
+    pub fn firmware(&self, board: usize) -> Option<Firmware> {
+        self.boards.get(board).and_then(Board::firmware)
+    }
+
+    /// cable-fw's version (major, minor), once the board sent its boot or information
+    /// line.
+    pub fn firmware_version(&self, board: usize) -> Option<(u8, u8)> {
+        self.boards.get(board).and_then(Board::firmware_version)
     }
 
     /// Traffic counters of a board.
@@ -609,6 +630,9 @@ impl<L: Link> Robot<L> {
     /// The tolerance (counts) goto uses for a board's tendons with `options`.
     pub fn tolerance(&self, board: usize, options: &GotoOptions) -> Option<[i64; 3]> {
         let b = self.boards.get(board)?;
+        if b.firmware() == Some(Firmware::CableFw) {
+            return Some([0; 3]);
+        }
         Some([0, 1, 2].map(|i| match options.tolerance {
             Some(t) => t.max(0),
             None => match b.step_seen(i) {
@@ -632,9 +656,13 @@ impl<L: Link> Robot<L> {
         self.goto_all(&targets, options, obs)
     }
 
-    /// Moves tendons to target positions (counts; None leaves a board alone) by
-    /// issuing single moves until every tendon is within the tolerance (see
-    /// [`GotoOptions::tolerance`] and [`Robot::tolerance`]).
+    /// Moves tendons to target positions (counts; None leaves a board alone). A D.9
+    /// board gets single moves until every tendon is within the tolerance (see
+    /// [`GotoOptions::tolerance`] and [`Robot::tolerance`]); a cable-fw board gets one
+    /// `G` frame and moves by count: reached only when every tendon's `D` says `ok`,
+    /// exactly on its target (a `stall` is [`GotoOutcome::Stalled`], a board-side
+    /// `timeout` [`GotoOutcome::TimedOut`], a limit, watchdog or emergency stop
+    /// [`Error::MoveStopped`], a reset mid-move [`Error::BoardReset`]).
     ///
     /// Targets outside the calibration's count range are refused before anything is
     /// sent, unless `force`. Each board has at most one move in flight; the boards move
@@ -676,6 +704,26 @@ impl<L: Link> Robot<L> {
         let start = self.clock().now();
         let mut moves = 0u32;
         let mut settle_until: Option<f64> = None;
+        let cable_fw: Vec<bool> = (0..self.boards.len())
+            .map(|b| targets[b].is_some() && self.boards[b].firmware() == Some(Firmware::CableFw))
+            .collect();
+        for (board, t) in targets.iter().enumerate() {
+            if let (true, Some(t)) = (cable_fw[board], t) {
+                if self.boards[board].fw_start_goto(*t).is_err() {
+                    let tendon = Tendon::T1;
+                    let [min, max] = self.limits[board][0];
+                    return Err(Error::BeyondLimits {
+                        board,
+                        tendon,
+                        value: t[0],
+                        min,
+                        max,
+                    });
+                }
+                moves += 1;
+            }
+        }
+        let mut fw_error = None;
         let outcome = loop {
             if let Err(e) = self.step(obs) {
                 self.finish_in_flight(obs);
@@ -693,6 +741,45 @@ impl<L: Link> Robot<L> {
             let mut stalled = None;
             for board in 0..self.boards.len() {
                 let Some(target) = targets[board] else { continue };
+                if cable_fw[board] {
+                    match self.boards[board].fw_goto_state() {
+                        Some(FwGotoState::Reached) => {}
+                        Some(FwGotoState::Running) | None => all_within = false,
+                        Some(FwGotoState::Ended {
+                            tendon,
+                            result,
+                            position,
+                        }) => {
+                            all_within = false;
+                            match result {
+                                MoveResult::Stall => {
+                                    stalled = Some(GotoOutcome::Stalled {
+                                        board,
+                                        tendon: tendon.index(),
+                                    })
+                                }
+                                MoveResult::Timeout => stalled = Some(GotoOutcome::TimedOut),
+                                _ => {
+                                    fw_error = Some(Error::MoveStopped {
+                                        board,
+                                        tendon,
+                                        result,
+                                        position,
+                                    })
+                                }
+                            }
+                        }
+                        Some(FwGotoState::Refused(refusal)) => {
+                            all_within = false;
+                            fw_error = Some(Error::Refused { board, refusal });
+                        }
+                        Some(FwGotoState::Reset(cause)) => {
+                            all_within = false;
+                            fw_error = Some(Error::BoardReset { board, cause });
+                        }
+                    }
+                    continue;
+                }
                 let tol = self.tolerance(board, options).unwrap_or([DEFAULT_TOLERANCE; 3]);
                 let b = &self.boards[board];
                 let pos = b.position();
@@ -735,6 +822,9 @@ impl<L: Link> Robot<L> {
             if let Some(s) = stalled {
                 break s;
             }
+            if fw_error.is_some() {
+                break GotoOutcome::Cancelled;
+            }
             if all_within {
                 match settle_until {
                     None => settle_until = Some(now + options.settle_s.max(0.0)),
@@ -744,21 +834,44 @@ impl<L: Link> Robot<L> {
             }
         };
         self.finish_in_flight(obs);
+        for (board, &fw) in cable_fw.iter().enumerate() {
+            if fw {
+                self.boards[board].fw_end_goto();
+            }
+        }
+        if outcome != GotoOutcome::Reached && cable_fw.iter().any(|&f| f) {
+            // A goto that ends early on the host must not leave a board moving: wait
+            // for the boards to come to rest (a move ended by the board already has;
+            // a cancelled one is stopped by the board's watchdog once the host stops
+            // feeding it).
+            self.settle(obs);
+        }
         let _ = self.save_session();
         if let Some(e) = self.boards.iter().find_map(Board::failure) {
             return Err(e.clone());
+        }
+        if let Some(e) = fw_error {
+            return Err(e);
         }
         let positions = self.positions();
         let tolerance = (0..self.boards.len())
             .map(|b| self.tolerance(b, options).unwrap_or_default())
             .collect();
         let reached = outcome == GotoOutcome::Reached;
+        let position_error_counts = targets
+            .iter()
+            .zip(&positions)
+            .map(|(t, p)| t.map(|t| [0, 1, 2].map(|i| t[i] - p[i])))
+            .collect();
+        let firmware = self.boards.iter().map(Board::firmware).collect();
         Ok(GotoReport {
             reached,
             outcome,
             targets: targets.to_vec(),
             positions,
             tolerance,
+            position_error_counts,
+            firmware,
             moves,
             elapsed_s: self.clock().now() - start,
         })

@@ -11,8 +11,8 @@
 //!   servo was last driven, and a servo is never reversed until its encoder has been
 //!   quiet for 100 ms, so the signed position is exact (the plant's coasting included).
 //! * A move: cruise speed (`V`) until 10 counts before the target, then a linear
-//!   slow-down to 15 % of full speed; the servo stops on the count; after 100 ms without
-//!   an edge the move ends `ok` on target, or corrects at 15 % speed (again and again)
+//!   slow-down to 25 % of full speed; the servo stops on the count; after 100 ms without
+//!   an edge the move ends `ok` on target, or corrects at 25 % speed (again and again)
 //!   until on target or out of its time budget (2 s + 50 ms per count: `timeout`).
 //! * Safety: soft limits (`L`) refused at the start of a move and enforced while it
 //!   runs; a stall (driven with no edge for `T` ms) stops the tendon; the host watchdog
@@ -42,8 +42,9 @@ const STATUS_S: f64 = 0.1;
 const QUIET_S: f64 = 0.1;
 /// The slow-down starts this many counts before the target.
 const SLOW_ZONE: f64 = 10.0;
-/// The approach and correction speed (fraction of full speed).
-const CREEP: f64 = 0.15;
+/// The approach and correction speed (fraction of full speed): slow enough to coast a
+/// quarter count at most, fast enough to give an edge well within the stall time.
+const CREEP: f64 = 0.25;
 /// An unfinished frame is discarded after (s).
 const FRAME_TIMEOUT_S: f64 = 0.1;
 
