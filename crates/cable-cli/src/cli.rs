@@ -45,8 +45,9 @@ pub enum Command {
     Reproduce(ReproduceArgs),
     /// Write the calibration files shipped in data/calibration/.
     Calibrations(CalibrationsArgs),
-    /// List this machine's serial ports (a board shows up as a USB serial port).
-    Ports,
+    /// List this machine's serial ports (a board shows up as a USB serial port); with
+    /// --probe, the firmware each board runs.
+    Ports(PortsArgs),
     /// Start simulated boards (the D.9 firmware on an Uno, each on a pseudo-terminal):
     /// prints `board <i> <path>` per board, then runs until Ctrl-C or --duration.
     Sim(SimArgs),
@@ -369,6 +370,16 @@ pub struct PortArgs {
     /// per section of --calib, else 1].
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=3))]
     pub sim_boards: Option<u8>,
+    /// Without --port: the firmware the built-in simulated boards run: `builtin` (D.9,
+    /// the thesis firmware) or `cable-fw` (ours: count-exact moves).
+    #[arg(
+        long,
+        value_name = "NAME",
+        value_enum,
+        env = "CABLE_SIM_FIRMWARE",
+        default_value_t = BuiltinFirmware::Builtin
+    )]
+    pub sim_firmware: BuiltinFirmware,
     /// A board that sends no valid line for this many seconds has stopped talking (an
     /// error). A board is silent for about 0.22 s during a move; raise it for a slow
     /// link or an emulated board that runs slower than real time.
@@ -412,6 +423,19 @@ pub enum LiveFormat {
     Jsonl,
 }
 
+/// Arguments of `ports`.
+#[derive(Debug, Clone, Args)]
+pub struct PortsArgs {
+    /// Open each port that looks like an Arduino (and each --port) and say which firmware
+    /// the board runs: D.9 or cable-fw with its version. Opening a port resets an Uno.
+    #[arg(long)]
+    pub probe: bool,
+    /// A port to probe although it is not listed (the pseudo-terminal of `cable-cli sim`,
+    /// say); repeat it. Implies --probe.
+    #[arg(long = "port", value_name = "PATH")]
+    pub ports: Vec<String>,
+}
+
 /// Arguments of `sim`.
 #[derive(Debug, Clone, Args)]
 #[command(after_help = "\
@@ -423,12 +447,18 @@ run in simavr by the harness in firmware/harness, its servos driving a tendon pl
 the harness and the firmware built by `bash scripts/build-firmware.sh` (Debian packages gcc-avr \
 avr-libc arduino-core-avr simavr libsimavr-dev); CABLE_D9_HARNESS and CABLE_D9_FIRMWARE override \
 where they are looked for (default: target/firmware/ of this repository).
+cable-fw: each board emulates our firmware (docs/cable-fw-protocol.md) in Rust, on the same tendon \
+plant as builtin: framed lines with a CRC, signed positions on the board, count-exact moves, \
+limits, stall and watchdog stops.
+cable-fw-avr: our cable-fw sketch (firmware/cable-fw) in simavr, as thesis runs D.9; \
+CABLE_FW_FIRMWARE overrides where its ELF is looked for (default target/firmware/cable-fw.elf).
 Point the other commands at the boards with --port PATH.")]
 pub struct SimArgs {
     /// Number of boards (sections), 1 to 3.
     #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=3))]
     pub boards: u8,
-    /// Which board: the built-in simulator, or the thesis firmware in an AVR emulator.
+    /// Which board: a built-in simulator (D.9 or cable-fw), or a sketch in an AVR
+    /// emulator (the thesis firmware, or cable-fw).
     #[arg(long, value_enum, default_value_t = SimFirmware::Builtin)]
     pub firmware: SimFirmware,
     /// The boards do not reset when a host opens their port (a rig with the reset line
@@ -452,10 +482,26 @@ pub struct SimArgs {
 /// The board kind of `sim --firmware`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum SimFirmware {
-    /// The built-in simulator (cable-serial's `sim`).
+    /// The built-in simulator of the D.9 firmware (cable-serial's `sim`).
     Builtin,
     /// The thesis firmware (our D.9-compatible sketch) in simavr.
     Thesis,
+    /// The built-in simulator of our firmware, cable-fw (docs/cable-fw-protocol.md).
+    #[value(name = "cable-fw")]
+    CableFw,
+    /// Our cable-fw sketch in simavr.
+    #[value(name = "cable-fw-avr")]
+    CableFwAvr,
+}
+
+/// The firmware of the built-in simulated boards (`--sim-firmware`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BuiltinFirmware {
+    /// The D.9 firmware of the thesis.
+    Builtin,
+    /// Our firmware, cable-fw.
+    #[value(name = "cable-fw")]
+    CableFw,
 }
 
 /// Arguments of `monitor`.
@@ -503,10 +549,15 @@ with --xyz when the target is unreachable (the message gives the closest point t
 kinematics found and its distance) or the moves left the tip farther than --tolerance-mm, 2 \
 when the target is refused (beyond the calibration's count range without --force). With \
 --format json: {\"reached\": bool, \"position\": [p1, p2, p3], \"target\", \"board\", \
-\"outcome\", \"tolerance\", \"moves\", \"elapsed_s\", \"tip\"?}; with --xyz: {\"reached\", \
-\"position\", \"target_counts\", \"target_m\", \"ik_converged\", \"ik_residual_m\", \
-\"planned_tip_m\", \"tip_m\", \"tip_error_m\", \"tip_tolerance_m\", \"moves\", \"elapsed_s\"}, \
-where reached means tip_error_m <= tip_tolerance_m and every tendon within its tolerance.")]
+\"outcome\", \"tolerance\", \"position_error_counts\", \"firmware\", \"moves\", \"elapsed_s\", \
+\"tip\"?}; with --xyz: {\"reached\", \"position\", \"target_counts\", \"target_m\", \
+\"ik_converged\", \"ik_residual_m\", \"planned_tip_m\", \"tip_m\", \"tip_error_m\", \
+\"tip_tolerance_m\", \"position_error_counts\", \"firmware\", \"moves\", \"elapsed_s\"}, where \
+reached means tip_error_m <= tip_tolerance_m and every tendon within its tolerance. \
+position_error_counts is target minus position per tendon (counts; per board with --xyz, null \
+for a board not moved): how far the move size left a D.9 board. firmware is \"D.9\" or \
+\"cable-fw\" (per board with --xyz). On cable-fw the board moves by count: the tolerance is 0 \
+and reached means every tendon exactly on its target (--tolerance does not apply).")]
 pub struct GotoArgs {
     #[command(flatten)]
     pub ports: PortArgs,

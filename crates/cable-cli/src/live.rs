@@ -6,13 +6,14 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use cable_io::CalibrationFile;
-use cable_serial::driver::{Options, Robot, Update};
-use cable_serial::protocol::FaultKind;
+use cable_serial::driver::{FirmwareEvent, Options, Robot, Update};
+use cable_serial::protocol::cable_fw::MoveResult;
+use cable_serial::protocol::{FaultKind, Firmware};
 use cable_serial::session::SessionStore;
 use cable_serial::sim::{self, SimConfig, SimRobot};
 use cable_serial::tracker::{Resumed, TrackEvent};
 
-use crate::cli::{BoardArgs, LiveCalibrationArgs, PortArgs};
+use crate::cli::{BoardArgs, BuiltinFirmware, LiveCalibrationArgs, PortArgs};
 use crate::error::{CliError, CliResult};
 
 pub use crate::interrupt::{cancel_flag, cancelled};
@@ -61,9 +62,18 @@ pub fn open(ports: &PortArgs, calib: &LiveCalibrationArgs, cancel: Arc<AtomicBoo
                 "with a synthetic calibration: counts 0..100, not a fit",
             ),
         };
-        let sims = sim::spawn_boards(n, Some(calibration), &SimConfig::default())?;
+        let firmware = match ports.sim_firmware {
+            BuiltinFirmware::Builtin => Firmware::D9,
+            BuiltinFirmware::CableFw => Firmware::CableFw,
+        };
+        let config = SimConfig {
+            firmware,
+            ..SimConfig::default()
+        };
+        let sims = sim::spawn_boards(n, Some(calibration.clone()), &config)?;
         eprintln!(
-            "note: no --port: running on {n} built-in simulated board{} ({which}); positions start at zero",
+            "note: no --port: running on {n} built-in simulated board{} ({firmware} firmware, {which}); \
+             positions start at zero",
             if n == 1 { "" } else { "s" }
         );
         let options = Options {
@@ -111,6 +121,15 @@ pub fn board(args: &BoardArgs, robot: &Robot) -> CliResult<usize> {
     }
 }
 
+/// What a board runs, for people: `D.9` or `cable-fw 1.0`.
+pub fn firmware_name(robot: &Robot, board: usize) -> String {
+    match (robot.firmware(board), robot.firmware_version(board)) {
+        (Some(Firmware::CableFw), Some((major, minor))) => format!("cable-fw {major}.{minor}"),
+        (Some(f), _) => f.name().to_string(),
+        (None, _) => "unknown firmware".into(),
+    }
+}
+
 /// What a person should hear about an update that is not a sample, if anything. The
 /// partial first line that every open yields (the tail of a line sent before the port
 /// opened) is expected and hidden.
@@ -119,6 +138,40 @@ pub fn describe(update: &Update) -> Option<String> {
         Update::Fault { board, fault, .. } => match fault.kind {
             FaultKind::PartialLine => None,
             _ => Some(format!("warning: board {board}: {fault}")),
+        },
+        Update::Firmware { board, event, .. } => match event {
+            FirmwareEvent::Detected { .. } => None,
+            FirmwareEvent::BoardReset {
+                cause,
+                carried,
+                was_moving,
+            } => Some(format!(
+                "warning: board {board} reset ({cause}): positions {carried:?} carried across as offsets{}; \
+                 nothing moves",
+                if was_moving {
+                    " (it was moving: they miss the counts made since its last status line)"
+                } else {
+                    ""
+                }
+            )),
+            FirmwareEvent::Noise { bytes, error } => Some(format!(
+                "warning: board {board}: a line of {bytes} bytes refused as line noise ({error}): not used"
+            )),
+            FirmwareEvent::SequenceGap { missing } => {
+                Some(format!("warning: board {board}: {missing} line(s) lost (sequence gap)"))
+            }
+            FirmwareEvent::MoveEnded {
+                tendon,
+                result,
+                position,
+                ..
+            } if result != MoveResult::Ok => Some(format!(
+                "warning: board {board} {tendon}: the move ended `{result}` at {position} counts"
+            )),
+            FirmwareEvent::Refused { refusal, .. } => {
+                Some(format!("warning: board {board} refused a command: {refusal}"))
+            }
+            _ => None,
         },
         Update::Tracking { board, event, .. } => {
             let what = match event {

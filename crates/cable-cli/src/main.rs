@@ -32,7 +32,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Fit(a) => commands::fit::run(&a)?,
         Command::Reproduce(a) => commands::reproduce::run(&a)?,
         Command::Calibrations(a) => commands::calibrations::run(&a)?,
-        Command::Ports => commands::ports::run()?,
+        Command::Ports(a) => commands::ports::run(&a)?,
         Command::Sim(a) => commands::sim::run(&a)?,
         Command::Monitor(a) => commands::monitor::run(&a)?,
         Command::Send(a) => commands::send::run(&a)?,

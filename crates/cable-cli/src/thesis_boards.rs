@@ -1,9 +1,11 @@
-//! Boards running the thesis firmware: our D.9-compatible sketch (`firmware/d9`) in
-//! simavr, one `cable-d9-harness` process per board (`firmware/harness`).
+//! Boards running a sketch in simavr, one `cable-d9-harness` process per board
+//! (`firmware/harness`): the thesis firmware (our D.9-compatible sketch, `firmware/d9`)
+//! or ours (`firmware/cable-fw`), with the same harness and flags.
 //!
 //! Where the pieces are found: the harness binary at `CABLE_D9_HARNESS`, the firmware
-//! ELF at `CABLE_D9_FIRMWARE`; by default `target/firmware/cable-d9-harness` and
-//! `target/firmware/d9.elf` of the repository this tool was built from, where
+//! ELF at `CABLE_D9_FIRMWARE` (D.9) or `CABLE_FW_FIRMWARE` (cable-fw); by default
+//! `target/firmware/cable-d9-harness`, `target/firmware/d9.elf` and
+//! `target/firmware/cable-fw.elf` of the repository this tool was built from, where
 //! `bash scripts/build-firmware.sh` (and so `.ci/run`) puts them.
 //!
 //! Each harness prints `pty PATH` once its board runs; it exits when its standard input
@@ -26,18 +28,44 @@ fn default_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/firmware")
 }
 
-/// The harness binary and the firmware ELF, from the environment or the defaults.
-pub fn locate() -> (PathBuf, PathBuf) {
-    let from_env = |var: &str, default: &str| {
-        std::env::var_os(var)
-            .filter(|v| !v.is_empty())
-            .map(PathBuf::from)
-            .unwrap_or_else(|| default_dir().join(default))
-    };
-    (
-        from_env("CABLE_D9_HARNESS", "cable-d9-harness"),
-        from_env("CABLE_D9_FIRMWARE", "d9.elf"),
-    )
+/// Which sketch the emulated boards run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sketch {
+    /// Our D.9-compatible sketch (`--firmware thesis`).
+    D9,
+    /// cable-fw (`--firmware cable-fw-avr`).
+    CableFw,
+}
+
+impl Sketch {
+    /// The `--firmware` value that names it.
+    pub fn flag(self) -> &'static str {
+        match self {
+            Sketch::D9 => "thesis",
+            Sketch::CableFw => "cable-fw-avr",
+        }
+    }
+
+    /// The variable that overrides the ELF's place, and the ELF's default name.
+    fn elf(self) -> (&'static str, &'static str) {
+        match self {
+            Sketch::D9 => ("CABLE_D9_FIRMWARE", "d9.elf"),
+            Sketch::CableFw => ("CABLE_FW_FIRMWARE", "cable-fw.elf"),
+        }
+    }
+}
+
+fn from_env(var: &str, default: &str) -> PathBuf {
+    std::env::var_os(var)
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
+        .unwrap_or_else(|| default_dir().join(default))
+}
+
+/// The harness binary and a sketch's ELF, from the environment or the defaults.
+pub fn locate_sketch(sketch: Sketch) -> (PathBuf, PathBuf) {
+    let (var, name) = sketch.elf();
+    (from_env("CABLE_D9_HARNESS", "cable-d9-harness"), from_env(var, name))
 }
 
 /// The running boards; dropping them stops the harnesses.
@@ -51,14 +79,25 @@ impl ThesisBoards {
     /// Starts `n` boards. `truth` gets each board's net signed pulses
     /// (`DIR/board<i>.txt`).
     pub fn spawn(n: usize, reset_on_open: bool, truth: Option<&Path>) -> CliResult<ThesisBoards> {
-        let (harness, firmware) = locate();
+        Self::spawn_sketch(Sketch::D9, n, reset_on_open, truth)
+    }
+
+    /// Starts `n` boards running `sketch` (see [`ThesisBoards::spawn`]).
+    pub fn spawn_sketch(
+        sketch: Sketch,
+        n: usize,
+        reset_on_open: bool,
+        truth: Option<&Path>,
+    ) -> CliResult<ThesisBoards> {
+        let (harness, firmware) = locate_sketch(sketch);
+        let flag = sketch.flag();
         for (what, path, var) in [
             ("the simavr harness", &harness, "CABLE_D9_HARNESS"),
-            ("the firmware", &firmware, "CABLE_D9_FIRMWARE"),
+            ("the firmware", &firmware, sketch.elf().0),
         ] {
             if !path.is_file() {
                 return Err(CliError::Input(format!(
-                    "--firmware thesis: {what} is not built ({} does not exist; {var} overrides it): run \
+                    "--firmware {flag}: {what} is not built ({} does not exist; {var} overrides it): run \
                      `bash scripts/build-firmware.sh`, which needs the Debian packages {DEBIAN_PACKAGES} \
                      (`sudo apt-get install {DEBIAN_PACKAGES}`)",
                     path.display()
@@ -85,7 +124,7 @@ impl ThesisBoards {
                 .spawn()
                 .map_err(|e| {
                     CliError::Input(format!(
-                        "--firmware thesis: cannot run {}: {e} (it needs the Debian packages {DEBIAN_PACKAGES})",
+                        "--firmware {flag}: cannot run {}: {e} (it needs the Debian packages {DEBIAN_PACKAGES})",
                         harness.display()
                     ))
                 })?;
@@ -107,7 +146,7 @@ impl ThesisBoards {
                 Some(p) => boards.paths.push(p),
                 None => {
                     return Err(CliError::Input(format!(
-                        "--firmware thesis: {} started but never named its pseudo-terminal (is libsimavr \
+                        "--firmware {flag}: {} started but never named its pseudo-terminal (is libsimavr \
                          installed? Debian packages: {DEBIAN_PACKAGES})",
                         harness.display()
                     )))

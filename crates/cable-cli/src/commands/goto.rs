@@ -41,7 +41,7 @@ pub fn run(args: &GotoArgs) -> CliResult {
         GotoOutcome::TimedOut => format!("timed out after {} s", args.timeout),
         GotoOutcome::Cancelled => "cancelled".to_string(),
         GotoOutcome::Stalled { board, tendon } => format!(
-            "board {board} tendon {} stalled (its moves change nothing: servo or encoder?)",
+            "board {board} tendon {} stalled (no motion while driven: servo, encoder, or a jammed tendon?)",
             tendon + 1
         ),
         other => format!("{other:?}"),
@@ -55,6 +55,8 @@ pub fn run(args: &GotoArgs) -> CliResult {
                 "board": board,
                 "outcome": r.outcome,
                 "tolerance": tolerance,
+                "position_error_counts": r.position_error_counts[board],
+                "firmware": r.firmware[board],
                 "moves": r.moves,
                 "elapsed_s": r.elapsed_s,
             });
@@ -175,6 +177,8 @@ fn run_xyz(args: &GotoArgs, mut live: live::Live, xyz: [f64; 3]) -> CliResult {
                 "tip_m": tip,
                 "tip_error_m": error_m,
                 "tip_tolerance_m": tolerance_m,
+                "position_error_counts": r.position_error_counts,
+                "firmware": r.firmware,
                 "moves": r.moves,
                 "elapsed_s": r.elapsed_s,
             });

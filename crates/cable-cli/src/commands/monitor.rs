@@ -16,6 +16,13 @@ pub fn run(args: &MonitorArgs) -> CliResult {
     let cancel = live::cancel_flag();
     let mut live = live::open(&args.ports, &args.calibration, cancel.clone())?;
     let robot = &mut live.robot;
+    for b in 0..robot.len() {
+        eprintln!(
+            "board {b} ({}): {}",
+            robot.port(b).unwrap_or("?"),
+            live::firmware_name(robot, b)
+        );
+    }
     let stdout = io::stdout();
     let mut view = (args.format == LiveFormat::Text).then(|| {
         View::new(

@@ -1,16 +1,44 @@
-//! `cable-cli ports`: the serial ports of this machine.
+//! `cable-cli ports`: the serial ports of this machine, and with `--probe` the firmware
+//! of the boards on them.
 
 use std::io::{self, Write};
 
+use cable_serial::driver::{Options, Robot};
 use cable_serial::transport::{self, PortKind};
 
+use crate::cli::PortsArgs;
 use crate::error::{CliError, CliResult};
+use crate::live;
+
+/// Which firmware the board on `path` runs, for people (or why it is not known).
+fn probe(path: &str) -> String {
+    let options = Options {
+        session: None,
+        ..Options::default()
+    };
+    match Robot::open(&[path], None, options) {
+        Ok(robot) => format!("firmware {}", live::firmware_name(&robot, 0)),
+        Err(e) => format!("no board answered ({e})"),
+    }
+}
 
 /// Lists the ports, one per line: the path, what it is, and whether it looks like an
-/// Arduino (by its USB ids).
-pub fn run() -> CliResult {
+/// Arduino (by its USB ids); with `--probe`, the firmware of each Arduino-like port and
+/// of each `--port`, after a tab.
+pub fn run(args: &PortsArgs) -> CliResult {
+    let probing = args.probe || !args.ports.is_empty();
     let ports = transport::list_ports().map_err(|e| CliError::Failed(e.to_string()))?;
+    if !args.ports.is_empty() {
+        let mut out = io::stdout().lock();
+        for p in &args.ports {
+            writeln!(out, "{p}\tgiven\t{}", probe(p)).map_err(CliError::output("stdout"))?;
+        }
+        out.flush().map_err(CliError::output("stdout"))?;
+    }
     if ports.is_empty() {
+        if !args.ports.is_empty() {
+            return Ok(());
+        }
         eprintln!("no serial ports found (without hardware: `cable-cli demo`, or `cable-cli sim`)");
         return Ok(());
     }
@@ -40,7 +68,12 @@ pub fn run() -> CliResult {
         } else {
             ""
         };
-        writeln!(out, "{}\t{kind}{hint}", p.path).map_err(CliError::output("stdout"))?;
+        let firmware = if probing && p.looks_like_arduino() {
+            format!("\t{}", probe(&p.path))
+        } else {
+            String::new()
+        };
+        writeln!(out, "{}\t{kind}{hint}{firmware}", p.path).map_err(CliError::output("stdout"))?;
     }
     out.flush().map_err(CliError::output("stdout"))
 }

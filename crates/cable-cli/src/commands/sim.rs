@@ -1,18 +1,19 @@
 //! `cable-cli sim`: simulated boards on pseudo-terminals, for the other commands'
-//! `--port`: the built-in simulator, or the thesis firmware in simavr
-//! ([`crate::thesis_boards`]).
+//! `--port`: the built-in simulators (D.9 or cable-fw), or a sketch in simavr (the
+//! thesis firmware or ours, [`crate::thesis_boards`]).
 
 use std::io::{self, Write};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use cable_serial::protocol::Firmware;
 use cable_serial::session::SessionStore;
 use cable_serial::sim::{self, SimConfig};
 
 use crate::cli::{SimArgs, SimFirmware};
 use crate::error::{CliError, CliResult};
 use crate::live;
-use crate::thesis_boards::ThesisBoards;
+use crate::thesis_boards::{Sketch, ThesisBoards};
 
 /// The boards of either kind, kept running while held.
 enum Boards {
@@ -77,15 +78,24 @@ pub fn run(args: &SimArgs) -> CliResult {
     }
     let cancel = live::cancel_flag();
     let reset = !args.no_reset_on_open;
+    let builtin = |firmware| -> CliResult<Boards> {
+        let config = SimConfig {
+            auto_reset: reset,
+            firmware,
+            ..SimConfig::default()
+        };
+        Ok(Boards::Builtin(Box::new(sim::spawn_boards(n, Some(calibration.clone()), &config)?)))
+    };
     let mut boards = match args.firmware {
-        SimFirmware::Builtin => {
-            let config = SimConfig {
-                auto_reset: reset,
-                ..SimConfig::default()
-            };
-            Boards::Builtin(Box::new(sim::spawn_boards(n, Some(calibration), &config)?))
-        }
+        SimFirmware::Builtin => builtin(Firmware::D9)?,
+        SimFirmware::CableFw => builtin(Firmware::CableFw)?,
         SimFirmware::Thesis => Boards::Thesis(ThesisBoards::spawn(n, reset, args.truth.as_deref())?),
+        SimFirmware::CableFwAvr => Boards::Thesis(ThesisBoards::spawn_sketch(
+            Sketch::CableFw,
+            n,
+            reset,
+            args.truth.as_deref(),
+        )?),
     };
     // A new simulated board starts with its tendons at zero: positions saved for a board
     // that had the same pseudo-terminal path before do not apply to it.
@@ -99,12 +109,14 @@ pub fn run(args: &SimArgs) -> CliResult {
     }
     out.flush().map_err(CliError::output("stdout"))?;
     drop(out);
-    let what = match args.firmware {
-        SimFirmware::Builtin => "the built-in D.9 simulator",
-        SimFirmware::Thesis => "the thesis firmware in simavr",
+    let (what, moves) = match args.firmware {
+        SimFirmware::Builtin => ("the built-in D.9 simulator", "about 5 counts per 200 ms move"),
+        SimFirmware::Thesis => ("the thesis firmware in simavr", "about 5 counts per 200 ms move"),
+        SimFirmware::CableFw => ("the built-in cable-fw simulator", "count-exact moves"),
+        SimFirmware::CableFwAvr => ("our cable-fw sketch in simavr", "count-exact moves"),
     };
     eprintln!(
-        "{n} simulated board{} running ({what} on an Uno, 9600 baud, about 5 counts per 200 ms move, \
+        "{n} simulated board{} running ({what} on an Uno, 9600 baud, {moves}, \
          {}reset when a host opens the port); {}",
         if n == 1 { "" } else { "s" },
         if reset { "" } else { "no " },
@@ -117,9 +129,13 @@ pub fn run(args: &SimArgs) -> CliResult {
     while !live::cancelled(&cancel) && !live::expired(start, args.duration) {
         if let Boards::Thesis(t) = &mut boards {
             if !t.all_running() {
-                return Err(CliError::Failed(
-                    "--firmware thesis: a board's harness stopped (see its message above)".into(),
-                ));
+                return Err(CliError::Failed(format!(
+                    "--firmware {}: a board's harness stopped (see its message above)",
+                    match args.firmware {
+                        SimFirmware::CableFwAvr => Sketch::CableFw.flag(),
+                        _ => Sketch::D9.flag(),
+                    }
+                )));
             }
         }
         if let (Boards::Builtin(sims), Some(dir)) = (&boards, &args.truth) {
