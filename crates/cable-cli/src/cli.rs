@@ -477,6 +477,56 @@ pub struct SimArgs {
     /// zeroed ('7' or a reset), as the int16 the firmware's counters should show.
     #[arg(long, value_name = "DIR")]
     pub truth: Option<PathBuf>,
+    /// cable-fw boards only (fault injection): each byte a board sends is hit by line
+    /// noise with this probability (a flipped bit or a random byte; the emulator
+    /// inserts the random byte).
+    #[arg(long, value_name = "P", value_parser = parse_probability)]
+    pub line_noise: Option<f64>,
+    /// cable-fw boards only (fault injection): every board resets, as by its reset pin,
+    /// this many seconds after the start (simulated seconds in the emulator).
+    #[arg(long, value_name = "S", value_parser = parse_seconds)]
+    pub reset_at: Option<f64>,
+    /// cable-fw boards only (fault injection): tendon I (1-3) of every board is jammed
+    /// from FROM to TO seconds after the start (no TO: for ever): its servo turns, its
+    /// encoder sees nothing.
+    #[arg(long, value_name = "I:FROM[:TO]", value_parser = parse_jam)]
+    pub jam: Option<Jam>,
+}
+
+/// `sim --jam I:FROM[:TO]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Jam {
+    /// Tendon, 1 to 3.
+    pub tendon: u8,
+    /// From (s).
+    pub from_s: f64,
+    /// To (s; infinite: for ever).
+    pub to_s: f64,
+}
+
+fn parse_probability(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(p) if (0.0..=1.0).contains(&p) => Ok(p),
+        _ => Err(format!("`{s}` is not a probability between 0 and 1")),
+    }
+}
+
+fn parse_jam(s: &str) -> Result<Jam, String> {
+    let bad = || format!("`{s}`: expected I:FROM[:TO] with I 1, 2 or 3 and times in seconds, FROM < TO");
+    let parts: Vec<&str> = s.split(':').collect();
+    if !(2..=3).contains(&parts.len()) {
+        return Err(bad());
+    }
+    let tendon: u8 = parts[0].parse().map_err(|_| bad())?;
+    let from_s: f64 = parts[1].parse().map_err(|_| bad())?;
+    let to_s: f64 = match parts.get(2) {
+        Some(t) => t.parse().map_err(|_| bad())?,
+        None => f64::INFINITY,
+    };
+    if !(1..=3).contains(&tendon) || !(from_s >= 0.0 && to_s > from_s) {
+        return Err(bad());
+    }
+    Ok(Jam { tendon, from_s, to_s })
 }
 
 /// The board kind of `sim --firmware`.

@@ -157,9 +157,9 @@ pub fn describe(update: &Update) -> Option<String> {
             FirmwareEvent::Noise { bytes, error } => Some(format!(
                 "warning: board {board}: a line of {bytes} bytes refused as line noise ({error}): not used"
             )),
-            FirmwareEvent::SequenceGap { missing } => {
-                Some(format!("warning: board {board}: {missing} line(s) lost (sequence gap)"))
-            }
+            FirmwareEvent::SequenceGap { missing } => Some(format!(
+                "warning: board {board}: {missing} line(s) lost (sequence gap)"
+            )),
             FirmwareEvent::MoveEnded {
                 tendon,
                 result,

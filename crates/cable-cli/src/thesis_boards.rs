@@ -65,7 +65,10 @@ fn from_env(var: &str, default: &str) -> PathBuf {
 /// The harness binary and a sketch's ELF, from the environment or the defaults.
 pub fn locate_sketch(sketch: Sketch) -> (PathBuf, PathBuf) {
     let (var, name) = sketch.elf();
-    (from_env("CABLE_D9_HARNESS", "cable-d9-harness"), from_env(var, name))
+    (
+        from_env("CABLE_D9_HARNESS", "cable-d9-harness"),
+        from_env(var, name),
+    )
 }
 
 /// The running boards; dropping them stops the harnesses.
@@ -79,7 +82,7 @@ impl ThesisBoards {
     /// Starts `n` boards. `truth` gets each board's net signed pulses
     /// (`DIR/board<i>.txt`).
     pub fn spawn(n: usize, reset_on_open: bool, truth: Option<&Path>) -> CliResult<ThesisBoards> {
-        Self::spawn_sketch(Sketch::D9, n, reset_on_open, truth)
+        Self::spawn_sketch(Sketch::D9, n, reset_on_open, truth, &[])
     }
 
     /// Starts `n` boards running `sketch` (see [`ThesisBoards::spawn`]).
@@ -88,6 +91,7 @@ impl ThesisBoards {
         n: usize,
         reset_on_open: bool,
         truth: Option<&Path>,
+        harness_args: &[String],
     ) -> CliResult<ThesisBoards> {
         let (harness, firmware) = locate_sketch(sketch);
         let flag = sketch.flag();
@@ -117,6 +121,7 @@ impl ThesisBoards {
             if let Some(dir) = truth {
                 cmd.arg("--pulses").arg(dir.join(format!("board{i}.txt")));
             }
+            cmd.args(harness_args);
             let mut child = cmd
                 .stdin(Stdio::piped())
                 .stdout(Stdio::piped())

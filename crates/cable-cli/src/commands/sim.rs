@@ -6,7 +6,7 @@ use std::io::{self, Write};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use cable_serial::protocol::Firmware;
+use cable_serial::protocol::{Firmware, Tendon};
 use cable_serial::session::SessionStore;
 use cable_serial::sim::{self, SimConfig};
 
@@ -76,15 +76,43 @@ pub fn run(args: &SimArgs) -> CliResult {
     if let Some(dir) = &args.truth {
         std::fs::create_dir_all(dir).map_err(CliError::output(dir.display().to_string()))?;
     }
+    let cable_fw = matches!(args.firmware, SimFirmware::CableFw | SimFirmware::CableFwAvr);
+    if !cable_fw && (args.line_noise.is_some() || args.reset_at.is_some() || args.jam.is_some()) {
+        return Err(CliError::Input(
+            "--line-noise, --reset-at and --jam inject faults into cable-fw boards: use them with \
+             --firmware cable-fw or cable-fw-avr"
+                .into(),
+        ));
+    }
+    let mut harness_args = Vec::new();
+    if let Some(p) = args.line_noise {
+        harness_args.extend(["--noise-rate".to_string(), p.to_string()]);
+    }
+    if let Some(s) = args.reset_at {
+        harness_args.extend(["--reset-at".to_string(), s.to_string()]);
+    }
+    if let Some(j) = args.jam {
+        let to = if j.to_s.is_finite() {
+            format!(":{}", j.to_s)
+        } else {
+            String::new()
+        };
+        harness_args.extend(["--stall".to_string(), format!("{}:{}{to}", j.tendon, j.from_s)]);
+    }
     let cancel = live::cancel_flag();
     let reset = !args.no_reset_on_open;
     let builtin = |firmware| -> CliResult<Boards> {
         let config = SimConfig {
             auto_reset: reset,
             firmware,
+            line_noise: args.line_noise.unwrap_or(0.0),
             ..SimConfig::default()
         };
-        Ok(Boards::Builtin(Box::new(sim::spawn_boards(n, Some(calibration.clone()), &config)?)))
+        Ok(Boards::Builtin(Box::new(sim::spawn_boards(
+            n,
+            Some(calibration.clone()),
+            &config,
+        )?)))
     };
     let mut boards = match args.firmware {
         SimFirmware::Builtin => builtin(Firmware::D9)?,
@@ -95,6 +123,7 @@ pub fn run(args: &SimArgs) -> CliResult {
             n,
             reset,
             args.truth.as_deref(),
+            &harness_args,
         )?),
     };
     // A new simulated board starts with its tendons at zero: positions saved for a board
@@ -126,7 +155,25 @@ pub fn run(args: &SimArgs) -> CliResult {
         }
     );
     let start = Instant::now();
+    // The timed faults of the built-in boards (the emulator times its own).
+    let mut reset_due = args.reset_at;
+    let mut jam_due = args.jam.map(|j| (j, false));
     while !live::cancelled(&cancel) && !live::expired(start, args.duration) {
+        if let Boards::Builtin(sims) = &boards {
+            let now = start.elapsed().as_secs_f64();
+            if reset_due.is_some_and(|s| now >= s) {
+                reset_due = None;
+                sims.boards().iter().for_each(sim::SimHandle::reset_board);
+            }
+            if let Some((j, on)) = &mut jam_due {
+                let tendon = Tendon::from_index(usize::from(j.tendon - 1)).unwrap_or(Tendon::T1);
+                let want = now >= j.from_s && now < j.to_s;
+                if want != *on {
+                    *on = want;
+                    sims.boards().iter().for_each(|b| b.jam(tendon, want));
+                }
+            }
+        }
         if let Boards::Thesis(t) = &mut boards {
             if !t.all_running() {
                 return Err(CliError::Failed(format!(

@@ -299,8 +299,17 @@ pub enum GotoOutcome {
     TimedOut,
     /// The cancel flag was set.
     Cancelled,
-    /// A tendon did not move for several moves in a row.
+    /// A tendon did not move for several moves in a row (D.9), or its board reported a
+    /// stall (cable-fw).
     Stalled {
+        /// Board index.
+        board: usize,
+        /// 0-based tendon.
+        tendon: usize,
+    },
+    /// cable-fw: the board reported every move done on target, but a tendon rests off
+    /// it, also after the goto was sent again.
+    OffTarget {
         /// Board index.
         board: usize,
         /// 0-based tendon.

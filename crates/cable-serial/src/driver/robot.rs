@@ -19,6 +19,10 @@ use super::{
     DEFAULT_TOLERANCE,
 };
 
+/// A cable-fw goto whose moves all ended `ok` but whose tendons do not rest on target is
+/// sent again this many times.
+const FW_GOTO_RETRIES: u32 = 2;
+
 /// The robot: one board per section, base to tip, and optionally its calibration.
 ///
 /// Open it with [`Robot::open`] (serial ports) or [`Robot::from_links`] (any
@@ -724,6 +728,7 @@ impl<L: Link> Robot<L> {
             }
         }
         let mut fw_error = None;
+        let mut fw_retries = vec![0u32; self.boards.len()];
         let outcome = loop {
             if let Err(e) = self.step(obs) {
                 self.finish_in_flight(obs);
@@ -743,7 +748,22 @@ impl<L: Link> Robot<L> {
                 let Some(target) = targets[board] else { continue };
                 if cable_fw[board] {
                     match self.boards[board].fw_goto_state() {
-                        Some(FwGotoState::Reached) => {}
+                        Some(FwGotoState::Reached) => {
+                            // The board said every move ended on target; the status lines
+                            // must agree, also after settling (a tendon that moved on after
+                            // its `D`, by coasting or by hand, is sent again).
+                            let pos = self.boards[board].position();
+                            if let Some(ch) = (0..3).find(|&i| pos[i] != target[i]) {
+                                all_within = false;
+                                settle_until = None;
+                                if fw_retries[board] >= FW_GOTO_RETRIES {
+                                    stalled = Some(GotoOutcome::OffTarget { board, tendon: ch });
+                                } else if self.boards[board].fw_start_goto(target).is_ok() {
+                                    fw_retries[board] += 1;
+                                    moves += 1;
+                                }
+                            }
+                        }
                         Some(FwGotoState::Running) | None => all_within = false,
                         Some(FwGotoState::Ended {
                             tendon,

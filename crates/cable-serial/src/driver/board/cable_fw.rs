@@ -17,7 +17,10 @@ use super::{Board, InFlight};
 
 /// The host resends a frame not answered within this long (s).
 pub(crate) const ANSWER_TIMEOUT_S: f64 = 0.25;
-/// ...and gives up after this many attempts.
+/// ...and gives up after this many attempts that the board heard (it sent status lines
+/// meanwhile: it runs, yet does not answer). Attempts into a silent board (in its
+/// bootloader after a reset, or hung) are sent again without counting: a silent board
+/// is the silence watchdog's to report.
 pub(crate) const ATTEMPTS: u32 = 3;
 /// During a move, the host writes at least this often (s), to keep the board's watchdog
 /// (default 1 s) fed.
@@ -33,6 +36,8 @@ struct Outgoing {
     frame: Frame,
     sent_t: Option<f64>,
     attempts: u32,
+    /// A valid line came after the last attempt.
+    heard: bool,
 }
 
 /// A goto by `G` in progress.
@@ -145,6 +150,7 @@ impl FwHost {
             frame: Frame { id, request },
             sent_t: None,
             attempts: 0,
+            heard: false,
         });
         id
     }
@@ -207,6 +213,11 @@ impl FwHost {
         if let Some(r) = g.refused {
             return FwGotoState::Refused(r);
         }
+        // The other tendons finish their moves (the board goes on with them) before
+        // the goto ends on one that did not reach its target.
+        if g.done.iter().any(Option::is_none) {
+            return FwGotoState::Running;
+        }
         for t in Tendon::ALL {
             if let Some((result, position)) = g.done[t.index()] {
                 if result != MoveResult::Ok {
@@ -218,11 +229,7 @@ impl FwHost {
                 }
             }
         }
-        if g.done.iter().all(Option::is_some) {
-            FwGotoState::Reached
-        } else {
-            FwGotoState::Running
-        }
+        FwGotoState::Reached
     }
 }
 
@@ -246,6 +253,10 @@ impl<L: Link> Board<L> {
         if !due {
             return;
         }
+        if front.sent_t.is_some() && !front.heard {
+            // Not heard: this attempt does not count.
+            front.attempts = front.attempts.saturating_sub(1);
+        }
         if front.attempts >= ATTEMPTS {
             let e = Error::NotAnswering {
                 board: self.index,
@@ -259,6 +270,7 @@ impl<L: Link> Board<L> {
             fw.retransmits += 1;
         }
         front.attempts += 1;
+        front.heard = false;
         front.sent_t = Some(now);
         let bytes = front.frame.to_bytes();
         fw.last_write_t = now;
@@ -300,6 +312,11 @@ impl<L: Link> Board<L> {
         self.last_line_t = t;
         self.bytes_since_line = 0;
         let Some(fw) = self.fw.as_deref_mut() else { return };
+        if let Some(front) = fw.queue.front_mut() {
+            if front.sent_t.is_some_and(|s| t > s) {
+                front.heard = true;
+            }
+        }
         let BoardLine { seq, message } = line;
         let is_boot = matches!(message, Message::Boot { .. });
         if let Some(last) = fw.last_seq {
