@@ -523,7 +523,7 @@ fn parse_jam(s: &str) -> Result<Jam, String> {
         Some(t) => t.parse().map_err(|_| bad())?,
         None => f64::INFINITY,
     };
-    if !(1..=3).contains(&tendon) || !(from_s >= 0.0 && to_s > from_s) {
+    if !((1..=3).contains(&tendon) && from_s >= 0.0 && to_s > from_s) {
         return Err(bad());
     }
     Ok(Jam { tendon, from_s, to_s })

@@ -70,7 +70,7 @@ pub fn open(ports: &PortArgs, calib: &LiveCalibrationArgs, cancel: Arc<AtomicBoo
             firmware,
             ..SimConfig::default()
         };
-        let sims = sim::spawn_boards(n, Some(calibration.clone()), &config)?;
+        let sims = sim::spawn_boards(n, Some(calibration), &config)?;
         eprintln!(
             "note: no --port: running on {n} built-in simulated board{} ({firmware} firmware, {which}); \
              positions start at zero",

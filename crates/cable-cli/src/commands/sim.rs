@@ -110,7 +110,7 @@ pub fn run(args: &SimArgs) -> CliResult {
         };
         Ok(Boards::Builtin(Box::new(sim::spawn_boards(
             n,
-            Some(calibration.clone()),
+            Some(calibration),
             &config,
         )?)))
     };
