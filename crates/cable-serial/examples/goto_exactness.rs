@@ -121,7 +121,11 @@ fn measure<L: Link>(
     truth: &dyn Fn(&Robot<L>) -> Option<[i64; 3]>,
     time_unit: &str,
 ) {
-    let opts = GotoOptions::default();
+    // An emulated board on a loaded machine runs slower than real time.
+    let opts = GotoOptions {
+        timeout_s: 300.0,
+        ..GotoOptions::default()
+    };
     let mut tally = Tally::default();
     for &t in targets {
         let t0 = clock.now();

@@ -17,10 +17,11 @@ use super::{Board, InFlight};
 
 /// The host resends a frame not answered within this long (s).
 pub(crate) const ANSWER_TIMEOUT_S: f64 = 0.25;
-/// ...and gives up after this many attempts that the board heard (it sent status lines
-/// meanwhile: it runs, yet does not answer). Attempts into a silent board (in its
-/// bootloader after a reset, or hung) are sent again without counting: a silent board
-/// is the silence watchdog's to report.
+/// ...and gives up after this many attempts that the board had the time to answer: 250
+/// ms on the host's clock and on the board's (the clock of its status lines: an
+/// emulated board on a loaded machine runs slower than real time). Attempts into a
+/// board that sends no status lines (in its bootloader after a reset, or hung) are sent
+/// again without counting: a silent board is the silence watchdog's to report.
 pub(crate) const ATTEMPTS: u32 = 3;
 /// During a move, the host writes at least this often (s), to keep the board's watchdog
 /// (default 1 s) fed.
@@ -36,8 +37,8 @@ struct Outgoing {
     frame: Frame,
     sent_t: Option<f64>,
     attempts: u32,
-    /// A valid line came after the last attempt.
-    heard: bool,
+    /// The board's clock (its last status line's `T_MS`) when the last attempt was sent.
+    board_ms_at_send: Option<u32>,
 }
 
 /// A goto by `G` in progress.
@@ -150,7 +151,7 @@ impl FwHost {
             frame: Frame { id, request },
             sent_t: None,
             attempts: 0,
-            heard: false,
+            board_ms_at_send: None,
         });
         id
     }
@@ -245,16 +246,21 @@ impl<L: Link> Board<L> {
         if moving && fw.queue.is_empty() && now - fw.last_write_t > FEED_S {
             fw.push(Request::Ping);
         }
+        let board_ms = fw.last_t_ms;
         let Some(front) = fw.queue.front_mut() else { return };
+        let board_elapsed_s = match (front.board_ms_at_send, board_ms) {
+            (Some(a), Some(b)) => Some(f64::from(b.wrapping_sub(a)) / 1000.0),
+            _ => None,
+        };
         let due = match front.sent_t {
             None => true,
-            Some(t) => now - t > ANSWER_TIMEOUT_S,
+            Some(t) => now - t > ANSWER_TIMEOUT_S && board_elapsed_s.is_none_or(|e| e >= ANSWER_TIMEOUT_S),
         };
         if !due {
             return;
         }
-        if front.sent_t.is_some() && !front.heard {
-            // Not heard: this attempt does not count.
+        if front.sent_t.is_some() && board_elapsed_s.is_none() {
+            // The board sent no status line since: this attempt does not count.
             front.attempts = front.attempts.saturating_sub(1);
         }
         if front.attempts >= ATTEMPTS {
@@ -270,7 +276,7 @@ impl<L: Link> Board<L> {
             fw.retransmits += 1;
         }
         front.attempts += 1;
-        front.heard = false;
+        front.board_ms_at_send = board_ms;
         front.sent_t = Some(now);
         let bytes = front.frame.to_bytes();
         fw.last_write_t = now;
@@ -280,9 +286,12 @@ impl<L: Link> Board<L> {
     /// Resends the frame in flight now (the board could not read it).
     fn fw_resend_now(&mut self) {
         if let Some(fw) = self.fw.as_deref_mut() {
+            let board_ms = fw.last_t_ms;
             if let Some(front) = fw.queue.front_mut() {
                 if front.sent_t.is_some() {
+                    // Due now on both clocks, and counted.
                     front.sent_t = Some(f64::NEG_INFINITY);
+                    front.board_ms_at_send = board_ms.map(|b| b.wrapping_sub(1000));
                 }
             }
         }
@@ -312,11 +321,7 @@ impl<L: Link> Board<L> {
         self.last_line_t = t;
         self.bytes_since_line = 0;
         let Some(fw) = self.fw.as_deref_mut() else { return };
-        if let Some(front) = fw.queue.front_mut() {
-            if front.sent_t.is_some_and(|s| t > s) {
-                front.heard = true;
-            }
-        }
+
         let BoardLine { seq, message } = line;
         let is_boot = matches!(message, Message::Boot { .. });
         if let Some(last) = fw.last_seq {
