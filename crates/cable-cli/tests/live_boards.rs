@@ -2,10 +2,11 @@
 //! send, monitor, goto, record, and the session between them, with the positions checked
 //! against the simulator's truth at the end.
 //!
-//! Which boards: `CABLE_TEST_SIM_FIRMWARE` (`builtin`, the default, or `thesis`: our
-//! D.9-compatible sketch in simavr, built by `bash scripts/build-firmware.sh`) and
-//! `CABLE_TEST_SIM_NO_RESET=1` for boards that do not reset when their port opens.
-//! `.ci/run` runs this file for all four combinations.
+//! Which boards: `CABLE_TEST_SIM_FIRMWARE` (`builtin`, the default, `thesis`: our
+//! D.9-compatible sketch in simavr, built by `bash scripts/build-firmware.sh`, or
+//! `cable-fw`: the built-in simulator of our firmware) and `CABLE_TEST_SIM_NO_RESET=1`
+//! for boards that do not reset when their port opens. `.ci/run` runs this file for
+//! the combinations.
 // The boards run on pseudo-terminals: Unix only.
 #![cfg(unix)]
 
@@ -68,6 +69,9 @@ fn live_commands_against_simulated_boards_behind_ports() {
     let firmware = std::env::var("CABLE_TEST_SIM_FIRMWARE").unwrap_or_else(|_| "builtin".into());
     let reset = std::env::var("CABLE_TEST_SIM_NO_RESET").as_deref() != Ok("1");
     let d = scratch(&format!("{firmware}-{reset}"));
+    // D.9 prints a line per pass of its loop (~120/s); cable-fw a status line per 100 ms:
+    // the fewest lines expected in a second.
+    let min_lines = if firmware.starts_with("cable-fw") { 8 } else { 20 };
     let truth_dir = d.join("truth");
     let mut args = vec!["sim", "--firmware", &firmware, "--truth", p(&truth_dir)];
     if !reset {
@@ -114,7 +118,7 @@ fn live_commands_against_simulated_boards_behind_ports() {
     }
     let text = String::from_utf8(o.stdout).unwrap();
     let lines: Vec<&str> = text.lines().collect();
-    assert!(lines.len() > 20, "{} lines", lines.len());
+    assert!(lines.len() > min_lines, "{} lines", lines.len());
     for l in &lines {
         let v = json(l);
         for k in v.as_object().unwrap().keys() {
@@ -145,7 +149,7 @@ fn live_commands_against_simulated_boards_behind_ports() {
     let mut rows = csv.lines();
     // No calibration: no tip columns.
     assert_eq!(rows.next(), Some("t_s,board,c1,c2,c3,p1,p2,p3"));
-    assert!(rows.count() > 20);
+    assert!(rows.count() > min_lines);
 
     check(&d, port, "record");
 }
