@@ -5,7 +5,9 @@
 //! simulates those boards faithfully so that everything runs without hardware.
 //!
 //! * [`protocol`]: the firmware's one-byte [`Command`]s and the push-parser
-//!   [`Decoder`] of its count lines (pure, no I/O).
+//!   [`Decoder`] of its count lines (pure, no I/O); and [`protocol::cable_fw`], the codec
+//!   of our own firmware, cable-fw (docs/cable-fw-protocol.md: CRC-16 framed lines,
+//!   frames with ids), shared by the driver and the simulated cable-fw board.
 //! * [`tracker`]: signed tendon positions from counters that count pulses in both
 //!   directions.
 //! * [`transport`]: serial ports at 9600 8N1, port listing, and the [`Link`] trait.
@@ -17,6 +19,17 @@
 //! * [`session`]: positions that persist between program runs.
 //! * [`recorder`]: CSV recordings flushed line by line.
 //! * [`clock`]: real or faster-than-real time for the driver and the simulator.
+//!
+//! ## Two firmwares
+//!
+//! A board runs the thesis firmware (listing D.9, below) or ours, cable-fw; the driver
+//! tells them apart by their first lines (cable-fw's `B`/`I` lines, D.9's bare count
+//! lines; it sends `?` once after a second of silence) and reports it
+//! ([`Robot::firmware`], [`protocol::Firmware`]). Its API is the same for both. On
+//! cable-fw the positions come from the board's status lines (plus the session's
+//! offsets, which carry them across resets), a goto is one `G` frame that the board
+//! executes to the count, and stalls, limits, the host watchdog, resets, line noise and
+//! lost lines are reported ([`driver::FirmwareEvent`]). The rest of this page is D.9.
 //!
 //! ## The protocol
 //!
