@@ -269,3 +269,41 @@ fn line_noise_is_counted_and_never_yields_a_wrong_position() {
         }
     }
 }
+
+#[test]
+fn the_boards_limits_are_the_calibrated_range_widened_by_a_margin() {
+    // The demo calibration's range is [0, 100]: the board must accept a move to -3 (a
+    // tendon coasting past 0 is corrected, not stopped) and refuse one to -4.
+    let (mut robot, clock) = open(cable_fw(), 12);
+    let board = robot.link_mut(0).unwrap();
+    let mut answers = Vec::new();
+    for (id, position) in [(90u8, -3), (91, -4), (92, 103), (93, 104)] {
+        let frame = cable_serial::protocol::cable_fw::Frame {
+            id,
+            request: cable_serial::protocol::cable_fw::Request::MoveTo {
+                tendon: Tendon::T1,
+                position,
+            },
+        };
+        std::io::Write::write_all(board, &frame.to_bytes()).unwrap();
+        let mut reader = cable_serial::protocol::cable_fw::LineReader::new();
+        let mut sink = [0u8; 256];
+        let t0 = clock.now();
+        while clock.now() - t0 < 0.3 {
+            if let Ok(n) = board.read(&mut sink) {
+                reader.feed(&sink[..n], |r| {
+                    if let cable_serial::protocol::cable_fw::Received::Line(l) = r {
+                        if let cable_serial::protocol::cable_fw::Message::Answer { id: Some(a), result } =
+                            l.message
+                        {
+                            answers.push((a, result.is_ok()));
+                        }
+                    }
+                });
+            }
+        }
+    }
+    // (The answers to the robot's own connect frames may still be on the line.)
+    answers.retain(|a| (90..=93).contains(&a.0));
+    assert_eq!(answers, vec![(90, true), (91, false), (92, true), (93, false)]);
+}

@@ -26,6 +26,11 @@ pub(crate) const ATTEMPTS: u32 = 3;
 /// During a move, the host writes at least this often (s), to keep the board's watchdog
 /// (default 1 s) fed.
 const FEED_S: f64 = 0.3;
+/// The board's soft limits are the calibration's count range widened by this many
+/// counts: a move to the edge of the range (0, relaxed, is one) that coasts a count past
+/// it is corrected by the board instead of stopped at the limit. The host itself refuses
+/// targets outside the range.
+pub(crate) const LIMIT_MARGIN: f64 = 3.0;
 /// The host watchdog the host sets at connect (ms).
 pub(crate) const WATCHDOG_MS: u16 = 1000;
 /// A jog (single-byte move) with no `D` is over once a status line this long (s) after
@@ -123,8 +128,8 @@ impl FwHost {
 
     /// Queues the connect-time settings: a ping first (the board remembers the last id
     /// it accepted, perhaps from another program: only this frame can collide with it,
-    /// and a swallowed ping is harmless), the limits from the calibration's count range,
-    /// and the host watchdog.
+    /// and a swallowed ping is harmless), the limits from the calibration's count range
+    /// (widened by [`LIMIT_MARGIN`]), and the host watchdog.
     fn configure(&mut self) {
         self.push(Request::Ping);
         for tendon in Tendon::ALL {
@@ -136,7 +141,7 @@ impl FwHost {
             // its own frame.
             let off = self.offset[tendon.index()] as f64;
             let clamp = |v: f64| (v - off).clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
-            let (min, max) = (clamp(lo.ceil()), clamp(hi.floor()));
+            let (min, max) = (clamp(lo.ceil() - LIMIT_MARGIN), clamp(hi.floor() + LIMIT_MARGIN));
             if min <= max {
                 self.push(Request::Limits { tendon, min, max });
             }
