@@ -45,8 +45,9 @@ pub enum Command {
     Reproduce(ReproduceArgs),
     /// Write the calibration files shipped in data/calibration/.
     Calibrations(CalibrationsArgs),
-    /// List this machine's serial ports (a board shows up as a USB serial port).
-    Ports,
+    /// List this machine's serial ports (a board shows up as a USB serial port); with
+    /// --probe, the firmware each board runs.
+    Ports(PortsArgs),
     /// Start simulated boards (the D.9 firmware on an Uno, each on a pseudo-terminal):
     /// prints `board <i> <path>` per board, then runs until Ctrl-C or --duration.
     Sim(SimArgs),
@@ -375,6 +376,16 @@ pub struct PortArgs {
     /// per section of --calib, else 1].
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=3))]
     pub sim_boards: Option<u8>,
+    /// Without --port: the firmware the built-in simulated boards run: `builtin` (D.9,
+    /// the thesis firmware) or `cable-fw` (ours: count-exact moves).
+    #[arg(
+        long,
+        value_name = "NAME",
+        value_enum,
+        env = "CABLE_SIM_FIRMWARE",
+        default_value_t = BuiltinFirmware::Builtin
+    )]
+    pub sim_firmware: BuiltinFirmware,
     /// A board that sends no valid line for this many seconds has stopped talking (an
     /// error). A board is silent for about 0.22 s during a move; raise it for a slow
     /// link or an emulated board that runs slower than real time.
@@ -418,6 +429,19 @@ pub enum LiveFormat {
     Jsonl,
 }
 
+/// Arguments of `ports`.
+#[derive(Debug, Clone, Args)]
+pub struct PortsArgs {
+    /// Open each port that looks like an Arduino (and each --port) and say which firmware
+    /// the board runs: D.9 or cable-fw with its version. Opening a port resets an Uno.
+    #[arg(long)]
+    pub probe: bool,
+    /// A port to probe although it is not listed (the pseudo-terminal of `cable-cli sim`,
+    /// say); repeat it. Implies --probe.
+    #[arg(long = "port", value_name = "PATH")]
+    pub ports: Vec<String>,
+}
+
 /// Arguments of `sim`.
 #[derive(Debug, Clone, Args)]
 #[command(after_help = "\
@@ -429,12 +453,18 @@ run in simavr by the harness in firmware/harness, its servos driving a tendon pl
 the harness and the firmware built by `bash scripts/build-firmware.sh` (Debian packages gcc-avr \
 avr-libc arduino-core-avr simavr libsimavr-dev); CABLE_D9_HARNESS and CABLE_D9_FIRMWARE override \
 where they are looked for (default: target/firmware/ of this repository).
+cable-fw: each board emulates our firmware (docs/cable-fw-protocol.md) in Rust, on the same tendon \
+plant as builtin: framed lines with a CRC, signed positions on the board, count-exact moves, \
+limits, stall and watchdog stops.
+cable-fw-avr: our cable-fw sketch (firmware/cable-fw) in simavr, as thesis runs D.9; \
+CABLE_FW_FIRMWARE overrides where its ELF is looked for (default target/firmware/cable-fw.elf).
 Point the other commands at the boards with --port PATH.")]
 pub struct SimArgs {
     /// Number of boards (sections), 1 to 3.
     #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=3))]
     pub boards: u8,
-    /// Which board: the built-in simulator, or the thesis firmware in an AVR emulator.
+    /// Which board: a built-in simulator (D.9 or cable-fw), or a sketch in an AVR
+    /// emulator (the thesis firmware, or cable-fw).
     #[arg(long, value_enum, default_value_t = SimFirmware::Builtin)]
     pub firmware: SimFirmware,
     /// The boards do not reset when a host opens their port (a rig with the reset line
@@ -455,6 +485,56 @@ pub struct SimArgs {
     pub truth: Option<PathBuf>,
     #[command(flatten)]
     pub plant: PlantArgs,
+    /// cable-fw boards only (fault injection): each byte a board sends is hit by line
+    /// noise with this probability (a flipped bit or a random byte; the emulator
+    /// inserts the random byte).
+    #[arg(long, value_name = "P", value_parser = parse_probability)]
+    pub line_noise: Option<f64>,
+    /// cable-fw boards only (fault injection): every board resets, as by its reset pin,
+    /// this many seconds after the start (simulated seconds in the emulator).
+    #[arg(long, value_name = "S", value_parser = parse_seconds)]
+    pub reset_at: Option<f64>,
+    /// cable-fw boards only (fault injection): tendon I (1-3) of every board is jammed
+    /// from FROM to TO seconds after the start (no TO: for ever): its servo turns, its
+    /// encoder sees nothing.
+    #[arg(long, value_name = "I:FROM[:TO]", value_parser = parse_jam)]
+    pub jam: Option<Jam>,
+}
+
+/// `sim --jam I:FROM[:TO]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Jam {
+    /// Tendon, 1 to 3.
+    pub tendon: u8,
+    /// From (s).
+    pub from_s: f64,
+    /// To (s; infinite: for ever).
+    pub to_s: f64,
+}
+
+fn parse_probability(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(p) if (0.0..=1.0).contains(&p) => Ok(p),
+        _ => Err(format!("`{s}` is not a probability between 0 and 1")),
+    }
+}
+
+fn parse_jam(s: &str) -> Result<Jam, String> {
+    let bad = || format!("`{s}`: expected I:FROM[:TO] with I 1, 2 or 3 and times in seconds, FROM < TO");
+    let parts: Vec<&str> = s.split(':').collect();
+    if !(2..=3).contains(&parts.len()) {
+        return Err(bad());
+    }
+    let tendon: u8 = parts[0].parse().map_err(|_| bad())?;
+    let from_s: f64 = parts[1].parse().map_err(|_| bad())?;
+    let to_s: f64 = match parts.get(2) {
+        Some(t) => t.parse().map_err(|_| bad())?,
+        None => f64::INFINITY,
+    };
+    if !((1..=3).contains(&tendon) && from_s >= 0.0 && to_s > from_s) {
+        return Err(bad());
+    }
+    Ok(Jam { tendon, from_s, to_s })
 }
 
 /// A simulated robot whose truth differs from the host's model, and its simulated tip
@@ -555,10 +635,26 @@ pub struct TraceArgs {
 /// The board kind of `sim --firmware`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum SimFirmware {
-    /// The built-in simulator (cable-serial's `sim`).
+    /// The built-in simulator of the D.9 firmware (cable-serial's `sim`).
     Builtin,
     /// The thesis firmware (our D.9-compatible sketch) in simavr.
     Thesis,
+    /// The built-in simulator of our firmware, cable-fw (docs/cable-fw-protocol.md).
+    #[value(name = "cable-fw")]
+    CableFw,
+    /// Our cable-fw sketch in simavr.
+    #[value(name = "cable-fw-avr")]
+    CableFwAvr,
+}
+
+/// The firmware of the built-in simulated boards (`--sim-firmware`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BuiltinFirmware {
+    /// The D.9 firmware of the thesis.
+    Builtin,
+    /// Our firmware, cable-fw.
+    #[value(name = "cable-fw")]
+    CableFw,
 }
 
 /// Arguments of `monitor`.
@@ -606,10 +702,15 @@ with --xyz when the target is unreachable (the message gives the closest point t
 kinematics found and its distance) or the moves left the tip farther than --tolerance-mm, 2 \
 when the target is refused (beyond the calibration's count range without --force). With \
 --format json: {\"reached\": bool, \"position\": [p1, p2, p3], \"target\", \"board\", \
-\"outcome\", \"tolerance\", \"moves\", \"elapsed_s\", \"tip\"?}; with --xyz: {\"reached\", \
-\"position\", \"target_counts\", \"target_m\", \"ik_converged\", \"ik_residual_m\", \
-\"planned_tip_m\", \"tip_m\", \"tip_error_m\", \"tip_tolerance_m\", \"moves\", \"elapsed_s\"}, \
-where reached means tip_error_m <= tip_tolerance_m and every tendon within its tolerance.")]
+\"outcome\", \"tolerance\", \"position_error_counts\", \"firmware\", \"moves\", \"elapsed_s\", \
+\"tip\"?}; with --xyz: {\"reached\", \"position\", \"target_counts\", \"target_m\", \
+\"ik_converged\", \"ik_residual_m\", \"planned_tip_m\", \"tip_m\", \"tip_error_m\", \
+\"tip_tolerance_m\", \"position_error_counts\", \"firmware\", \"moves\", \"elapsed_s\"}, where \
+reached means tip_error_m <= tip_tolerance_m and every tendon within its tolerance. \
+position_error_counts is target minus position per tendon (counts; per board with --xyz, null \
+for a board not moved): how far the move size left a D.9 board. firmware is \"D.9\" or \
+\"cable-fw\" (per board with --xyz). On cable-fw the board moves by count: the tolerance is 0 \
+and reached means every tendon exactly on its target (--tolerance does not apply).")]
 pub struct GotoArgs {
     #[command(flatten)]
     pub ports: PortArgs,

@@ -311,7 +311,7 @@ impl RigCore {
         };
         let calibration = file.to_robot(&source).map_err(io_error)?;
         let json = file.to_json();
-        let sims = sim::spawn_kind(&firmware, n, Some(calibration), &SimConfig::default(), None)
+        let sims = sim::spawn_kind(&firmware, n, Some(calibration), &SimConfig::default(), None, &[])
             .map_err(sim_error)?;
         let paths = sims.paths();
         // An emulated firmware runs slower than real time on a loaded machine: its

@@ -15,6 +15,7 @@ use cable_core::{IkSolver, IkTarget};
 use serde::Serialize;
 
 use crate::driver::{GotoOutcome, GotoReport};
+use crate::protocol::Firmware;
 
 /// A goto of one board: the keys of `cable-cli goto --target ... --format json`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -25,10 +26,15 @@ pub struct BoardGoto {
     pub elapsed_s: f64,
     /// Moves sent.
     pub moves: u32,
+    /// Which firmware the board runs (None: not detected).
+    pub firmware: Option<Firmware>,
     /// How it ended.
     pub outcome: GotoOutcome,
     /// The board's positions at the end (counts).
     pub position: [i64; 3],
+    /// Target minus position at the end, per tendon (counts): how far the move size left
+    /// a D.9 board; 0 on cable-fw once reached.
+    pub position_error_counts: Option<[i64; 3]>,
     /// Whether every tendon reached its target.
     pub reached: bool,
     /// The target (counts).
@@ -46,9 +52,11 @@ impl BoardGoto {
         Self {
             board,
             elapsed_s: report.elapsed_s,
+            firmware: report.firmware.get(board).copied().flatten(),
             moves: report.moves,
             outcome: report.outcome,
             position: report.positions.get(board).copied().unwrap_or_default(),
+            position_error_counts: report.position_error_counts.get(board).copied().flatten(),
             reached: report.reached,
             target,
             tip,
@@ -182,11 +190,13 @@ impl XyzPlan {
         let tip_ok = tip_error_m.is_some_and(|e| e <= tip_tolerance_m);
         TipGoto {
             elapsed_s: report.elapsed_s,
+            firmware: report.firmware.clone(),
             ik_converged: self.converged,
             ik_residual_m: self.residual_m,
             moves: report.moves,
             planned_tip_m: self.planned_tip_m,
             position: report.positions.clone(),
+            position_error_counts: report.position_error_counts.clone(),
             reached: report.reached && tip_ok,
             target_counts: self.targets.clone(),
             target_m: self.target_m,
@@ -208,6 +218,8 @@ impl XyzPlan {
 pub struct TipGoto {
     /// Time taken (s).
     pub elapsed_s: f64,
+    /// Which firmware each board runs (None: not detected).
+    pub firmware: Vec<Option<Firmware>>,
     /// Whether the inverse kinematics reached the point within its tolerance.
     pub ik_converged: bool,
     /// The distance from the point of the tip the inverse kinematics found (m).
@@ -218,6 +230,9 @@ pub struct TipGoto {
     pub planned_tip_m: [f64; 3],
     /// Every board's positions at the end (counts).
     pub position: Vec<[i64; 3]>,
+    /// Target minus position at the end, per board and tendon (counts; None: a board
+    /// not moved).
+    pub position_error_counts: Vec<Option<[i64; 3]>>,
     /// Whether the tendons reached their targets and the tip is within the tolerance.
     pub reached: bool,
     /// The targets per board (counts).
@@ -258,6 +273,8 @@ mod tests {
             },
             targets: positions.iter().copied().map(Some).collect(),
             tolerance: vec![[3; 3]; positions.len()],
+            position_error_counts: positions.iter().map(|_| Some([0, 0, 0])).collect(),
+            firmware: vec![Some(Firmware::D9); positions.len()],
             positions,
             moves: 7,
             elapsed_s: 1.5,
@@ -275,9 +292,11 @@ mod tests {
             [
                 "board",
                 "elapsed_s",
+                "firmware",
                 "moves",
                 "outcome",
                 "position",
+                "position_error_counts",
                 "reached",
                 "target",
                 "tip",
@@ -286,6 +305,8 @@ mod tests {
         );
         assert_eq!(v["position"], serde_json::json!([40, 0, 20]));
         assert_eq!(v["outcome"], serde_json::json!({"kind": "reached"}));
+        assert_eq!(v["firmware"], serde_json::json!("D.9"));
+        assert_eq!(v["position_error_counts"], serde_json::json!([0, 0, 0]));
         let none = serde_json::to_value(BoardGoto::new(&r, 0, [1, 2, 3], None)).unwrap();
         assert!(none.get("tip").is_none());
     }
@@ -306,6 +327,6 @@ mod tests {
         let far = plan.summary(&robot, &r, Some([1.0, 1.0, 1.0]), Some(1.0));
         assert!(!far.reached && far.tendons_reached);
         let v = serde_json::to_value(&s).unwrap();
-        assert_eq!(v.as_object().unwrap().len(), 12, "{v}");
+        assert_eq!(v.as_object().unwrap().len(), 14, "{v}");
     }
 }

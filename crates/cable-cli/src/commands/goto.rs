@@ -50,7 +50,7 @@ pub fn run(args: &GotoArgs) -> CliResult {
         GotoOutcome::TimedOut => format!("timed out after {} s", args.timeout),
         GotoOutcome::Cancelled => "cancelled".to_string(),
         GotoOutcome::Stalled { board, tendon } => format!(
-            "board {board} tendon {} stalled (its moves change nothing: servo or encoder?)",
+            "board {board} tendon {} stalled (no motion while driven: servo, encoder, or a jammed tendon?)",
             tendon + 1
         ),
         other => format!("{other:?}"),
