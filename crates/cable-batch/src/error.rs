@@ -48,6 +48,9 @@ pub enum BatchError {
         /// The variable's value.
         value: String,
     },
+    /// The batch was cancelled through its scope's flag ([`crate::cancel`]); its
+    /// outputs are incomplete.
+    Cancelled,
     /// Slices of inconsistent lengths (a bug in the caller, not in the data).
     Length {
         /// Which slice.
@@ -108,6 +111,7 @@ impl fmt::Display for BatchError {
                 f,
                 "{THREADS_VAR} = {value:?} is not a positive integer (the number of threads a batch may use)"
             ),
+            BatchError::Cancelled => write!(f, "cancelled"),
             BatchError::Length {
                 what,
                 expected,

@@ -3,6 +3,7 @@
 use cable_core::nalgebra::Vector3;
 use cable_core::{IkSolver, IkTarget, MAX_COUNTS};
 
+use crate::cancel::Watch;
 use crate::error::{check_len, BatchError, Result};
 use crate::threads::{block_rows, run_parts, workers, Work};
 
@@ -74,7 +75,10 @@ fn ik_rows(
 ) -> Result<()> {
     let w = solver.robot().count_len();
     let zeros = [0.0; MAX_COUNTS];
+    let watch = Watch::current();
     for (row, t) in targets.chunks_exact(3).enumerate() {
+        // tens of microseconds per row: a check before each
+        watch.check()?;
         if !t.iter().all(|v| v.is_finite()) {
             return Err(BatchError::NonFiniteTarget { row });
         }

@@ -18,7 +18,8 @@
 //! (and section) in one error type, [`BatchError`]. Every batch that uses threads
 //! follows one policy ([`threads`]): the caller's count, else `CABLE_NUM_THREADS`
 //! (capped at the available cores; an invalid value is an error), else every core for
-//! batches large enough; a panic in a worker thread is resumed on the caller.
+//! batches large enough; a panic in a worker thread is resumed on the caller. Every
+//! batch can be cancelled from another thread between chunks of rows ([`cancel`]).
 //!
 //! Layouts (N rows, S sections, k points per section):
 //! * lengths, counts of one section: `3 N`, row i at `[3 i .. 3 i + 3]`;
@@ -53,6 +54,7 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod cancel;
 mod error;
 pub mod ik;
 mod isa;

@@ -7,6 +7,7 @@ use cable_core::{
     MAX_SECTIONS,
 };
 
+use crate::cancel::{Watch, CHECK_KERNEL_ROWS};
 use crate::error::{check_len, BatchError, Result};
 use crate::isa::{run_one, Isa, Job};
 use crate::kernel::{write_pose, BatchRobot, Frames, LANES};
@@ -147,8 +148,17 @@ fn split(
         .chunks(rows * stride)
         .zip(out.chunks_mut(rows * width))
         .enumerate();
+    let watch = Watch::current();
     run_parts(parts, |(w, (c, t))| {
-        run_one(isa, job, robot, c, t).map_err(|e| e.shifted(w * rows))
+        // chunks of whole lanes, with a check of the cancel flag before each
+        let chunks = c
+            .chunks(CHECK_KERNEL_ROWS * stride)
+            .zip(t.chunks_mut(CHECK_KERNEL_ROWS * width));
+        for (k, (c, t)) in chunks.enumerate() {
+            watch.check()?;
+            run_one(isa, job, robot, c, t).map_err(|e| e.shifted(w * rows + k * CHECK_KERNEL_ROWS))?;
+        }
+        Ok(())
     })
     .map_err(|e| with_section(robot.robot(), counts, e))
 }
@@ -184,7 +194,9 @@ pub(crate) fn robot_tip_rows(
 ) -> Result<()> {
     let w = robot.count_len();
     let mut arcs = arc_buffer();
+    let watch = Watch::current();
     for (i, (c, o)) in counts.chunks_exact(w).zip(out.chunks_exact_mut(3)).enumerate() {
+        watch.check_row(i)?;
         row_arcs(robot, first_row + i, c, strict, &mut arcs)?;
         let t = chain_pose(&arcs[..robot.len()], robot.section_offset()).translation;
         o.copy_from_slice(&[t.x, t.y, t.z]);
@@ -212,7 +224,9 @@ pub(crate) fn robot_poses_rows(
 ) -> Result<()> {
     let w = robot.count_len();
     let mut arcs = arc_buffer();
+    let watch = Watch::current();
     for (i, (c, o)) in counts.chunks_exact(w).zip(out.chunks_exact_mut(16)).enumerate() {
+        watch.check_row(i)?;
         row_arcs(robot, first_row + i, c, strict, &mut arcs)?;
         write_pose(&chain_pose(&arcs[..robot.len()], robot.section_offset()), o);
     }
@@ -242,11 +256,13 @@ pub(crate) fn robot_section_poses_rows(
     let w = robot.count_len();
     let mut arcs = arc_buffer();
     let mut poses = [Pose::identity(); MAX_SECTIONS];
+    let watch = Watch::current();
     for (i, (c, o)) in counts
         .chunks_exact(w)
         .zip(out.chunks_exact_mut(16 * s))
         .enumerate()
     {
+        watch.check_row(i)?;
         row_arcs(robot, first_row + i, c, strict, &mut arcs)?;
         chain_section_poses(&arcs[..s], robot.section_offset(), &mut poses).map_err(BatchError::Argument)?;
         for (p, o) in poses[..s].iter().zip(o.chunks_exact_mut(16)) {
@@ -275,11 +291,13 @@ pub fn robot_backbone(
     let w = robot.count_len();
     let mut arcs = arc_buffer();
     let mut pts = vec![Vector3::zeros(); m];
+    let watch = Watch::current();
     for (i, (c, o)) in counts
         .chunks_exact(w)
         .zip(out.chunks_exact_mut(3 * m))
         .enumerate()
     {
+        watch.check_row(i)?;
         row_arcs(robot, i, c, strict, &mut arcs)?;
         chain_backbone(&arcs[..s], robot.section_offset(), points_per_section, &mut pts)
             .map_err(BatchError::Argument)?;
@@ -302,7 +320,9 @@ pub fn robot_shapes(
     out.check(s * n)?;
     let w = robot.count_len();
     let mut arcs = arc_buffer();
+    let watch = Watch::current();
     for (i, c) in counts.chunks_exact(w).enumerate() {
+        watch.check_row(i)?;
         row_arcs(robot, i, c, strict, &mut arcs)?;
         for (j, a) in arcs[..s].iter().enumerate() {
             out.write(i * s + j, a);
@@ -317,7 +337,9 @@ pub fn robot_coverage(robot: &Robot<f64>, counts: &[f64], out: &mut [u8]) -> Res
     let s = robot.len();
     check_len("out", out.len(), s * n)?;
     let w = robot.count_len();
-    for (c, o) in counts.chunks_exact(w).zip(out.chunks_exact_mut(s)) {
+    let watch = Watch::current();
+    for (i, (c, o)) in counts.chunks_exact(w).zip(out.chunks_exact_mut(s)).enumerate() {
+        watch.check_row(i)?;
         for (j, sec) in robot.sections().enumerate() {
             o[j] = coverage_code(sec.coverage([c[3 * j], c[3 * j + 1], c[3 * j + 2]]));
         }
@@ -333,11 +355,13 @@ pub fn robot_jacobian(robot: &Robot<f64>, counts: &[f64], out: &mut [f64]) -> Re
     let w = robot.count_len();
     check_len("out", out.len(), 3 * w * n)?;
     let mut arcs = arc_buffer();
+    let watch = Watch::current();
     for (i, (c, o)) in counts
         .chunks_exact(w)
         .zip(out.chunks_exact_mut(3 * w))
         .enumerate()
     {
+        watch.check_row(i)?;
         let j = match robot.tip_jacobian(c) {
             Ok(j) => j,
             Err(e) => {

@@ -456,3 +456,86 @@ fn kernel_faults_name_the_global_row_and_the_section() {
         })
     );
 }
+
+#[test]
+fn a_cancelled_scope_stops_every_batch_before_its_first_chunk() {
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Arc;
+    let r = three_section_robot();
+    let n = 3 * cancel::CHECK_KERNEL_ROWS + 5;
+    let counts = three_section_counts(n);
+    let flag = Arc::new(AtomicBool::new(true));
+    let cancelled = |e: Result<()>| assert_eq!(e, Err(BatchError::Cancelled));
+    cancel::cancellable(&flag, || {
+        for strict in [false, true] {
+            let mut out = vec![f64::NAN; 16 * 3 * n];
+            cancelled(robot_tip(&r, &counts, strict, &mut out[..3 * n]));
+            cancelled(robot_poses(&r, &counts, strict, &mut out[..16 * n]));
+            cancelled(robot_section_poses(&r, &counts, strict, &mut out));
+            // nothing was computed: the flag is checked before the first chunk
+            assert!(out.iter().all(|v| v.is_nan()));
+        }
+        let b = BatchRobot::new(&r);
+        let mut tips = vec![f64::NAN; 3 * n];
+        for threads in [1, 2, 4] {
+            cancelled(tip_positions(
+                &b,
+                &counts,
+                &mut tips,
+                Isa::detect(),
+                Some(threads),
+            ));
+        }
+        assert!(tips.iter().all(|v| v.is_nan()));
+        let m = 200;
+        let c = &counts[..9 * m];
+        cancelled(robot_backbone(&r, c, 4, false, &mut vec![0.0; 3 * 13 * m]));
+        cancelled(robot_jacobian(&r, c, &mut vec![0.0; 27 * m]));
+        cancelled(robot_coverage(&r, c, &mut vec![0; 3 * m]));
+        let mut v = columns(3 * m);
+        cancelled(robot_shapes(&r, c, false, cols(&mut v)));
+    });
+    // outside the scope the same batch runs, and agrees with the per-row path
+    let mut tips = vec![0.0; 3 * n];
+    robot_tip(&r, &counts, false, &mut tips).unwrap();
+    let mut rows = vec![0.0; 3 * n];
+    robot_tip_rows(&r, &counts, 0, false, &mut rows).unwrap();
+    for (a, b) in tips.iter().zip(&rows) {
+        assert!((a - b).abs() < 1e-12, "{a} {b}");
+    }
+}
+
+#[test]
+fn a_cancelled_scope_stops_inverse_kinematics_on_every_thread() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    let file = cable_io::thesis::robot().unwrap();
+    let solver = cable_calib::ik::solver(&file, "thesis").unwrap();
+    let n = 16;
+    let targets: Vec<f64> = (0..n).flat_map(|i| [0.01 * i as f64, 0.0, 0.75]).collect();
+    let flag = Arc::new(AtomicBool::new(false));
+    let solve = |threads| {
+        let (mut c, mut r, mut v) = (vec![f64::NAN; 6 * n], vec![f64::NAN; n], vec![false; n]);
+        let e = robot_ik(
+            &solver,
+            &targets,
+            None,
+            Some(threads),
+            IkColumns {
+                counts: &mut c,
+                residual: &mut r,
+                converged: &mut v,
+            },
+        );
+        (e, r)
+    };
+    let (e, r) = cancel::cancellable(&flag, || solve(2));
+    assert_eq!(e, Ok(()));
+    assert!(r.iter().all(|v| v.is_finite()));
+    flag.store(true, Ordering::Relaxed);
+    for threads in [1, 2, 4] {
+        let (e, r) = cancel::cancellable(&flag, || solve(threads));
+        assert_eq!(e, Err(BatchError::Cancelled), "{threads} threads");
+        assert!(r.iter().all(|v| v.is_nan()));
+    }
+}

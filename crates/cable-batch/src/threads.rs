@@ -12,6 +12,7 @@
 
 use std::sync::OnceLock;
 
+use crate::cancel::Watch;
 use crate::error::{BatchError, Result};
 
 /// The environment variable that sets the default number of threads.
@@ -103,7 +104,8 @@ pub(crate) fn block_rows(rows: usize, workers: usize, granule: usize) -> usize {
 /// Runs `job` on every part, the first on the calling thread and each other on a
 /// scoped thread of its own, and returns the first error in part order (the parts are
 /// blocks in row order, so that is the first failing row). A panic in any part is
-/// resumed here once every thread has finished.
+/// resumed here once every thread has finished. Every worker runs in the cancel scope
+/// of the calling thread ([`crate::cancel`]).
 pub(crate) fn run_parts<P: Send>(
     parts: impl IntoIterator<Item = P>,
     job: impl Fn(P) -> Result<()> + Sync,
@@ -113,8 +115,14 @@ pub(crate) fn run_parts<P: Send>(
         return Ok(());
     };
     let job = &job;
+    let watch = Watch::current();
     std::thread::scope(|s| {
-        let handles: Vec<_> = parts.map(|p| s.spawn(move || job(p))).collect();
+        let handles: Vec<_> = parts
+            .map(|p| {
+                let w = watch.clone();
+                s.spawn(move || w.enter(|| job(p)))
+            })
+            .collect();
         let mut result = job(first);
         for h in handles {
             let r = h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic));
