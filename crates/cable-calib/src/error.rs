@@ -19,6 +19,9 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// The work was stopped through its [`crate::selection::progress::Progress`].
+    #[error("cancelled")]
+    Cancelled,
     /// A fit failed.
     #[error("{context}: {source}")]
     Fit {

@@ -63,7 +63,7 @@ pub fn selected_robot() -> Result<CalibrationFile> {
         ..SelectionOptions::default()
     };
     let entry = |name: &str, section: Section<f64>, data: &SpatialData, note: &str| -> Result<SectionEntry> {
-        let sel = select_section(&section, data, note, &options, &mut |_| {})?;
+        let sel = select_section(&section, data, note, &options)?;
         Ok(sel.section_entry(name, note))
     };
     let middle = entry(

@@ -48,6 +48,7 @@ pub(crate) fn batch_error(e: BatchError) -> PyErr {
         },
         BatchError::ThreadCount { .. } => DomainError::new_err((message, None::<usize>, None::<usize>)),
         BatchError::Length { .. } => ShapeError::new_err((message, None::<usize>, None::<usize>)),
+        BatchError::Cancelled => pyo3::exceptions::PyKeyboardInterrupt::new_err(message),
         _ => CableError::new_err((message, None::<usize>, None::<usize>)),
     }
 }

@@ -22,6 +22,7 @@ use pyo3::prelude::*;
 mod arrays;
 mod calibration;
 mod errors;
+mod interrupt;
 mod poly;
 mod robot;
 mod selection;

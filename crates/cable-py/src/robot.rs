@@ -16,6 +16,7 @@ use pyo3::prelude::*;
 use crate::arrays::*;
 use crate::calibration::SectionCore;
 use crate::errors::*;
+use crate::interrupt::{detach_interruptible, KERNEL_ROWS, PER_ROW_ROWS, SOLVER_ROWS};
 
 /// A calibrated multi-section cable and the calibration file it came from. Private: use
 /// `cable.Robot`.
@@ -166,8 +167,11 @@ impl RobotCore {
         let n = self.counts_rows(&counts)?;
         let cv = counts.as_array();
         let mut out = vec![0.0; 3 * n];
-        py.detach(|| batch::robot_tip(&self.robot, &c_order(&cv), strict, &mut out))
-            .map_err(batch_error)?;
+        let long = n >= if strict { PER_ROW_ROWS } else { KERNEL_ROWS };
+        detach_interruptible(py, long, || {
+            batch::robot_tip(&self.robot, &c_order(&cv), strict, &mut out)
+        })?
+        .map_err(batch_error)?;
         Ok(new_array(py, out, &[n, 3]))
     }
 
@@ -190,11 +194,14 @@ impl RobotCore {
         let cv = counts.as_array();
         let mut tips = vec![0.0; 3 * n];
         let mut cov = vec![0.0; 9 * n];
-        py.detach(|| {
+        detach_interruptible(py, n >= PER_ROW_ROWS, || {
             let c = c_order(&cv);
             // the checks (and errors) of `tip`: non-finite counts, no shape, strict coverage
             batch::robot_tip(&self.robot, &c, strict, &mut tips)?;
             for (i, row) in c.chunks_exact(w).enumerate() {
+                if i.is_multiple_of(cable_batch::cancel::CHECK_ROWS) && cable_batch::cancel::is_cancelled() {
+                    return Err(BatchError::Cancelled);
+                }
                 let p = self
                     .robot
                     .tip_with_covariance(row)
@@ -211,7 +218,7 @@ impl RobotCore {
                 }
             }
             Ok(())
-        })
+        })?
         .map_err(batch_error)?;
         Ok((new_array(py, tips, &[n, 3]), new_array(py, cov, &[n, 3, 3])))
     }
@@ -230,8 +237,11 @@ impl RobotCore {
         let n = self.counts_rows(&counts)?;
         let cv = counts.as_array();
         let mut out = vec![0.0; 16 * n];
-        py.detach(|| batch::robot_poses(&self.robot, &c_order(&cv), strict, &mut out))
-            .map_err(batch_error)?;
+        let long = n >= if strict { PER_ROW_ROWS } else { KERNEL_ROWS };
+        detach_interruptible(py, long, || {
+            batch::robot_poses(&self.robot, &c_order(&cv), strict, &mut out)
+        })?
+        .map_err(batch_error)?;
         Ok(new_array(py, out, &[n, 4, 4]))
     }
 
@@ -250,8 +260,11 @@ impl RobotCore {
         let s = self.robot.len();
         let cv = counts.as_array();
         let mut out = vec![0.0; 16 * s * n];
-        py.detach(|| batch::robot_section_poses(&self.robot, &c_order(&cv), strict, &mut out))
-            .map_err(batch_error)?;
+        let long = n >= if strict { PER_ROW_ROWS } else { KERNEL_ROWS };
+        detach_interruptible(py, long, || {
+            batch::robot_section_poses(&self.robot, &c_order(&cv), strict, &mut out)
+        })?
+        .map_err(batch_error)?;
         Ok(new_array(py, out, &[n, s, 4, 4]))
     }
 
@@ -271,8 +284,10 @@ impl RobotCore {
         let m = 1 + self.robot.len() * points_per_section;
         let cv = counts.as_array();
         let mut out = vec![0.0; 3 * m * n];
-        py.detach(|| batch::robot_backbone(&self.robot, &c_order(&cv), points_per_section, strict, &mut out))
-            .map_err(batch_error)?;
+        detach_interruptible(py, n * m >= PER_ROW_ROWS, || {
+            batch::robot_backbone(&self.robot, &c_order(&cv), points_per_section, strict, &mut out)
+        })?
+        .map_err(batch_error)?;
         Ok(new_array(py, out, &[n, m, 3]))
     }
 
@@ -291,8 +306,10 @@ impl RobotCore {
         let s = self.robot.len();
         let cv = counts.as_array();
         let mut out = ShapeBuffers::new(n * s);
-        py.detach(|| batch::robot_shapes(&self.robot, &c_order(&cv), strict, out.columns()))
-            .map_err(batch_error)?;
+        detach_interruptible(py, n >= PER_ROW_ROWS, || {
+            batch::robot_shapes(&self.robot, &c_order(&cv), strict, out.columns())
+        })?
+        .map_err(batch_error)?;
         Ok(out.into_arrays(py, &[n, s]))
     }
 
@@ -309,8 +326,10 @@ impl RobotCore {
         let w = self.robot.count_len();
         let cv = counts.as_array();
         let mut out = vec![0.0; 3 * w * n];
-        py.detach(|| batch::robot_jacobian(&self.robot, &c_order(&cv), &mut out))
-            .map_err(batch_error)?;
+        detach_interruptible(py, n >= PER_ROW_ROWS, || {
+            batch::robot_jacobian(&self.robot, &c_order(&cv), &mut out)
+        })?
+        .map_err(batch_error)?;
         Ok(new_array(py, out, &[n, 3, w]))
     }
 
@@ -344,7 +363,7 @@ impl RobotCore {
         let tv = targets.as_array();
         let iv = initial.as_ref().map(|i| i.as_array());
         let (mut counts, mut residual, mut converged) = (vec![0.0; w * n], vec![0.0; n], vec![false; n]);
-        py.detach(|| {
+        detach_interruptible(py, n >= SOLVER_ROWS, || {
             let t = c_order(&tv);
             let i = iv.as_ref().map(c_order);
             cable_batch::ik::robot_ik(
@@ -358,7 +377,7 @@ impl RobotCore {
                     converged: &mut converged,
                 },
             )
-        })
+        })?
         .map_err(batch_error)?;
         Ok((
             new_array(py, counts, &[n, w]),
@@ -380,8 +399,10 @@ impl RobotCore {
         let s = self.robot.len();
         let cv = counts.as_array();
         let mut out = vec![0u8; n * s];
-        py.detach(|| batch::robot_coverage(&self.robot, &c_order(&cv), &mut out))
-            .map_err(batch_error)?;
+        detach_interruptible(py, n >= PER_ROW_ROWS, || {
+            batch::robot_coverage(&self.robot, &c_order(&cv), &mut out)
+        })?
+        .map_err(batch_error)?;
         Ok(u8_array(py, out, &[n, s]))
     }
 }

@@ -15,6 +15,7 @@ use pyo3::prelude::*;
 
 use crate::arrays::{bool_array, c_order, len_of, new_array, rows_of, F64Array};
 use crate::errors::{core_error, DomainError, FitError, NonFiniteError, ShapeError, UnknownNameError};
+use crate::interrupt::detach_interruptible;
 use crate::shape::geometry;
 
 fn no_row() -> Option<usize> {
@@ -180,8 +181,7 @@ impl SelectionCore {
             loo,
             ..SelectionOptions::default()
         };
-        let selection = py
-            .detach(|| select_section(&section, &data, &label, &options, &mut |_| {}))
+        let selection = detach_interruptible(py, true, || select_section(&section, &data, &label, &options))?
             .map_err(selection_error)?;
         Ok(Self { selection, label })
     }
@@ -269,7 +269,9 @@ impl SelectionCore {
                 )))
             }
         };
-        let result = py.detach(|| cross_validate(&learner, problem, &folds, &WarmStart::new()));
+        let result = detach_interruptible(py, true, || {
+            cross_validate(&learner, problem, &folds, &WarmStart::new())
+        })?;
         let (mut measured, mut predicted, mut cov, mut extrapolated) = (
             vec![0.0; 3 * n],
             vec![f64::NAN; 3 * n],

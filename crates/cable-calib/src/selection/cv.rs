@@ -307,7 +307,9 @@ pub fn median(mut v: Vec<f64>) -> f64 {
 
 /// Cross-validates `learner` on `problem` over `folds` (each a list of held-out row
 /// indices; rows in no fold are not scored). The model of a fold is fitted on the
-/// complement of the fold and nothing else.
+/// complement of the fold and nothing else. Each fold is reported to the
+/// [`super::progress`] scope; once it asks to stop, the remaining folds count as
+/// failed.
 pub fn cross_validate(
     learner: &dyn Learner,
     problem: &Problem,
@@ -327,7 +329,13 @@ pub fn cross_validate(
         .collect();
     let mut failed = 0;
     let mut in_fold = vec![false; n];
-    for fold in folds {
+    for (f, fold) in folds.iter().enumerate() {
+        if super::progress::cancelled() {
+            // the caller (`select_section`) reports the cancellation
+            failed += folds.len() - f;
+            break;
+        }
+        super::progress::fold(f + 1, folds.len());
         in_fold.iter_mut().for_each(|f| *f = false);
         for &i in fold {
             in_fold[i] = true;
@@ -373,7 +381,14 @@ pub fn repeated_kfold(
 ) -> Vec<CvResult> {
     seeds
         .iter()
-        .map(|&s| cross_validate(learner, problem, &kfold(problem.len(), k, s), warm))
+        .enumerate()
+        .map(|(r, &s)| {
+            super::progress::stage(super::progress::Stage::KFold {
+                repeat: r + 1,
+                repeats: seeds.len(),
+            });
+            cross_validate(learner, problem, &kfold(problem.len(), k, s), warm)
+        })
         .collect()
 }
 

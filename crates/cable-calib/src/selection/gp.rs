@@ -148,7 +148,8 @@ fn log_det(c: &Cholesky<f64, Dyn>) -> f64 {
     2.0 * c.l_dirty().diagonal().iter().map(|d| d.ln()).sum::<f64>()
 }
 
-/// Minimises `f` by BFGS with a backtracking line search. Returns (x, f(x), iterations).
+/// Minimises `f` by BFGS with a backtracking line search. Returns (x, f(x), iterations);
+/// `None` when `f` fails at `x0` or the [`super::progress`] scope asks to stop.
 pub fn bfgs(
     mut f: impl FnMut(&[f64; 4]) -> Option<(f64, [f64; 4])>,
     x0: [f64; 4],
@@ -162,6 +163,9 @@ pub fn bfgs(
     }
     let mut first = true;
     for it in 0..max_iter {
+        if super::progress::cancelled() {
+            return None;
+        }
         let gmax = g.iter().fold(0.0f64, |a, b| a.max(b.abs()));
         if gmax < 1e-6 * (1.0 + fx.abs()) {
             return Some((x, fx, it));

@@ -29,6 +29,7 @@
 pub mod cv;
 pub mod fit;
 pub mod gp;
+pub mod progress;
 pub mod report;
 
 #[cfg(test)]
@@ -556,9 +557,10 @@ pub fn evaluate(
         }
         Some((ss / problem.len() as f64).sqrt())
     });
-    let loo_result = options
-        .loo
-        .then(|| cross_validate(learner, problem, &loo_folds(problem.len()), warm));
+    let loo_result = options.loo.then(|| {
+        progress::stage(progress::Stage::LeaveOneOut);
+        cross_validate(learner, problem, &loo_folds(problem.len()), warm)
+    });
     let kf = repeated_kfold(learner, problem, options.k, &options.seeds, warm);
     let cooks_distance = fit.as_ref().map_or_else(|_| Vec::new(), cooks);
     let source = loo_result.as_ref().or(kf.first());

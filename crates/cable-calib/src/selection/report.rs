@@ -7,8 +7,8 @@ use cable_core::{CalibratedSection, CountModel, Section};
 use serde_json::{json, Value};
 
 use super::{
-    evaluate, output_rms, problem_from_data, Auto, CvResult, EvalOptions, Family, FamilyReport, Fitted,
-    HeldOut, Problem, SelectionRule, WarmStart,
+    evaluate, output_rms, problem_from_data, progress, Auto, CvResult, EvalOptions, Family, FamilyReport,
+    Fitted, HeldOut, Problem, SelectionRule, WarmStart,
 };
 use crate::family::Basis;
 use crate::{Error, Result};
@@ -125,13 +125,13 @@ pub struct SectionSelection {
 }
 
 /// Fits and cross-validates every family of `options` on `data`, and chooses one.
-/// `progress` is told each family before its work starts.
+/// Each family, stage and fold is reported to the [`super::progress`] scope; once it
+/// asks to stop, this returns [`Error::Cancelled`] within a fold.
 pub fn select_section(
     section: &Section<f64>,
     data: &SpatialData,
     label: &str,
     options: &SelectionOptions,
-    progress: &mut dyn FnMut(&Family),
 ) -> Result<SectionSelection> {
     let fail = |message: String| Error::Selection {
         context: label.to_string(),
@@ -161,24 +161,25 @@ pub fn select_section(
         dominant: 5,
         warm_start: false,
     };
-    let scored: Vec<Scored> = options
-        .families
-        .iter()
-        .map(|&family| {
-            progress(&family);
-            let report = evaluate(&family, &problem, &eval, &WarmStart::new());
-            let train_outputs = report
-                .fit
-                .as_ref()
-                .ok()
-                .and_then(|f| training_outputs(&problem, f));
-            Scored {
-                family,
-                report,
-                train_outputs,
-            }
-        })
-        .collect();
+    let count = options.families.len();
+    let mut scored: Vec<Scored> = Vec::with_capacity(count);
+    for (i, &family) in options.families.iter().enumerate() {
+        progress::family(&family.name(), i + 1, count);
+        let report = evaluate(&family, &problem, &eval, &WarmStart::new());
+        if progress::cancelled() {
+            return Err(Error::Cancelled);
+        }
+        let train_outputs = report
+            .fit
+            .as_ref()
+            .ok()
+            .and_then(|f| training_outputs(&problem, f));
+        scored.push(Scored {
+            family,
+            report,
+            train_outputs,
+        });
+    }
     let ok: Vec<usize> = (0..scored.len())
         .filter(|&i| scored[i].report.fit.is_ok())
         .collect();

@@ -782,3 +782,57 @@ fn kernel_objective_gradient_matches_finite_differences() {
     .unwrap();
     assert!((0..4).all(|i| (x[i] - i as f64).abs() < 1e-6), "{x:?}");
 }
+
+#[test]
+fn a_selection_reports_every_fold_and_stops_within_one_when_cancelled() {
+    use progress::{watching, Position, Progress, Stage};
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::{Arc, Mutex};
+    /// Counts the steps; asks to stop from step `stop_at` on.
+    struct StopAt(usize, AtomicUsize, Mutex<Vec<Position>>);
+    impl Progress for StopAt {
+        fn step(&self, at: &Position) {
+            self.1.fetch_add(1, Ordering::Relaxed);
+            self.2.lock().unwrap().push(at.clone());
+        }
+        fn cancelled(&self) -> bool {
+            self.1.load(Ordering::Relaxed) >= self.0
+        }
+    }
+    let data = cable_io::thesis::appendix_b().thesis_fit_rows();
+    let section = Section::thesis_middle();
+    let options = SelectionOptions {
+        families: vec![Family::Poly(1), Family::Kernel(Warp::Identity)],
+        folds: 5,
+        repeats: 2,
+        loo: false,
+        ..SelectionOptions::default()
+    };
+    // uncancelled: per family, the fit on all rows, then 2 repeats of 5 folds
+    let all = Arc::new(StopAt(usize::MAX, AtomicUsize::new(0), Mutex::new(Vec::new())));
+    let sel = watching(all.clone(), || {
+        select_section(&section, &data, "middle", &options)
+    });
+    assert!(sel.is_ok());
+    let steps = all.2.lock().unwrap().clone();
+    assert_eq!(steps.len(), 2 * (1 + 2 * 5));
+    assert_eq!(steps[0].to_string(), "poly1 family 1/2, fit on all rows");
+    assert_eq!(
+        steps[11 + 8].to_string(),
+        "kernel family 2/2, 5-fold repeat 2/2, fold 3/5"
+    );
+    assert_eq!(
+        steps[11 + 8].stage,
+        Stage::KFold {
+            repeat: 2,
+            repeats: 2
+        }
+    );
+    // cancelled at the kernel's second fold: the error, and no step after it
+    let stop = Arc::new(StopAt(11 + 3, AtomicUsize::new(0), Mutex::new(Vec::new())));
+    let r = watching(stop.clone(), || {
+        select_section(&section, &data, "middle", &options)
+    });
+    assert!(matches!(r, Err(crate::Error::Cancelled)), "{r:?}");
+    assert_eq!(stop.1.load(Ordering::Relaxed), 11 + 3);
+}

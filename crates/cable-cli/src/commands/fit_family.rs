@@ -3,8 +3,9 @@
 //! writes the chosen one and prints the comparison ([`cable_calib::selection::report`]).
 
 use std::fmt::Write as _;
-use std::io::IsTerminal as _;
+use std::sync::Arc;
 
+use cable_calib::selection::progress::watching;
 use cable_calib::selection::report::INFLUENTIAL_ROWS;
 use cable_calib::selection::{select_section, Family, SectionSelection, SelectionOptions};
 use cable_core::Section;
@@ -14,7 +15,8 @@ use serde_json::{json, Value};
 use crate::cli::{FitArgs, ModelFamily, ReportFormat};
 use crate::commands::fit_section::{geometry_line, section_json};
 use crate::commands::{mm, monomial_name};
-use crate::error::CliResult;
+use crate::error::{CliError, CliResult};
+use crate::progress::FitProgress;
 
 /// Fits, cross-validates, chooses, writes; returns the report text.
 pub fn run(
@@ -37,12 +39,17 @@ pub fn run(
         loo: !args.no_loo,
         ..SelectionOptions::default()
     };
-    let progress = std::io::stderr().is_terminal();
-    let sel = select_section(section, data, label, &options, &mut |f| {
-        if progress {
-            eprintln!("fitting and cross-validating {} ...", f.name());
+    let progress = Arc::new(FitProgress::new());
+    let sel = watching(progress.clone(), || {
+        select_section(section, data, label, &options)
+    });
+    progress.finish();
+    let sel = match sel {
+        Err(cable_calib::Error::Cancelled) => {
+            return Err(CliError::Interrupted(args.out.display().to_string()))
         }
-    })?;
+        other => other?,
+    };
     let data_note = format!("{label} ({rows_note})");
     let mut file = cable_io::CalibrationFile::single(sel.section_entry(name, &data_note));
     file.description = Some(format!(
