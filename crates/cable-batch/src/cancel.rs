@@ -66,7 +66,7 @@ impl Watch {
     /// [`Watch::check`] at row 0 and every [`CHECK_ROWS`] rows after.
     #[inline]
     pub(crate) fn check_row(&self, row: usize) -> Result<()> {
-        if row % CHECK_ROWS == 0 {
+        if row.is_multiple_of(CHECK_ROWS) {
             self.check()
         } else {
             Ok(())
