@@ -1337,3 +1337,42 @@ fn implausible_counts_and_coefficients_exit_2() {
         "{e}"
     );
 }
+
+#[test]
+fn fit_reports_progress_on_stderr_when_it_is_not_a_terminal() {
+    let d = scratch("fit-progress");
+    let out = d.join("middle.json");
+    let b = data("appendix_b_middle.csv");
+    let args = [
+        "fit",
+        p(&b),
+        "--length",
+        "0.45",
+        "--tendon-radius",
+        "0.00213",
+        "--thesis-rows",
+        "--model",
+        "auto",
+        "--families",
+        "poly1,poly2",
+        "--repeats",
+        "1",
+        "--no-loo",
+        "--out",
+        p(&out),
+    ];
+    let o = run(&args);
+    ok_output(&o, &args);
+    // a plain line at each family (stderr is a pipe here), nothing on stdout but the report
+    let err = stderr(&o);
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("fit: ")).collect();
+    assert_eq!(
+        lines[..2],
+        [
+            "fit: poly1 family 1/2, fit on all rows",
+            "fit: poly2 family 2/2, fit on all rows"
+        ],
+        "{err}"
+    );
+    assert!(!stdout(&o).contains("fit: poly1 family"));
+}

@@ -4,7 +4,7 @@
 use cable_core::nalgebra::Vector3;
 use cable_core::{CountDomain, Section};
 
-use super::gp::{fit_hyper, select_centres, KernelHyper};
+use super::gp::{fit_hyper_with, select_centres, KernelHyper, Search};
 use crate::family::{
     packed_index, Basis, BasisModel, InputMap, KernelBasis, MonomialBasis, Output, Warp, MAX_CENTRES,
     MAX_TERMS, OUTPUTS, PACKED_LEN,
@@ -494,7 +494,9 @@ fn identity_packed(p: usize) -> [f64; PACKED_LEN] {
 
 /// Fits the kernel family (module docs of [`super::gp`]); `warm` starts the
 /// hyperparameter search (log ell1..3, log signal sd); `clamp` sets
-/// [`crate::family::BasisModel::clamp`].
+/// [`crate::family::BasisModel::clamp`]. The hyperparameter search is exact up to
+/// [`super::gp::EXACT_SEARCH_MAX_ROWS`] rows and on inducing points beyond
+/// ([`Search::for_rows`]).
 pub fn fit_kernel(
     name: &str,
     section: &Section<f64>,
@@ -503,6 +505,24 @@ pub fn fit_kernel(
     warp: Warp,
     warm: Option<[f64; 4]>,
     clamp: bool,
+) -> Result<Fitted, FamilyFitError> {
+    let search = Search::for_rows(counts.len());
+    fit_kernel_with(name, section, counts, observed, warp, warm, clamp, search)
+}
+
+/// [`fit_kernel`] with the hyperparameter search given (the exact one, or inducing
+/// points: [`Search`]); the stored model is the same subset-of-regressors form either
+/// way, its weights solved on all rows in O(n m²).
+#[allow(clippy::too_many_arguments)]
+pub fn fit_kernel_with(
+    name: &str,
+    section: &Section<f64>,
+    counts: &[[f64; 3]],
+    observed: &[[f64; 3]],
+    warp: Warp,
+    warm: Option<[f64; 4]>,
+    clamp: bool,
+    search: Search,
 ) -> Result<Fitted, FamilyFitError> {
     check_finite(counts, observed)?;
     let n = counts.len();
@@ -526,7 +546,8 @@ pub fn fit_kernel(
             needed: q + 2,
         });
     }
-    let hyper = fit_hyper(&z, observed, &trend, warm).ok_or_else(|| numerical("hyperparameter search"))?;
+    let hyper = fit_hyper_with(&z, observed, &trend, warm, search)
+        .ok_or_else(|| numerical("hyperparameter search"))?;
     let piv = select_centres(&z, &hyper, MAX_CENTRES);
     let mut centres = [[0.0; 3]; MAX_CENTRES];
     for (c, &i) in centres.iter_mut().zip(&piv) {

@@ -243,21 +243,40 @@ pub fn bfgs(
     Some((x, fx, max_iter))
 }
 
-/// Fits the hyperparameters. Without a warm start, two data-independent starting points
-/// are tried and the better optimum kept.
+/// Fits the hyperparameters by the search [`Search::for_rows`] picks. Without a warm
+/// start, two data-independent starting points are tried and the better optimum kept.
 pub fn fit_hyper(
     z: &[[f64; 3]],
     y: &[[f64; 3]],
     trend: &[bool; 3],
     warm: Option<[f64; 4]>,
 ) -> Option<KernelHyper> {
+    fit_hyper_with(z, y, trend, warm, Search::for_rows(z.len()))
+}
+
+/// [`fit_hyper`] with the search given.
+pub fn fit_hyper_with(
+    z: &[[f64; 3]],
+    y: &[[f64; 3]],
+    trend: &[bool; 3],
+    warm: Option<[f64; 4]>,
+    search: Search,
+) -> Option<KernelHyper> {
     let starts: Vec<[f64; 4]> = match warm {
         Some(w) => vec![w],
         None => vec![PRIOR_MEAN, [-1.6, -1.6, -1.6, 0.0]],
     };
+    let centres: Vec<[f64; 3]> = match search {
+        Search::Exact => Vec::new(),
+        Search::Inducing(m) => farthest_points(z, m).iter().map(|&i| z[i]).collect(),
+    };
+    let f = |t: &[f64; 4]| match search {
+        Search::Exact => objective(z, y, trend, t),
+        Search::Inducing(_) => objective_inducing_gradient(z, y, trend, t, &centres),
+    };
     let mut best: Option<([f64; 4], f64, usize)> = None;
     for s in starts {
-        if let Some(r) = bfgs(|t| objective(z, y, trend, t), s, 200) {
+        if let Some(r) = bfgs(f, s, 200) {
             if best.as_ref().is_none_or(|b| r.1 < b.1) {
                 best = Some(r);
             }
@@ -275,11 +294,21 @@ pub fn fit_hyper(
 
 /// Greedy pivoted Cholesky of the kernel matrix: indices of up to `max` training inputs
 /// that span it best; stops early once the largest residual variance is below
-/// 1e-8 of the signal variance.
+/// 1e-8 of the signal variance. The kernel columns are computed as the pivots need
+/// them: O(n max²) time and O(n max) memory, never the n x n matrix.
 pub fn select_centres(z: &[[f64; 3]], hyper: &KernelHyper, max: usize) -> Vec<usize> {
     let n = z.len();
-    let k = kernel(z, &hyper.theta);
-    let mut d: Vec<f64> = (0..n).map(|i| k[(i, i)]).collect();
+    let inv: [f64; 3] = std::array::from_fn(|d| (-hyper.theta[d]).exp());
+    let s2 = (2.0 * hyper.theta[3]).exp();
+    let k = |r: usize, i: usize| {
+        let mut acc = 0.0;
+        for d in 0..3 {
+            let t = (z[r][d] - z[i][d]) * inv[d];
+            acc += t * t;
+        }
+        s2 * (-0.5 * acc).exp()
+    };
+    let mut d: Vec<f64> = (0..n).map(|i| k(i, i)).collect();
     let mut l: Vec<Vec<f64>> = Vec::new();
     let mut piv = Vec::new();
     let tol = 1e-8 * hyper.signal_variance;
@@ -295,7 +324,7 @@ pub fn select_centres(z: &[[f64; 3]], hyper: &KernelHyper, max: usize) -> Vec<us
         }
         let col: Vec<f64> = (0..n)
             .map(|r| {
-                let mut v = k[(r, i)];
+                let mut v = k(r, i);
                 for c in &l {
                     v -= c[r] * c[i];
                 }
@@ -309,4 +338,157 @@ pub fn select_centres(z: &[[f64; 3]], hyper: &KernelHyper, max: usize) -> Vec<us
         l.push(col);
     }
     piv
+}
+
+/// Training sets up to this many rows get the exact hyperparameter search
+/// ([`objective`], O(n³) per evaluation); larger ones the inducing-point search
+/// ([`objective_inducing`], O(n m²)). The thesis' data sets (124 and 196 rows) and
+/// their folds are well below it, so their fits (and the shipped calibrations) are
+/// those of the exact search.
+pub const EXACT_SEARCH_MAX_ROWS: usize = 500;
+
+/// Inducing inputs of the approximate search: more than the stored model's
+/// [`crate::family::MAX_CENTRES`], so the likelihood sees the data at a finer scale
+/// than the model keeps.
+pub const SEARCH_CENTRES: usize = 96;
+
+/// How the hyperparameters are searched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Search {
+    /// The restricted likelihood of the full Gaussian process ([`objective`]).
+    Exact,
+    /// The restricted likelihood of the subset-of-regressors (deterministic training
+    /// conditional) approximation with this many inducing inputs chosen from the data
+    /// by [`farthest_points`] ([`objective_inducing`]).
+    Inducing(usize),
+}
+
+impl Search {
+    /// [`Search::Exact`] up to [`EXACT_SEARCH_MAX_ROWS`] rows, else
+    /// [`Search::Inducing`] with [`SEARCH_CENTRES`].
+    pub fn for_rows(n: usize) -> Search {
+        if n <= EXACT_SEARCH_MAX_ROWS {
+            Search::Exact
+        } else {
+            Search::Inducing(SEARCH_CENTRES)
+        }
+    }
+}
+
+/// Greedy farthest-point selection of up to `m` rows of `z`: first the row nearest the
+/// mean, then repeatedly the row farthest (Euclidean, z units) from all chosen; stops
+/// early when every row coincides with a chosen one. O(n m).
+pub fn farthest_points(z: &[[f64; 3]], m: usize) -> Vec<usize> {
+    let n = z.len();
+    if n == 0 || m == 0 {
+        return Vec::new();
+    }
+    let dist2 = |a: &[f64; 3], b: &[f64; 3]| (0..3).map(|d| (a[d] - b[d]).powi(2)).sum::<f64>();
+    let mean: [f64; 3] = std::array::from_fn(|d| z.iter().map(|r| r[d]).sum::<f64>() / n as f64);
+    let first = (0..n)
+        .min_by(|&a, &b| dist2(&z[a], &mean).total_cmp(&dist2(&z[b], &mean)))
+        .unwrap_or(0);
+    let mut chosen = vec![first];
+    let mut d: Vec<f64> = z.iter().map(|r| dist2(r, &z[first])).collect();
+    while chosen.len() < m.min(n) {
+        let (i, &di) = d
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .unwrap_or((0, &0.0));
+        if di <= 0.0 {
+            break;
+        }
+        chosen.push(i);
+        for (dr, r) in d.iter_mut().zip(z) {
+            *dr = dr.min(dist2(r, &z[i]));
+        }
+    }
+    chosen
+}
+
+/// The objective of [`objective`] with K replaced by its subset-of-regressors
+/// approximation Q = K_nm K_mm^-1 K_mn on the inducing inputs `centres` (the
+/// deterministic training conditional): with K_mm = L L^T, V = L^-1 K_mn and
+/// B = I + V V^T, (Q + I)^-1 = I - V^T B^-1 V and log det(Q + I) = log det B, so one
+/// evaluation costs O(n m²) and O(n m) memory. Without its hyperprior term it is the
+/// negative log restricted likelihood of the model the fit stores (a subset of
+/// regressors on its centres), here on `centres`.
+pub fn objective_inducing(
+    z: &[[f64; 3]],
+    y: &[[f64; 3]],
+    trend: &[bool; 3],
+    theta: &[f64; 4],
+    centres: &[[f64; 3]],
+) -> Option<f64> {
+    let n = z.len();
+    let m = centres.len();
+    let h = trend_design(z, trend);
+    let q = h.ncols();
+    if n <= q + 1 || m == 0 {
+        return None;
+    }
+    let inv: [f64; 3] = std::array::from_fn(|d| (-theta[d]).exp());
+    let s2 = (2.0 * theta[3]).exp();
+    let mut kmm = kernel(centres, theta);
+    for a in 0..m {
+        kmm[(a, a)] += 1e-8 * s2;
+    }
+    let lm = Cholesky::new(kmm)?;
+    let kmn = DMatrix::from_fn(m, n, |a, i| {
+        let mut acc = 0.0;
+        for d in 0..3 {
+            let t = (centres[a][d] - z[i][d]) * inv[d];
+            acc += t * t;
+        }
+        s2 * (-0.5 * acc).exp()
+    });
+    let v = lm.l_dirty().solve_lower_triangular(&kmn)?;
+    let mut b = &v * v.transpose();
+    for a in 0..m {
+        b[(a, a)] += 1.0;
+    }
+    let lb = Cholesky::new(b)?;
+    // W = [H Y]; W^T (Q + I)^-1 W = W^T W - (V W)^T B^-1 (V W)
+    let w = DMatrix::from_fn(n, q + 3, |i, c| if c < q { h[(i, c)] } else { y[i][c - q] });
+    let vw = &v * &w;
+    let waw = w.tr_mul(&w) - vw.tr_mul(&lb.solve(&vw));
+    let ah = waw.view((0, 0), (q, q)).into_owned();
+    let hy = waw.view((0, q), (q, 3)).into_owned();
+    let yy = waw.view((q, q), (3, 3)).into_owned();
+    let lah = Cholesky::new(ah)?;
+    let g = yy - hy.tr_mul(&lah.solve(&hy));
+    let neff = (n - q) as f64;
+    let sm = DMatrix::from_fn(3, 3, |i, j| 0.5 * (g[(i, j)] + g[(j, i)]) / neff);
+    let ls = Cholesky::new(sm)?;
+    let mut f = 0.5 * neff * log_det(&ls) + 0.5 * 3.0 * (log_det(&lb) + log_det(&lah));
+    for d in 0..4 {
+        let u = theta[d] - PRIOR_MEAN[d];
+        f += 0.5 * u * u / (PRIOR_SD * PRIOR_SD);
+    }
+    f.is_finite().then_some(f)
+}
+
+/// Step of the central differences of [`objective_inducing`]'s gradient (log units).
+const GRADIENT_STEP: f64 = 1e-5;
+
+/// [`objective_inducing`] and its gradient by central differences (nine evaluations).
+pub fn objective_inducing_gradient(
+    z: &[[f64; 3]],
+    y: &[[f64; 3]],
+    trend: &[bool; 3],
+    theta: &[f64; 4],
+    centres: &[[f64; 3]],
+) -> Option<(f64, [f64; 4])> {
+    let f = objective_inducing(z, y, trend, theta, centres)?;
+    let mut grad = [0.0; 4];
+    for d in 0..4 {
+        let at = |step: f64| {
+            let mut t = *theta;
+            t[d] += step;
+            objective_inducing(z, y, trend, &t, centres)
+        };
+        grad[d] = (at(GRADIENT_STEP)? - at(-GRADIENT_STEP)?) / (2.0 * GRADIENT_STEP);
+    }
+    Some((f, grad))
 }

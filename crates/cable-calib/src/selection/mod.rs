@@ -41,7 +41,10 @@ pub use cv::{
     cross_validate, kfold, loo_folds, mean_sd, median, repeated_kfold, CvResult, CvSummary, HeldOut, Learner,
     Problem, SplitMix, WarmStart, CHI2_3_68,
 };
-pub use fit::{fit_kernel, fit_monomials, tip_of, FamilyFitError, FitInfo, Fitted, MonomialSpec};
+pub use fit::{
+    fit_kernel, fit_kernel_with, fit_monomials, tip_of, FamilyFitError, FitInfo, Fitted, MonomialSpec,
+};
+pub use gp::Search;
 pub use report::{select_section, Scored, SectionSelection, SelectionOptions};
 
 use crate::family::{MonomialBasis, Warp};

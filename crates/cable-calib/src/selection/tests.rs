@@ -836,3 +836,101 @@ fn a_selection_reports_every_fold_and_stops_within_one_when_cancelled() {
     assert!(matches!(r, Err(crate::Error::Cancelled)), "{r:?}");
     assert_eq!(stop.1.load(Ordering::Relaxed), 11 + 3);
 }
+
+#[test]
+fn the_inducing_objective_is_the_exact_one_when_every_row_is_a_centre() {
+    let p = synthetic(40, 72, &smooth_truth);
+    let z: Vec<[f64; 3]> = p.counts.iter().map(|c| c.map(|v| v / 60.0)).collect();
+    // distinct rows only: duplicated centres make K_mm singular
+    let mut rows: Vec<[f64; 3]> = Vec::new();
+    for r in &z {
+        if !rows.contains(r) {
+            rows.push(*r);
+        }
+    }
+    let centres = gp::farthest_points(&z, z.len());
+    assert_eq!(
+        centres.len(),
+        rows.len(),
+        "farthest points stop at the distinct rows"
+    );
+    let c: Vec<[f64; 3]> = centres.iter().map(|&i| z[i]).collect();
+    for trend in [[true; 3], [true, false, true]] {
+        // long length scales make K_mm ill-conditioned: moderate ones here
+        let theta = [-1.6, -1.4, -1.5, 0.2];
+        let (f, g) = gp::objective(&z, &p.observed, &trend, &theta).unwrap();
+        let (fi, gi) = gp::objective_inducing_gradient(&z, &p.observed, &trend, &theta, &c).unwrap();
+        assert!((f - fi).abs() < 1e-5 * (1.0 + f.abs()), "{f} vs {fi}");
+        for k in 0..4 {
+            assert!(
+                (g[k] - gi[k]).abs() < 1e-3 * (1.0 + g[k].abs()),
+                "{k}: {g:?} vs {gi:?}"
+            );
+        }
+    }
+    // fewer centres: a different, finite objective
+    let few: Vec<[f64; 3]> = gp::farthest_points(&z, 8).iter().map(|&i| z[i]).collect();
+    let f8 = gp::objective_inducing(&z, &p.observed, &[true; 3], &[-1.6, -1.4, -1.5, 0.2], &few).unwrap();
+    assert!(f8.is_finite());
+}
+
+#[test]
+fn farthest_points_spread_over_the_data() {
+    // a 5 x 5 x 5 grid: the first 8 picks after the centre are the corners
+    let mut z = Vec::new();
+    for i in 0..5 {
+        for j in 0..5 {
+            for k in 0..5 {
+                z.push([i as f64 / 4.0, j as f64 / 4.0, k as f64 / 4.0]);
+            }
+        }
+    }
+    let f = gp::farthest_points(&z, 9);
+    assert_eq!(z[f[0]], [0.5; 3]);
+    for &i in &f[1..] {
+        assert!(z[i].iter().all(|&v| v == 0.0 || v == 1.0), "{:?}", z[i]);
+    }
+    assert_eq!(gp::farthest_points(&z, 0), Vec::<usize>::new());
+    assert_eq!(gp::farthest_points(&z, 1000).len(), 125);
+}
+
+#[test]
+fn large_kernel_fits_search_on_inducing_points_and_predict_as_well() {
+    // above the threshold the approximate search is used; its held-out error is within
+    // a few percent of the exact search's on the same rows (here on fewer rows than the
+    // threshold, where the exact search is quick; `examples/kernel_scaling.rs` compares
+    // them at 400 and 800 rows)
+    let train = synthetic(250, 81, &smooth_truth);
+    let test = synthetic(400, 82, &smooth_truth);
+    assert_eq!(
+        gp::Search::for_rows(gp::EXACT_SEARCH_MAX_ROWS + 1),
+        gp::Search::Inducing(gp::SEARCH_CENTRES)
+    );
+    assert_eq!(gp::Search::for_rows(gp::EXACT_SEARCH_MAX_ROWS), gp::Search::Exact);
+    let rms = |search| {
+        let f = fit_kernel_with(
+            "kernel",
+            &train.section,
+            &train.counts,
+            &train.observed,
+            Warp::Identity,
+            None,
+            true,
+            search,
+        )
+        .unwrap();
+        assert!(f.info.rows == train.len() && f.info.kernel.is_some());
+        let mut ss = 0.0;
+        for i in 0..test.len() {
+            let t = tip_of(&test.section, f.model.observed(test.counts[i])).unwrap();
+            ss += (t - test.tips[i]).norm_squared();
+        }
+        (ss / test.len() as f64).sqrt()
+    };
+    let exact = rms(gp::Search::Exact);
+    let approx = rms(gp::Search::Inducing(gp::SEARCH_CENTRES));
+    assert!(
+        approx < 1.05 * exact,
+        "held-out RMS: exact {exact}, inducing {approx}"
+    );
+}
