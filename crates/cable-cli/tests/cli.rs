@@ -1376,3 +1376,49 @@ fn fit_reports_progress_on_stderr_when_it_is_not_a_terminal() {
     );
     assert!(!stdout(&o).contains("fit: poly1 family"));
 }
+
+/// Ctrl-C during a long fit: exit 130, the reason on stderr, no output file.
+#[cfg(unix)]
+#[test]
+fn ctrl_c_stops_a_fit_with_nothing_written() {
+    use std::io::BufRead as _;
+    let d = scratch("fit-interrupt");
+    let out = d.join("kernel.json");
+    let a = data("appendix_a_distal.csv");
+    let mut child = Command::new(common::BIN)
+        .args([
+            "fit",
+            p(&a),
+            "--length",
+            "0.34",
+            "--tendon-radius",
+            "0.00213",
+            "--model",
+            "kernel",
+            "--out",
+            p(&out),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut first = String::new();
+    err.read_line(&mut first).unwrap();
+    // the fit on all rows has started (one kernel fit, a leave-one-out of 196 refits and
+    // 25 k-fold refits to come)
+    assert_eq!(first.trim(), "fit: kernel family 1/1, fit on all rows");
+    std::thread::sleep(std::time::Duration::from_millis(100));
+    let _ = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status();
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{rest}");
+    assert!(
+        rest.contains("interrupted") && rest.contains("kernel.json"),
+        "{rest}"
+    );
+    assert!(!out.exists());
+}
