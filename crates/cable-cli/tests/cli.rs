@@ -1337,3 +1337,88 @@ fn implausible_counts_and_coefficients_exit_2() {
         "{e}"
     );
 }
+
+#[test]
+fn fit_reports_progress_on_stderr_when_it_is_not_a_terminal() {
+    let d = scratch("fit-progress");
+    let out = d.join("middle.json");
+    let b = data("appendix_b_middle.csv");
+    let args = [
+        "fit",
+        p(&b),
+        "--length",
+        "0.45",
+        "--tendon-radius",
+        "0.00213",
+        "--thesis-rows",
+        "--model",
+        "auto",
+        "--families",
+        "poly1,poly2",
+        "--repeats",
+        "1",
+        "--no-loo",
+        "--out",
+        p(&out),
+    ];
+    let o = run(&args);
+    ok_output(&o, &args);
+    // a plain line at each family (stderr is a pipe here), nothing on stdout but the report
+    let err = stderr(&o);
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("fit: ")).collect();
+    assert_eq!(
+        lines[..2],
+        [
+            "fit: poly1 family 1/2, fit on all rows",
+            "fit: poly2 family 2/2, fit on all rows"
+        ],
+        "{err}"
+    );
+    assert!(!stdout(&o).contains("fit: poly1 family"));
+}
+
+/// Ctrl-C during a long fit: exit 130, the reason on stderr, no output file.
+#[cfg(unix)]
+#[test]
+fn ctrl_c_stops_a_fit_with_nothing_written() {
+    use std::io::BufRead as _;
+    let d = scratch("fit-interrupt");
+    let out = d.join("kernel.json");
+    let a = data("appendix_a_distal.csv");
+    let mut child = Command::new(common::BIN)
+        .args([
+            "fit",
+            p(&a),
+            "--length",
+            "0.34",
+            "--tendon-radius",
+            "0.00213",
+            "--model",
+            "kernel",
+            "--out",
+            p(&out),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut first = String::new();
+    err.read_line(&mut first).unwrap();
+    // the fit on all rows has started (one kernel fit, a leave-one-out of 196 refits and
+    // 25 k-fold refits to come)
+    assert_eq!(first.trim(), "fit: kernel family 1/1, fit on all rows");
+    std::thread::sleep(std::time::Duration::from_millis(100));
+    let _ = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status();
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{rest}");
+    assert!(
+        rest.contains("interrupted") && rest.contains("kernel.json"),
+        "{rest}"
+    );
+    assert!(!out.exists());
+}

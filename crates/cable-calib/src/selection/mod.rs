@@ -29,6 +29,7 @@
 pub mod cv;
 pub mod fit;
 pub mod gp;
+pub mod progress;
 pub mod report;
 
 #[cfg(test)]
@@ -40,7 +41,10 @@ pub use cv::{
     cross_validate, kfold, loo_folds, mean_sd, median, repeated_kfold, CvResult, CvSummary, HeldOut, Learner,
     Problem, SplitMix, WarmStart, CHI2_3_68,
 };
-pub use fit::{fit_kernel, fit_monomials, tip_of, FamilyFitError, FitInfo, Fitted, MonomialSpec};
+pub use fit::{
+    fit_kernel, fit_kernel_with, fit_monomials, tip_of, FamilyFitError, FitInfo, Fitted, MonomialSpec,
+};
+pub use gp::Search;
 pub use report::{select_section, Scored, SectionSelection, SelectionOptions};
 
 use crate::family::{MonomialBasis, Warp};
@@ -556,9 +560,10 @@ pub fn evaluate(
         }
         Some((ss / problem.len() as f64).sqrt())
     });
-    let loo_result = options
-        .loo
-        .then(|| cross_validate(learner, problem, &loo_folds(problem.len()), warm));
+    let loo_result = options.loo.then(|| {
+        progress::stage(progress::Stage::LeaveOneOut);
+        cross_validate(learner, problem, &loo_folds(problem.len()), warm)
+    });
     let kf = repeated_kfold(learner, problem, options.k, &options.seeds, warm);
     let cooks_distance = fit.as_ref().map_or_else(|_| Vec::new(), cooks);
     let source = loo_result.as_ref().or(kf.first());
