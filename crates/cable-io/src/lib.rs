@@ -13,6 +13,8 @@
 //!   [`basis_entry`].
 //! * [`output_file`]: outputs that appear whole or not at all (written beside, then
 //!   renamed), and the refusal of an output that names an input.
+//! * [`tip_samples`]: counts of a whole robot with the tip a tracker measured
+//!   (`cable-cli fit-robot`).
 //! * [`thesis`]: the thesis' data and the shipped calibrations, embedded from `data/`.
 
 pub mod basis_entry;
@@ -22,6 +24,7 @@ mod error;
 pub mod output_file;
 pub mod table;
 pub mod thesis;
+pub mod tip_samples;
 
 pub use cable_core::family;
 pub use calibration::CalibrationFile;
