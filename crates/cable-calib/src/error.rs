@@ -19,6 +19,15 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// A robot could not be calibrated from its tip samples (they do not match the
+    /// robot, are too few, or the fit failed).
+    #[error("{context}: {message}")]
+    RobotFit {
+        /// The samples (file, line).
+        context: String,
+        /// What is wrong.
+        message: String,
+    },
     /// A fit failed.
     #[error("{context}: {source}")]
     Fit {

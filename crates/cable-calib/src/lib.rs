@@ -13,6 +13,10 @@
 //!   `cable.fit_section`).
 //! * [`ik`]: inverse kinematics set up from a calibration file (limits and coverage
 //!   envelopes).
+//! * [`robot_fit`]: a whole robot calibrated from tracked tips (each section's length,
+//!   tendon radius, pattern rotation and encoder gains, the inter-section offset), with
+//!   uncertainties and the held-out tip error beside the starting robot's
+//!   (`cable-cli fit-robot`).
 //! * [`reproduce`]: the thesis' results recomputed from its data.
 //! * [`thesis_fits`]: the shipped thesis calibrations (`data/calibration/`) recomputed.
 //!
@@ -42,6 +46,7 @@ pub mod calibrate;
 mod error;
 pub mod ik;
 pub mod reproduce;
+pub mod robot_fit;
 pub mod selection;
 pub mod thesis_fits;
 

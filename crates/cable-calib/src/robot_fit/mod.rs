@@ -1,0 +1,409 @@
+//! Calibrating a whole robot from tracked tips (issue 16): the geometric corrections of
+//! [`params`] (each section's length, tendon radius, pattern rotation and encoder gains,
+//! the inter-section offset) fitted jointly to samples of counts and measured tip
+//! positions ([`cable_io::tip_samples::TipSamples`]), starting from the per-section
+//! calibrations, as rigid-arm calibration identifies its geometric parameters.
+//!
+//! The fit is nonlinear least squares on the tip residuals of the chain (eqs. 5.44-5.46
+//! over the count models of each section), by Levenberg-Marquardt with a central
+//! difference Jacobian; a sample's residual is whitened by its covariance when the file
+//! gives one. Uncertainties are the Gauss-Newton covariance s² (J^T J)^-1 at the solution
+//! (s² the residual variance per coordinate, or 1 for whitened residuals). The held-out
+//! tip error of the refined and of the starting robot is reported side by side (k-fold,
+//! every fold refitted).
+//!
+//! What the tip cannot tell apart is kept fixed and said so: the tip section's pattern
+//! rotation (it turns the tip exactly as the offset before it does), gains of models that
+//! cannot take them exactly, gains of channels that never move in the samples.
+
+pub mod params;
+
+use cable_io::tip_samples::TipSamples;
+use cable_io::CalibrationFile;
+use nalgebra::{DMatrix, DVector};
+
+use crate::selection::cv::kfold;
+use crate::{Error, Result};
+pub use params::{Corrections, Parameter, ParameterKind};
+
+/// How [`fit_robot`] runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotFitOptions {
+    /// Folds of the held-out tip error (0 or 1: none).
+    pub folds: usize,
+    /// Seed of the fold assignment.
+    pub seed: u64,
+    /// Levenberg-Marquardt iterations at most.
+    pub max_iterations: usize,
+}
+
+impl Default for RobotFitOptions {
+    fn default() -> Self {
+        Self {
+            folds: 5,
+            seed: 1,
+            max_iterations: 100,
+        }
+    }
+}
+
+/// One fitted correction.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimate {
+    /// Which correction.
+    pub parameter: Parameter,
+    /// Its value in the starting file's terms (length change in m, radius scale and gain
+    /// with 1 = unchanged, rotations in rad).
+    pub value: f64,
+    /// Its standard deviation (same units); infinite when the samples do not determine it.
+    pub sd: f64,
+}
+
+/// A correction kept at its starting value, and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fixed {
+    /// Which correction.
+    pub parameter: Parameter,
+    /// Why it is not fitted.
+    pub reason: &'static str,
+}
+
+/// Held-out tip error (k-fold, every fold refitted) beside the starting robot's on the
+/// same samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeldOutTipError {
+    /// Number of folds.
+    pub folds: usize,
+    /// RMS Euclidean tip error of the starting robot (m).
+    pub start_rms_m: f64,
+    /// RMS held-out tip error of the refined robot (m).
+    pub refined_rms_m: f64,
+    /// Median of the starting robot's tip errors (m).
+    pub start_median_m: f64,
+    /// Median of the refined robot's held-out tip errors (m).
+    pub refined_median_m: f64,
+}
+
+/// The result of [`fit_robot`].
+#[derive(Debug, Clone)]
+pub struct RobotFit {
+    /// The refined calibration file.
+    pub file: CalibrationFile,
+    /// The fitted corrections (flat, [`Corrections::layout`]).
+    pub corrections: Corrections,
+    /// The fitted corrections with their uncertainties.
+    pub estimates: Vec<Estimate>,
+    /// The corrections kept fixed.
+    pub fixed: Vec<Fixed>,
+    /// Number of samples.
+    pub samples: usize,
+    /// RMS tip error of the starting robot on the samples (m).
+    pub start_rms_m: f64,
+    /// RMS tip error of the refined robot on the samples it was fitted to (m).
+    pub training_rms_m: f64,
+    /// Levenberg-Marquardt iterations taken.
+    pub iterations: usize,
+    /// The held-out comparison, when folds were asked for.
+    pub held_out: Option<HeldOutTipError>,
+}
+
+/// Fits the corrections of [`params`] to `samples`, starting from `start`; see the
+/// module documentation. Errors name the samples' file and line, or what is wrong.
+pub fn fit_robot(
+    start: &CalibrationFile,
+    samples: &TipSamples,
+    options: &RobotFitOptions,
+) -> Result<RobotFit> {
+    let context = samples.source.clone();
+    let bad = |message: String| Error::RobotFit {
+        context: context.clone(),
+        message,
+    };
+    let sections = start.sections.len();
+    if samples.channels() != 3 * sections {
+        return Err(bad(format!(
+            "{} count columns, but the calibration has {sections} sections (expected sigma1..sigma{})",
+            samples.channels(),
+            3 * sections
+        )));
+    }
+    let (free, fixed) = free_parameters(start, samples);
+    let needed = free.len().div_ceil(3) + 1;
+    if samples.len() < needed {
+        return Err(bad(format!(
+            "{} samples are too few for {} parameters (at least {needed})",
+            samples.len(),
+            free.len()
+        )));
+    }
+    let problem = Problem {
+        start,
+        samples,
+        free: &free,
+    };
+    // the starting robot must evaluate every sample: a failure names the line
+    let start_errors = tip_errors(start, samples)?;
+    let solution = problem.solve(options.max_iterations).map_err(bad)?;
+    let layout = Corrections::layout(sections);
+    let estimates = free
+        .iter()
+        .enumerate()
+        .map(|(i, &p)| Estimate {
+            parameter: layout[p],
+            value: Corrections::reported(layout[p].kind, solution.corrections.values[p]),
+            sd: solution.sd[i],
+        })
+        .collect();
+    let file = solution.corrections.apply(start);
+    let training = tip_errors(&file, samples)?;
+    let held_out = if options.folds >= 2 {
+        let folds = kfold(samples.len(), options.folds, options.seed);
+        let mut refined = Vec::with_capacity(samples.len());
+        for test in &folds {
+            let train: Vec<usize> = (0..samples.len()).filter(|i| !test.contains(i)).collect();
+            let part = samples.select(&train);
+            let fold_problem = Problem {
+                start,
+                samples: &part,
+                free: &free,
+            };
+            let s = fold_problem
+                .solve(options.max_iterations)
+                .map_err(|m| bad(format!("a fold: {m}")))?;
+            refined.extend(tip_errors(&s.corrections.apply(start), &samples.select(test))?);
+        }
+        Some(HeldOutTipError {
+            folds: folds.len(),
+            start_rms_m: rms(&start_errors),
+            refined_rms_m: rms(&refined),
+            start_median_m: median(&start_errors),
+            refined_median_m: median(&refined),
+        })
+    } else {
+        None
+    };
+    Ok(RobotFit {
+        file,
+        corrections: solution.corrections,
+        estimates,
+        fixed,
+        samples: samples.len(),
+        start_rms_m: rms(&start_errors),
+        training_rms_m: rms(&training),
+        iterations: solution.iterations,
+        held_out,
+    })
+}
+
+/// The Euclidean tip error (m) of `file` at every sample; a sample the model cannot
+/// evaluate is an error naming its line.
+pub fn tip_errors(file: &CalibrationFile, samples: &TipSamples) -> Result<Vec<f64>> {
+    let robot = file.to_robot("the calibration")?;
+    (0..samples.len())
+        .map(|i| {
+            let t = robot.tip(&samples.counts[i]).map_err(|e| Error::RobotFit {
+                context: format!("{}:{}", samples.source, samples.lines[i]),
+                message: format!("the calibration cannot evaluate these counts: {e}"),
+            })?;
+            let m = samples.tips_m[i];
+            Ok(((t.x - m[0]).powi(2) + (t.y - m[1]).powi(2) + (t.z - m[2]).powi(2)).sqrt())
+        })
+        .collect()
+}
+
+fn rms(v: &[f64]) -> f64 {
+    (v.iter().map(|e| e * e).sum::<f64>() / v.len().max(1) as f64).sqrt()
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    match s.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => s[n / 2],
+        n => 0.5 * (s[n / 2 - 1] + s[n / 2]),
+    }
+}
+
+/// The indices (into [`Corrections::layout`]) of the corrections to fit, and the fixed ones.
+fn free_parameters(start: &CalibrationFile, samples: &TipSamples) -> (Vec<usize>, Vec<Fixed>) {
+    let sections = start.sections.len();
+    let layout = Corrections::layout(sections);
+    let mut free = Vec::new();
+    let mut fixed = Vec::new();
+    for (i, p) in layout.iter().enumerate() {
+        let reason = match (p.section, p.kind) {
+            (None, _) if sections == 1 => Some("one section: no offset"),
+            (Some(j), ParameterKind::RotationRad) if sections > 1 && j == sections - 1 => {
+                Some("the tip section's rotation turns the tip as the offset does (it is in the offset)")
+            }
+            (Some(j), ParameterKind::Gain(c)) => {
+                let ch = 3 * j + c;
+                let first = samples.counts[0][ch];
+                if !params::gains_fold(&start.sections[j]) {
+                    Some("the model cannot take a gain exactly (planar or sqrt warp)")
+                } else if samples.counts.iter().all(|r| r[ch] == first) {
+                    Some("the channel does not move in the samples")
+                } else {
+                    None
+                }
+            }
+            _ => None,
+        };
+        match reason {
+            Some(reason) => fixed.push(Fixed {
+                parameter: *p,
+                reason,
+            }),
+            None => free.push(i),
+        }
+    }
+    (free, fixed)
+}
+
+struct Problem<'a> {
+    start: &'a CalibrationFile,
+    samples: &'a TipSamples,
+    free: &'a [usize],
+}
+
+struct Solution {
+    corrections: Corrections,
+    sd: Vec<f64>,
+    iterations: usize,
+}
+
+/// Central-difference steps: 1 um for lengths, 1e-6 for scales and radians.
+const STEP: f64 = 1e-6;
+
+impl Problem<'_> {
+    fn corrections(&self, x: &DVector<f64>) -> Corrections {
+        let mut c = Corrections::zero(self.start.sections.len());
+        for (k, &p) in self.free.iter().enumerate() {
+            c.values[p] = x[k];
+        }
+        c
+    }
+
+    /// Whitened residuals (metres, or units of the sample's standard deviation).
+    fn residuals(&self, x: &DVector<f64>) -> std::result::Result<DVector<f64>, String> {
+        let file = self.corrections(x).apply(self.start);
+        let robot = file
+            .to_robot("the corrected calibration")
+            .map_err(|e| e.to_string())?;
+        let n = self.samples.len();
+        let mut r = DVector::zeros(3 * n);
+        for i in 0..n {
+            let t = robot
+                .tip(&self.samples.counts[i])
+                .map_err(|e| format!("line {}: {e}", self.samples.lines[i]))?;
+            let m = self.samples.tips_m[i];
+            let d = [t.x - m[0], t.y - m[1], t.z - m[2]];
+            let w = match &self.samples.covariances_m2 {
+                Some(c) => whiten(&c[i], d),
+                None => d,
+            };
+            for k in 0..3 {
+                r[3 * i + k] = w[k];
+            }
+        }
+        Ok(r)
+    }
+
+    fn jacobian(&self, x: &DVector<f64>) -> std::result::Result<DMatrix<f64>, String> {
+        let mut j = DMatrix::zeros(3 * self.samples.len(), x.len());
+        for k in 0..x.len() {
+            let mut a = x.clone();
+            let mut b = x.clone();
+            a[k] += STEP;
+            b[k] -= STEP;
+            let d = (self.residuals(&a)? - self.residuals(&b)?) / (2.0 * STEP);
+            j.set_column(k, &d);
+        }
+        Ok(j)
+    }
+
+    fn solve(&self, max_iterations: usize) -> std::result::Result<Solution, String> {
+        let p = self.free.len();
+        let mut x = DVector::zeros(p);
+        let mut r = self.residuals(&x)?;
+        let mut cost = r.norm_squared();
+        let mut lambda = 1e-3;
+        let mut iterations = 0;
+        while iterations < max_iterations {
+            iterations += 1;
+            let j = self.jacobian(&x)?;
+            let a = j.transpose() * &j;
+            let g = j.transpose() * &r;
+            let mut improved = false;
+            while lambda < 1e12 {
+                let mut damped = a.clone();
+                for k in 0..p {
+                    damped[(k, k)] += lambda * a[(k, k)].max(1e-12);
+                }
+                let Some(ch) = damped.cholesky() else {
+                    lambda *= 4.0;
+                    continue;
+                };
+                let step = -ch.solve(&g);
+                let trial = &x + &step;
+                match self.residuals(&trial) {
+                    Ok(rt) if rt.norm_squared() < cost => {
+                        let new_cost = rt.norm_squared();
+                        let decrease = (cost - new_cost) / cost.max(f64::MIN_POSITIVE);
+                        x = trial;
+                        r = rt;
+                        cost = new_cost;
+                        lambda = (lambda / 3.0).max(1e-9);
+                        improved = decrease > 1e-12 && step.norm() > 1e-12;
+                        break;
+                    }
+                    _ => lambda *= 4.0,
+                }
+            }
+            if !improved {
+                break;
+            }
+        }
+        if x.iter().any(|v| !v.is_finite()) {
+            return Err("the fit diverged".into());
+        }
+        let j = self.jacobian(&x)?;
+        let m = j.nrows();
+        let scale = if self.samples.covariances_m2.is_some() || m <= p {
+            1.0
+        } else {
+            cost / (m - p) as f64
+        };
+        let a = j.transpose() * &j;
+        let sd = match a.clone().cholesky() {
+            Some(ch) => {
+                let inv = ch.inverse();
+                (0..p).map(|k| (scale * inv[(k, k)]).sqrt()).collect()
+            }
+            None => vec![f64::INFINITY; p],
+        };
+        Ok(Solution {
+            corrections: self.corrections(&x),
+            sd,
+            iterations,
+        })
+    }
+}
+
+/// L^-1 d for the Cholesky factor L of the covariance c (c = L L^T).
+fn whiten(c: &[[f64; 3]; 3], d: [f64; 3]) -> [f64; 3] {
+    let l00 = c[0][0].sqrt();
+    let l10 = c[1][0] / l00;
+    let l20 = c[2][0] / l00;
+    let l11 = (c[1][1] - l10 * l10).sqrt();
+    let l21 = (c[2][1] - l20 * l10) / l11;
+    let l22 = (c[2][2] - l20 * l20 - l21 * l21).sqrt();
+    let y0 = d[0] / l00;
+    let y1 = (d[1] - l10 * y0) / l11;
+    let y2 = (d[2] - l20 * y0 - l21 * y1) / l22;
+    [y0, y1, y2]
+}
+
+#[cfg(test)]
+mod tests;

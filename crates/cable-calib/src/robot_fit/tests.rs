@@ -1,0 +1,151 @@
+use super::*;
+use crate::selection::cv::SplitMix;
+use cable_io::thesis;
+
+/// Counts near the rows each section was calibrated on (a training row, each non-zero
+/// channel moved by up to 3 counts): configurations inside the models' coverage.
+fn configurations(file: &CalibrationFile, n: usize, rng: &mut SplitMix) -> Vec<Vec<f64>> {
+    (0..n)
+        .map(|_| {
+            let mut row = Vec::new();
+            for s in &file.sections {
+                let rows = s
+                    .training_counts()
+                    .expect("the shipped files keep their training counts");
+                let r = rows[(rng.next_u64() % rows.len() as u64) as usize];
+                for v in r {
+                    row.push(if v == 0.0 {
+                        0.0
+                    } else {
+                        (v + (rng.uniform() * 6.0 - 3.0).round()).max(1.0)
+                    });
+                }
+            }
+            row
+        })
+        .collect()
+}
+
+fn samples_of(
+    plant: &CalibrationFile,
+    counts: Vec<Vec<f64>>,
+    noise_m: f64,
+    rng: &mut SplitMix,
+) -> TipSamples {
+    let robot = plant.to_robot("plant").unwrap();
+    let tips_m = counts
+        .iter()
+        .map(|c| {
+            let t = robot.tip(c).unwrap();
+            [
+                t.x + noise_m * rng.normal(),
+                t.y + noise_m * rng.normal(),
+                t.z + noise_m * rng.normal(),
+            ]
+        })
+        .collect();
+    TipSamples {
+        source: "simulated".into(),
+        lines: (2..counts.len() + 2).collect(),
+        counts,
+        tips_m,
+        covariances_m2: None,
+    }
+}
+
+/// Issue 16, goal (1): a plant that differs from the model by the geometric parameters
+/// (gains +-10%, rotations and offset +-5 deg, lengths +-5 mm, radius +-5%), 200 samples
+/// with 0.5 mm tracker noise per axis: the refined robot misses other configurations by
+/// <= 2 mm RMS, and every fitted parameter is within 3 of its reported standard
+/// deviations of the truth.
+#[test]
+fn recovers_a_perturbed_plant_from_200_tracked_tips() {
+    let model = thesis::robot().unwrap();
+    let deg = std::f64::consts::PI / 180.0;
+    let mut truth = Corrections::zero(2);
+    // middle: dL, k_r - 1, rotation, gains - 1; distal likewise; offset
+    truth.values = vec![
+        0.004,
+        -0.04,
+        4.0 * deg,
+        0.08,
+        -0.09,
+        0.06, //
+        -0.005,
+        0.05,
+        -3.0 * deg,
+        -0.07,
+        0.1,
+        -0.06, //
+        5.0 * deg,
+    ];
+    let plant = truth.apply(&model);
+    let mut rng = SplitMix(16);
+    let train = samples_of(&plant, configurations(&model, 200, &mut rng), 0.5e-3, &mut rng);
+    let test = samples_of(&plant, configurations(&model, 200, &mut rng), 0.0, &mut rng);
+    let options = RobotFitOptions {
+        folds: 0,
+        ..RobotFitOptions::default()
+    };
+    let fit = fit_robot(&model, &train, &options).unwrap();
+    let before = rms(&tip_errors(&model, &test).unwrap());
+    let after = rms(&tip_errors(&fit.file, &test).unwrap());
+    assert!(before > 0.01, "the plant differs from the model: {before}");
+    assert!(after <= 2e-3, "held-out RMS {after} m (model {before} m)");
+    // the tip section's rotation is in the offset
+    let layout = Corrections::layout(2);
+    for e in &fit.estimates {
+        let i = layout.iter().position(|p| *p == e.parameter).unwrap();
+        let mut want = Corrections::reported(e.parameter.kind, truth.values[i]);
+        if e.parameter.kind == ParameterKind::OffsetRad {
+            want += truth.values[8];
+        }
+        let z = (e.value - want) / e.sd;
+        assert!(
+            e.sd.is_finite() && z.abs() <= 3.0,
+            "{:?}: {} +- {} vs {want}",
+            e.parameter,
+            e.value,
+            e.sd
+        );
+    }
+    assert_eq!(fit.estimates.len(), 12);
+    assert_eq!(fit.fixed.len(), 1);
+}
+
+/// The held-out comparison is computed on folds the fit never saw; on a plant equal to
+/// the model the refined robot is no worse than the tracker noise allows, and the start
+/// errors are the noise itself.
+#[test]
+fn kfold_reports_start_and_refined_side_by_side() {
+    let model = thesis::robot().unwrap();
+    let mut rng = SplitMix(3);
+    let samples = samples_of(&model, configurations(&model, 60, &mut rng), 0.5e-3, &mut rng);
+    let fit = fit_robot(&model, &samples, &RobotFitOptions::default()).unwrap();
+    let h = fit.held_out.unwrap();
+    assert_eq!(h.folds, 5);
+    // noise of 0.5 mm per axis: Euclidean RMS sqrt(3) * 0.5 mm
+    assert!((h.start_rms_m - 0.866e-3).abs() < 0.2e-3, "{h:?}");
+    assert!(
+        h.refined_rms_m < 1.5e-3 && h.refined_rms_m > fit.training_rms_m,
+        "{h:?}"
+    );
+}
+
+#[test]
+fn refuses_samples_that_do_not_fit_the_robot() {
+    let model = thesis::robot().unwrap();
+    let mut rng = SplitMix(5);
+    let mut samples = samples_of(&model, configurations(&model, 10, &mut rng), 0.0, &mut rng);
+    let e = fit_robot(&model, &samples.select(&[0, 1]), &RobotFitOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("too few"), "{e}");
+    for row in &mut samples.counts {
+        row.truncate(3);
+    }
+    let e = fit_robot(&model, &samples, &RobotFitOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("2 sections"), "{e}");
+}
