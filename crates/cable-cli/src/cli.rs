@@ -40,6 +40,12 @@ pub enum Command {
     Ik(IkArgs),
     /// Fit one section's count model to calibration data and write a calibration file.
     Fit(FitArgs),
+    /// Calibrate a whole robot from tracked tips: every section's length, tendon radius,
+    /// pattern rotation and encoder gains and the inter-section offset, fitted jointly to
+    /// samples of counts and measured tip positions, starting from --calib; reports the
+    /// held-out tip error of the refined and the starting robot and writes the refined
+    /// calibration file.
+    FitRobot(FitRobotArgs),
     /// Recompute the thesis results from the shipped data (planar constants, Appendix C,
     /// tip errors, the synthetic two-section comparison).
     Reproduce(ReproduceArgs),
@@ -335,6 +341,34 @@ pub struct FitArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub format: FormatArgs,
+}
+
+/// Arguments of `fit-robot`.
+#[derive(Debug, Clone, Args)]
+pub struct FitRobotArgs {
+    #[command(flatten)]
+    pub calibration: CalibrationArgs,
+    /// Tip samples (CSV, docs/robot-calibration.md): counts sigma1..sigmaK (3 per section,
+    /// base to tip), the measured tip x_m, y_m, z_m in the base frame, optional
+    /// covariances cov_xx_m2, cov_xy_m2, cov_xz_m2, cov_yy_m2, cov_yz_m2, cov_zz_m2.
+    #[arg(value_name = "SAMPLES.csv")]
+    pub samples: PathBuf,
+    /// Folds of the held-out tip error (every fold refitted); 0 skips it.
+    #[arg(long, value_name = "K", default_value_t = 5, value_parser = parse_folds)]
+    pub folds: u8,
+    /// The refined calibration file to write.
+    #[arg(long, value_name = "ROBOT.json")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+fn parse_folds(s: &str) -> Result<u8, String> {
+    match s.parse::<u8>() {
+        Ok(1) => Err("1 fold holds nothing out: use 0 (none) or 2 and more".into()),
+        Ok(k) => Ok(k),
+        Err(_) => Err(format!("`{s}` is not a number of folds (0, or 2 to 255)")),
+    }
 }
 
 /// Arguments of `reproduce`.

@@ -30,6 +30,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Fk(a) => commands::fk::run(&a)?,
         Command::Ik(a) => commands::ik::run(&a)?,
         Command::Fit(a) => commands::fit::run(&a)?,
+        Command::FitRobot(a) => commands::fit_robot::run(&a)?,
         Command::Reproduce(a) => commands::reproduce::run(&a)?,
         Command::Calibrations(a) => commands::calibrations::run(&a)?,
         Command::Ports => commands::ports::run()?,

@@ -5,6 +5,7 @@ pub mod calibrations;
 pub mod demo;
 pub mod fit;
 pub mod fit_family;
+pub mod fit_robot;
 pub mod fit_section;
 pub mod fk;
 pub mod goto;
