@@ -1,0 +1,115 @@
+//! The goals of issue 16 for calibrating a robot from tracked tips, measured on simulated
+//! plants with the default tracker noise (0.5 mm per axis): the held-out tip RMS (on 500
+//! other configurations, against the plant's true tips) of the starting model and of the
+//! robot `fit_robot` refines, from 200 and 1,000 samples.
+//!
+//! (1) plant = the model (`thesis_robot.json`) with its geometry perturbed (gains +-10%,
+//!     rotations and offset +-5 deg, lengths +-5 mm, radius +-5%), five random plants;
+//! (2) plant = `thesis_robot_selected.json`, model = `thesis_robot.json`.
+//!
+//! `cargo run --profile test -p cable-calib --example robot_fit_goals`
+
+use cable_calib::robot_fit::{fit_robot, tip_errors, Corrections, RobotFitOptions};
+use cable_calib::selection::cv::SplitMix;
+use cable_io::thesis;
+use cable_io::tip_samples::TipSamples;
+use cable_io::CalibrationFile;
+
+/// Counts near the training rows of each section (inside the models' coverage).
+fn configurations(file: &CalibrationFile, n: usize, rng: &mut SplitMix) -> Vec<Vec<f64>> {
+    (0..n)
+        .map(|_| {
+            let mut row = Vec::new();
+            for s in &file.sections {
+                let rows = s
+                    .training_counts()
+                    .expect("shipped files keep their training counts");
+                let r = rows[(rng.next_u64() % rows.len() as u64) as usize];
+                row.extend(r.map(|v| {
+                    if v == 0.0 {
+                        0.0
+                    } else {
+                        (v + (rng.uniform() * 6.0 - 3.0).round()).max(1.0)
+                    }
+                }));
+            }
+            row
+        })
+        .collect()
+}
+
+fn samples(plant: &CalibrationFile, counts: Vec<Vec<f64>>, noise_m: f64, rng: &mut SplitMix) -> TipSamples {
+    let robot = plant.to_robot("plant").expect("plant");
+    let tips_m = counts
+        .iter()
+        .map(|c| {
+            let t = robot.tip(c).expect("tip");
+            [t.x, t.y, t.z].map(|v| v + noise_m * rng.normal())
+        })
+        .collect();
+    TipSamples {
+        source: "simulated".into(),
+        lines: (2..counts.len() + 2).collect(),
+        counts,
+        tips_m,
+        covariances_m2: None,
+    }
+}
+
+fn rms(v: &[f64]) -> f64 {
+    (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+fn run(name: &str, model: &CalibrationFile, plant: &CalibrationFile, n: usize, rng: &mut SplitMix) -> f64 {
+    let train = samples(plant, configurations(model, n, rng), 0.5e-3, rng);
+    let test = samples(plant, configurations(model, 500, rng), 0.0, rng);
+    let options = RobotFitOptions {
+        folds: 0,
+        ..RobotFitOptions::default()
+    };
+    let fit = fit_robot(model, &train, &options).expect("fit");
+    let before = rms(&tip_errors(model, &test).expect("start"));
+    let after = rms(&tip_errors(&fit.file, &test).expect("refined"));
+    println!(
+        "{name}, {n} samples: held-out tip RMS start {:.2} mm, refined {:.2} mm (training {:.2} mm, {} iterations)",
+        before * 1e3,
+        after * 1e3,
+        fit.training_rms_m * 1e3,
+        fit.iterations
+    );
+    after
+}
+
+fn main() {
+    let model = thesis::robot().expect("thesis robot");
+    let deg = std::f64::consts::PI / 180.0;
+    let mut rng = SplitMix(2026);
+    let mut worst: f64 = 0.0;
+    for k in 0..5 {
+        let mut c = Corrections::zero(2);
+        for j in 0..2 {
+            let u = |rng: &mut SplitMix| 2.0 * rng.uniform() - 1.0;
+            c.values[6 * j] = 5e-3 * u(&mut rng);
+            c.values[6 * j + 1] = 0.05 * u(&mut rng);
+            c.values[6 * j + 2] = 5.0 * deg * u(&mut rng);
+            for g in 0..3 {
+                c.values[6 * j + 3 + g] = 0.1 * u(&mut rng);
+            }
+        }
+        c.values[12] = 5.0 * deg * (2.0 * rng.uniform() - 1.0);
+        let plant = c.apply(&model);
+        worst = worst.max(run(
+            &format!("(1) perturbed plant {k}"),
+            &model,
+            &plant,
+            200,
+            &mut rng,
+        ));
+    }
+    println!("(1) worst of five plants: {:.2} mm (goal <= 2 mm)", worst * 1e3);
+    let selected = thesis::selected_robot().expect("selected robot");
+    for n in [200, 1000] {
+        run("(2) plant thesis_robot_selected", &model, &selected, n, &mut rng);
+    }
+    println!("(2) goals: <= 12 mm from 200 samples, <= 6 mm from 1,000");
+}
