@@ -60,11 +60,19 @@ fn rms(v: &[f64]) -> f64 {
     (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt()
 }
 
-fn run(name: &str, model: &CalibrationFile, plant: &CalibrationFile, n: usize, rng: &mut SplitMix) -> f64 {
+fn run(
+    name: &str,
+    model: &CalibrationFile,
+    plant: &CalibrationFile,
+    n: usize,
+    model_prior: Option<f64>,
+    rng: &mut SplitMix,
+) -> f64 {
     let train = samples(plant, configurations(model, n, rng), 0.5e-3, rng);
     let test = samples(plant, configurations(model, 500, rng), 0.0, rng);
     let options = RobotFitOptions {
         folds: 0,
+        model_prior,
         ..RobotFitOptions::default()
     };
     let fit = fit_robot(model, &train, &options).expect("fit");
@@ -85,7 +93,8 @@ fn main() {
     let deg = std::f64::consts::PI / 180.0;
     let mut rng = SplitMix(2026);
     let mut worst: f64 = 0.0;
-    for k in 0..5 {
+    let quick = std::env::args().any(|a| a == "--skip-1");
+    for k in 0..if quick { 0 } else { 5 } {
         let mut c = Corrections::zero(2);
         for j in 0..2 {
             let u = |rng: &mut SplitMix| 2.0 * rng.uniform() - 1.0;
@@ -103,13 +112,34 @@ fn main() {
             &model,
             &plant,
             200,
+            None,
             &mut rng,
         ));
     }
     println!("(1) worst of five plants: {:.2} mm (goal <= 2 mm)", worst * 1e3);
     let selected = thesis::selected_robot().expect("selected robot");
+    let priors: Vec<f64> = std::env::args().skip(1).filter_map(|a| a.parse().ok()).collect();
     for n in [200, 1000] {
-        run("(2) plant thesis_robot_selected", &model, &selected, n, &mut rng);
+        run(
+            "(2) plant thesis_robot_selected, geometry",
+            &model,
+            &selected,
+            n,
+            None,
+            &mut rng,
+        );
+        for &w in &priors {
+            run(
+                &format!(
+                    "(2) plant thesis_robot_selected, geometry and poly27 coefficients (prior weight {w})"
+                ),
+                &model,
+                &selected,
+                n,
+                Some(w),
+                &mut rng,
+            );
+        }
     }
     println!("(2) goals: <= 12 mm from 200 samples, <= 6 mm from 1,000");
 }

@@ -356,11 +356,24 @@ pub struct FitRobotArgs {
     /// Folds of the held-out tip error (every fold refitted); 0 skips it.
     #[arg(long, value_name = "K", default_value_t = 5, value_parser = parse_folds)]
     pub folds: u8,
+    /// Also refine the coefficients of the poly27 count models, held near the starting
+    /// model by a Gaussian prior of this weight (the prior's standard deviation of a
+    /// coefficient's effect at the corner of the count range is the tip noise / W);
+    /// without it only the geometry is fitted.
+    #[arg(long, value_name = "W", allow_negative_numbers = true, value_parser = parse_prior_weight)]
+    pub model_prior: Option<f64>,
     /// The refined calibration file to write.
     #[arg(long, value_name = "ROBOT.json")]
     pub out: PathBuf,
     #[command(flatten)]
     pub format: FormatArgs,
+}
+
+fn parse_prior_weight(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(w) if w.is_finite() && w > 0.0 => Ok(w),
+        _ => Err(format!("`{s}` is not a positive, finite weight")),
+    }
 }
 
 fn parse_folds(s: &str) -> Result<u8, String> {

@@ -59,23 +59,22 @@ fn fit_robot_refines_a_perturbed_plant_and_fk_reads_the_result() {
     let calib = data("calibration/thesis_robot.json");
     let model = CalibrationFile::load(&calib).unwrap();
     let deg = std::f64::consts::PI / 180.0;
-    let truth = Corrections {
-        values: vec![
-            -0.003,
-            0.03,
-            -2.0 * deg,
-            0.05,
-            0.07,
-            -0.08, //
-            0.004,
-            -0.05,
-            3.0 * deg,
-            0.09,
-            -0.04,
-            0.06, //
-            -4.0 * deg,
-        ],
-    };
+    let mut truth = Corrections::zero(2);
+    truth.values[..13].copy_from_slice(&[
+        -0.003,
+        0.03,
+        -2.0 * deg,
+        0.05,
+        0.07,
+        -0.08, //
+        0.004,
+        -0.05,
+        3.0 * deg,
+        0.09,
+        -0.04,
+        0.06, //
+        -4.0 * deg,
+    ]);
     let plant = truth.apply(&model);
     let mut rng = SplitMix(7);
     let samples = write_samples(&dir, &plant, configurations(&model, 150, &mut rng), &mut rng);
@@ -166,6 +165,16 @@ fn fit_robot_refuses_bad_samples_naming_the_line() {
     let args = ["fit-robot", "--calib", &calib, &three, "--out", &out];
     let e = bad_output(&run(&args), &args);
     assert!(e.contains("2 sections"), "{e}");
+    for (flag, value) in [
+        ("--folds", "1"),
+        ("--model-prior", "-1"),
+        ("--model-prior", "nan"),
+    ] {
+        let args = ["fit-robot", "--calib", &calib, &three, "--out", &out, flag, value];
+        let o = run(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&o).contains(flag), "{}", stderr(&o));
+    }
     assert!(!Path::new(&out).exists());
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -35,6 +35,12 @@ pub struct RobotFitOptions {
     pub seed: u64,
     /// Levenberg-Marquardt iterations at most.
     pub max_iterations: usize,
+    /// Also refine the coefficients of every `poly27` count model (eq. 5.38), with a
+    /// Gaussian prior centred on the starting model: the weight w of the prior rows
+    /// w delta (delta in metres of the output at the corner of the count range,
+    /// [`params::ParameterKind::Coefficient`]) beside the tip residuals in metres, i.e. a
+    /// prior standard deviation of (tip noise / w). `None`: the geometry only.
+    pub model_prior: Option<f64>,
 }
 
 impl Default for RobotFitOptions {
@@ -43,6 +49,7 @@ impl Default for RobotFitOptions {
             folds: 5,
             seed: 1,
             max_iterations: 100,
+            model_prior: None,
         }
     }
 }
@@ -127,19 +134,28 @@ pub fn fit_robot(
             3 * sections
         )));
     }
-    let (free, fixed) = free_parameters(start, samples);
-    let needed = free.len().div_ceil(3) + 1;
+    if let Some(w) = options.model_prior {
+        if !(w.is_finite() && w > 0.0) {
+            return Err(bad(format!(
+                "the model prior weight must be positive and finite, not {w}"
+            )));
+        }
+    }
+    let (free, fixed) = free_parameters(start, samples, options.model_prior.is_some());
+    let geometric = first_coefficient(&free, sections);
+    let needed = geometric.div_ceil(3) + 1;
     if samples.len() < needed {
         return Err(bad(format!(
-            "{} samples are too few for {} parameters (at least {needed})",
+            "{} samples are too few for {geometric} geometric parameters (at least {needed})",
             samples.len(),
-            free.len()
         )));
     }
     let problem = Problem {
         start,
         samples,
         free: &free,
+        prior: options.model_prior.unwrap_or(0.0),
+        first_coefficient: geometric,
     };
     // the starting robot must evaluate every sample: a failure names the line
     let start_errors = tip_errors(start, samples)?;
@@ -148,6 +164,7 @@ pub fn fit_robot(
     let estimates = free
         .iter()
         .enumerate()
+        .filter(|(_, &p)| !matches!(layout[p].kind, ParameterKind::Coefficient { .. }))
         .map(|(i, &p)| Estimate {
             parameter: layout[p],
             value: Corrections::reported(layout[p].kind, solution.corrections.values[p]),
@@ -166,6 +183,8 @@ pub fn fit_robot(
                 start,
                 samples: &part,
                 free: &free,
+                prior: problem.prior,
+                first_coefficient: problem.first_coefficient,
             };
             let s = fold_problem
                 .solve(options.max_iterations)
@@ -226,12 +245,18 @@ fn median(v: &[f64]) -> f64 {
 }
 
 /// The indices (into [`Corrections::layout`]) of the corrections to fit, and the fixed ones.
-fn free_parameters(start: &CalibrationFile, samples: &TipSamples) -> (Vec<usize>, Vec<Fixed>) {
+fn free_parameters(start: &CalibrationFile, samples: &TipSamples, models: bool) -> (Vec<usize>, Vec<Fixed>) {
     let sections = start.sections.len();
     let layout = Corrections::layout(sections);
     let mut free = Vec::new();
     let mut fixed = Vec::new();
     for (i, p) in layout.iter().enumerate() {
+        if let (Some(j), ParameterKind::Coefficient { .. }) = (p.section, p.kind) {
+            if models && params::is_poly27(&start.sections[j]) {
+                free.push(i);
+            }
+            continue;
+        }
         let reason = match (p.section, p.kind) {
             (None, _) if sections == 1 => Some("one section: no offset"),
             (Some(j), ParameterKind::RotationRad) if sections > 1 && j == sections - 1 => {
@@ -261,10 +286,20 @@ fn free_parameters(start: &CalibrationFile, samples: &TipSamples) -> (Vec<usize>
     (free, fixed)
 }
 
+/// The position in `free` of the first coefficient correction (they come last).
+fn first_coefficient(free: &[usize], sections: usize) -> usize {
+    let first = sections * params::PER_SECTION + 1;
+    free.iter().position(|&p| p >= first).unwrap_or(free.len())
+}
+
 struct Problem<'a> {
     start: &'a CalibrationFile,
     samples: &'a TipSamples,
     free: &'a [usize],
+    /// Weight of the prior rows of the coefficient corrections.
+    prior: f64,
+    /// Where the coefficient corrections start in the free vector.
+    first_coefficient: usize,
 }
 
 struct Solution {
@@ -292,7 +327,10 @@ impl Problem<'_> {
             .to_robot("the corrected calibration")
             .map_err(|e| e.to_string())?;
         let n = self.samples.len();
-        let mut r = DVector::zeros(3 * n);
+        let mut r = DVector::zeros(3 * n + x.len() - self.first_coefficient);
+        for k in self.first_coefficient..x.len() {
+            r[3 * n + k - self.first_coefficient] = self.prior * x[k];
+        }
         for i in 0..n {
             let t = robot
                 .tip(&self.samples.counts[i])
@@ -311,7 +349,7 @@ impl Problem<'_> {
     }
 
     fn jacobian(&self, x: &DVector<f64>) -> std::result::Result<DMatrix<f64>, String> {
-        let mut j = DMatrix::zeros(3 * self.samples.len(), x.len());
+        let mut j = DMatrix::zeros(3 * self.samples.len() + x.len() - self.first_coefficient, x.len());
         for k in 0..x.len() {
             let mut a = x.clone();
             let mut b = x.clone();
@@ -369,11 +407,14 @@ impl Problem<'_> {
             return Err("the fit diverged".into());
         }
         let j = self.jacobian(&x)?;
-        let m = j.nrows();
-        let scale = if self.samples.covariances_m2.is_some() || m <= p {
+        // the residual variance from the tip rows and the geometric parameters (the
+        // coefficient corrections are held by their prior)
+        let m = 3 * self.samples.len();
+        let data_cost = r.rows(0, m).norm_squared();
+        let scale = if self.samples.covariances_m2.is_some() || m <= self.first_coefficient {
             1.0
         } else {
-            cost / (m - p) as f64
+            data_cost / (m - self.first_coefficient) as f64
         };
         let a = j.transpose() * &j;
         let sd = match a.clone().cholesky() {

@@ -28,8 +28,12 @@ use cable_io::basis_entry::{OutputEntry, WarpEntry};
 use cable_io::calibration::{ModelEntry, SectionEntry};
 use cable_io::CalibrationFile;
 
-/// Number of corrections per section: length, radius, rotation, three gains.
+/// Number of geometric corrections per section: length, radius, rotation, three gains.
 pub const PER_SECTION: usize = 6;
+
+/// Number of count-model corrections per section: the 27 x 4 coefficients of a `poly27`
+/// model (eq. 5.38); zero and unused for the other families.
+pub const MODEL_TERMS: usize = cable_core::POLY27_TERMS * 4;
 
 /// What one correction is, for reports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -44,6 +48,15 @@ pub enum ParameterKind {
     Gain(usize),
     /// Change of the inter-section offset (rad).
     OffsetRad,
+    /// Change of a `poly27` coefficient (eq. 5.38): term k (Appendix C order), output
+    /// (c, l1, l2, l3); in metres of that output at the corner of the count range
+    /// (the coefficient times the largest count of each channel to its power).
+    Coefficient {
+        /// The monomial, 0..27.
+        term: usize,
+        /// The output, 0..4 (c, l1, l2, l3).
+        output: usize,
+    },
 }
 
 impl ParameterKind {
@@ -55,6 +68,7 @@ impl ParameterKind {
             ParameterKind::RotationRad => "pattern_rotation_rad".into(),
             ParameterKind::Gain(i) => format!("gain{}", i + 1),
             ParameterKind::OffsetRad => "section_offset_rad".into(),
+            ParameterKind::Coefficient { term, output } => format!("coefficient_m[{term}][{output}]"),
         }
     }
 }
@@ -69,8 +83,9 @@ pub struct Parameter {
 }
 
 /// All corrections of a robot of `n` sections, in a flat vector: per section
-/// `[dL (m), k_r - 1, d (rad), g1 - 1, g2 - 1, g3 - 1]`, then the offset change (rad).
-/// Zero is the uncorrected robot.
+/// `[dL (m), k_r - 1, d (rad), g1 - 1, g2 - 1, g3 - 1]`, then the offset change (rad),
+/// then per section the [`MODEL_TERMS`] coefficient changes of a `poly27` model
+/// ([`ParameterKind::Coefficient`], term-major). Zero is the uncorrected robot.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Corrections {
     /// The values, laid out as above.
@@ -81,13 +96,13 @@ impl Corrections {
     /// No correction, for a robot of `sections` sections.
     pub fn zero(sections: usize) -> Self {
         Self {
-            values: vec![0.0; sections * PER_SECTION + 1],
+            values: vec![0.0; sections * (PER_SECTION + MODEL_TERMS) + 1],
         }
     }
 
     /// The layout of the vector.
     pub fn layout(sections: usize) -> Vec<Parameter> {
-        let mut out = Vec::with_capacity(sections * PER_SECTION + 1);
+        let mut out = Vec::with_capacity(sections * (PER_SECTION + MODEL_TERMS) + 1);
         for j in 0..sections {
             for kind in [
                 ParameterKind::LengthM,
@@ -107,6 +122,16 @@ impl Corrections {
             section: None,
             kind: ParameterKind::OffsetRad,
         });
+        for j in 0..sections {
+            for term in 0..cable_core::POLY27_TERMS {
+                for output in 0..4 {
+                    out.push(Parameter {
+                        section: Some(j),
+                        kind: ParameterKind::Coefficient { term, output },
+                    });
+                }
+            }
+        }
         out
     }
 
@@ -122,16 +147,44 @@ impl Corrections {
     /// The file with the corrections applied (see the module documentation).
     pub fn apply(&self, file: &CalibrationFile) -> CalibrationFile {
         let mut out = file.clone();
+        let n = out.sections.len();
         for (j, s) in out.sections.iter_mut().enumerate() {
+            let start = n * PER_SECTION + 1 + j * MODEL_TERMS;
+            refine_model(s, &self.values[start..start + MODEL_TERMS]);
             let v = &self.values[j * PER_SECTION..(j + 1) * PER_SECTION];
             apply_section(s, v[0], 1.0 + v[1], v[2], [1.0 + v[3], 1.0 + v[4], 1.0 + v[5]]);
         }
-        let d_offset = self.values[self.values.len() - 1];
+        let d_offset = self.values[n * PER_SECTION];
         if d_offset != 0.0 {
             out.section_offset_rad = Some(out.section_offset_rad.unwrap_or(0.0) + d_offset);
         }
         out
     }
+}
+
+/// Adds the coefficient changes `delta` (metres at the corner of the count range, see
+/// [`ParameterKind::Coefficient`]) to a `poly27` model; other families are left alone.
+fn refine_model(s: &mut SectionEntry, delta: &[f64]) {
+    if let ModelEntry::Poly27 {
+        coefficients_m,
+        count_range,
+        ..
+    } = &mut s.model
+    {
+        let corner = count_range.map(|r| r[0].abs().max(r[1].abs()).max(1.0));
+        for (k, row) in coefficients_m.iter_mut().enumerate() {
+            let p = [k / 9, (k / 3) % 3, k % 3];
+            let scale: f64 = (0..3).map(|i| corner[i].powi(p[i] as i32)).product();
+            for (o, c) in row.iter_mut().enumerate() {
+                *c += delta[4 * k + o] / scale;
+            }
+        }
+    }
+}
+
+/// Whether a section's model is the 27-term model, whose coefficients can be refined.
+pub fn is_poly27(section: &SectionEntry) -> bool {
+    matches!(section.model, ModelEntry::Poly27 { .. })
 }
 
 /// Whether a section's model can take encoder gains exactly (see the module documentation).

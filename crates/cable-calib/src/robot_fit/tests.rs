@@ -64,7 +64,7 @@ fn recovers_a_perturbed_plant_from_200_tracked_tips() {
     let deg = std::f64::consts::PI / 180.0;
     let mut truth = Corrections::zero(2);
     // middle: dL, k_r - 1, rotation, gains - 1; distal likewise; offset
-    truth.values = vec![
+    truth.values[..13].copy_from_slice(&[
         0.004,
         -0.04,
         4.0 * deg,
@@ -78,7 +78,7 @@ fn recovers_a_perturbed_plant_from_200_tracked_tips() {
         0.1,
         -0.06, //
         5.0 * deg,
-    ];
+    ]);
     let plant = truth.apply(&model);
     let mut rng = SplitMix(16);
     let train = samples_of(&plant, configurations(&model, 200, &mut rng), 0.5e-3, &mut rng);
@@ -148,4 +148,54 @@ fn refuses_samples_that_do_not_fit_the_robot() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("2 sections"), "{e}");
+}
+
+/// With `model_prior`, the `poly27` coefficients are refined too: a plant whose distal
+/// count model differs from the model's (a few mm of tendon length at the corner of the
+/// count range, on the linear and quadratic terms of each channel) is matched better on
+/// other configurations than by the geometry alone, and much better than by the start.
+#[test]
+fn model_prior_refines_the_count_models() {
+    let model = thesis::robot().unwrap();
+    let mut truth = Corrections::zero(2);
+    let first = 2 * params::PER_SECTION + 1 + params::MODEL_TERMS; // the distal section
+    for (term, output, delta) in [
+        (9, 1, 4e-3),
+        (1, 2, -3e-3),
+        (3, 3, 3e-3),
+        (18, 0, -2e-3),
+        (2, 1, 3e-3),
+    ] {
+        truth.values[first + 4 * term + output] = delta;
+    }
+    let plant = truth.apply(&model);
+    let mut rng = SplitMix(27);
+    let train = samples_of(&plant, configurations(&model, 300, &mut rng), 0.5e-3, &mut rng);
+    let test = samples_of(&plant, configurations(&model, 200, &mut rng), 0.0, &mut rng);
+    let geometry = RobotFitOptions {
+        folds: 0,
+        ..RobotFitOptions::default()
+    };
+    let both = RobotFitOptions {
+        model_prior: Some(1.0),
+        ..geometry.clone()
+    };
+    let start = rms(&tip_errors(&model, &test).unwrap());
+    let g = rms(&tip_errors(&fit_robot(&model, &train, &geometry).unwrap().file, &test).unwrap());
+    let fit = fit_robot(&model, &train, &both).unwrap();
+    let m = rms(&tip_errors(&fit.file, &test).unwrap());
+    assert!(
+        m < 0.7 * g && m < 0.3 * start,
+        "start {start}, geometry {g}, with the models {m}"
+    );
+    // the geometric estimates are still reported, the coefficients are not listed
+    assert_eq!(fit.estimates.len(), 12);
+    let bad = RobotFitOptions {
+        model_prior: Some(-1.0),
+        ..geometry
+    };
+    assert!(fit_robot(&model, &train, &bad)
+        .unwrap_err()
+        .to_string()
+        .contains("prior weight"));
 }

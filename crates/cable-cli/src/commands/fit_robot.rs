@@ -24,6 +24,7 @@ pub fn run(args: &FitRobotArgs) -> CliResult {
     let samples = TipSamples::read(&args.samples)?;
     let options = RobotFitOptions {
         folds: args.folds as usize,
+        model_prior: args.model_prior,
         ..RobotFitOptions::default()
     };
     let fit = fit_robot(&start, &samples, &options)?;
@@ -40,7 +41,7 @@ pub fn run(args: &FitRobotArgs) -> CliResult {
     });
     write_calibration(&args.out, &file)?;
     let report = match args.format.format {
-        ReportFormat::Text => text(&fit, &names(&start)),
+        ReportFormat::Text => text(&fit, &names(&start), args.model_prior),
         ReportFormat::Json => {
             let mut s = serde_json::to_string_pretty(&report_json(&fit, &names(&start), args))
                 .unwrap_or_else(|_| unreachable!("plain data serializes"));
@@ -69,11 +70,11 @@ fn readable(kind: ParameterKind, v: f64) -> (f64, &'static str) {
     match kind {
         ParameterKind::LengthM => (v * MM, "mm"),
         ParameterKind::RotationRad | ParameterKind::OffsetRad => (v.to_degrees(), "deg"),
-        ParameterKind::RadiusScale | ParameterKind::Gain(_) => (v, ""),
+        ParameterKind::RadiusScale | ParameterKind::Gain(_) | ParameterKind::Coefficient { .. } => (v, ""),
     }
 }
 
-fn text(fit: &RobotFit, names: &[String]) -> String {
+fn text(fit: &RobotFit, names: &[String], args_prior: Option<f64>) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -96,6 +97,7 @@ fn text(fit: &RobotFit, names: &[String]) -> String {
             ParameterKind::RotationRad => "pattern rotation".to_string(),
             ParameterKind::Gain(c) => format!("gain, channel {}", c + 1),
             ParameterKind::OffsetRad => "offset change".to_string(),
+            ParameterKind::Coefficient { .. } => e.parameter.kind.name(),
         };
         let _ = writeln!(
             s,
@@ -106,6 +108,12 @@ fn text(fit: &RobotFit, names: &[String]) -> String {
             unit,
             sd,
             unit
+        );
+    }
+    if let Some(w) = args_prior {
+        let _ = writeln!(
+            s,
+            "  the poly27 count models' coefficients refined too (prior weight {w})"
         );
     }
     for f in &fit.fixed {
@@ -157,6 +165,7 @@ fn report_json(fit: &RobotFit, names: &[String], args: &FitRobotArgs) -> Value {
         "samples_file": args.samples.display().to_string(),
         "out": args.out.display().to_string(),
         "samples": fit.samples,
+        "model_prior": args.model_prior,
         "iterations": fit.iterations,
         "estimates": fit.estimates.iter().map(|e| estimate_json(e, names)).collect::<Vec<_>>(),
         "fixed": fit.fixed.iter().map(|f| json!({
