@@ -182,7 +182,7 @@ impl TipSamples {
 }
 
 /// Whether a symmetric 3x3 matrix is positive definite (its leading minors are positive).
-fn positive_definite(m: &[[f64; 3]; 3]) -> bool {
+pub fn positive_definite(m: &[[f64; 3]; 3]) -> bool {
     let d1 = m[0][0];
     let d2 = m[0][0] * m[1][1] - m[0][1] * m[1][0];
     let d3 = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])

@@ -10,7 +10,7 @@
 //! `cable.errors` (one hierarchy rooted at `cable.CableError`), all in `errors`.
 //!
 //! Modules by domain: `shape` (one section's shapes and actuation), `poly` (count
-//! models), `calibration` (a file's sections, typed), `robot` (calibrated robots), `selection` (model selection), `thesis`
+//! models), `calibration` (a file's sections, typed), `robot` (calibrated robots), `robot_fit` (a robot calibrated from tracked tips), `selection` (model selection), `thesis`
 //! (shipped data), with `arrays` and `errors` at the boundary.
 
 use cable_core::{
@@ -24,6 +24,7 @@ mod calibration;
 mod errors;
 mod poly;
 mod robot;
+mod robot_fit;
 mod selection;
 mod shape;
 mod thesis;
@@ -61,5 +62,6 @@ fn _cable(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<calibration::BasisCore>()?;
     m.add_class::<selection::SelectionCore>()?;
     m.add_function(wrap_pyfunction!(selection::default_families, m)?)?;
+    m.add_function(wrap_pyfunction!(robot_fit::fit_robot_json, m)?)?;
     Ok(())
 }

@@ -17,6 +17,7 @@
 //! cannot take them exactly, gains of channels that never move in the samples.
 
 pub mod params;
+mod report;
 
 use cable_io::tip_samples::TipSamples;
 use cable_io::CalibrationFile;
@@ -25,6 +26,7 @@ use nalgebra::{DMatrix, DVector};
 use crate::selection::cv::kfold;
 use crate::{Error, Result};
 pub use params::{Corrections, Parameter, ParameterKind};
+pub use report::report_json;
 
 /// How [`fit_robot`] runs.
 #[derive(Debug, Clone, PartialEq)]

@@ -4,7 +4,7 @@
 
 use std::fmt::Write as _;
 
-use cable_calib::robot_fit::{fit_robot, Estimate, ParameterKind, RobotFit, RobotFitOptions};
+use cable_calib::robot_fit::{fit_robot, report_json, ParameterKind, RobotFit, RobotFitOptions};
 use cable_io::output_file::refuse_output_naming_input;
 use cable_io::tip_samples::TipSamples;
 use cable_io::CalibrationFile;
@@ -43,7 +43,7 @@ pub fn run(args: &FitRobotArgs) -> CliResult {
     let report = match args.format.format {
         ReportFormat::Text => text(&fit, &names(&start), args.model_prior),
         ReportFormat::Json => {
-            let mut s = serde_json::to_string_pretty(&report_json(&fit, &names(&start), args))
+            let mut s = serde_json::to_string_pretty(&report(&fit, &names(&start), args))
                 .unwrap_or_else(|_| unreachable!("plain data serializes"));
             s.push('\n');
             s
@@ -150,37 +150,16 @@ fn text(fit: &RobotFit, names: &[String], args_prior: Option<f64>) -> String {
     s
 }
 
-fn estimate_json(e: &Estimate, names: &[String]) -> Value {
-    json!({
-        "section": e.parameter.section.map(|j| names[j].clone()),
-        "parameter": e.parameter.kind.name(),
-        "value": e.value,
-        "sd": if e.sd.is_finite() { json!(e.sd) } else { json!("inf") },
-    })
-}
-
-fn report_json(fit: &RobotFit, names: &[String], args: &FitRobotArgs) -> Value {
-    json!({
-        "calib": args.calibration.calib.display().to_string(),
-        "samples_file": args.samples.display().to_string(),
-        "out": args.out.display().to_string(),
-        "samples": fit.samples,
-        "model_prior": args.model_prior,
-        "iterations": fit.iterations,
-        "estimates": fit.estimates.iter().map(|e| estimate_json(e, names)).collect::<Vec<_>>(),
-        "fixed": fit.fixed.iter().map(|f| json!({
-            "section": f.parameter.section.map(|j| names[j].clone()),
-            "parameter": f.parameter.kind.name(),
-            "reason": f.reason,
-        })).collect::<Vec<_>>(),
-        "start_tip_rms_m": fit.start_rms_m,
-        "training_tip_rms_m": fit.training_rms_m,
-        "held_out": fit.held_out.as_ref().map(|h| json!({
-            "folds": h.folds,
-            "start_tip_rms_m": h.start_rms_m,
-            "refined_tip_rms_m": h.refined_rms_m,
-            "start_tip_median_m": h.start_median_m,
-            "refined_tip_median_m": h.refined_median_m,
-        })),
-    })
+fn report(fit: &RobotFit, names: &[String], args: &FitRobotArgs) -> Value {
+    let mut v = report_json(fit, names);
+    if let Value::Object(map) = &mut v {
+        map.insert(
+            "calib".into(),
+            json!(args.calibration.calib.display().to_string()),
+        );
+        map.insert("samples_file".into(), json!(args.samples.display().to_string()));
+        map.insert("out".into(), json!(args.out.display().to_string()));
+        map.insert("model_prior".into(), json!(args.model_prior));
+    }
+    v
 }

@@ -12,7 +12,8 @@ a thin layer that takes and returns numpy arrays, vectorised over N rows, in SI 
   :func:`fit_planar`; calibration families with predictive uncertainty, chosen by
   cross-validated tip error: :func:`fit_section` (-> :class:`SectionFit`),
   :class:`BasisModel`; tip covariances by ``robot.tip(counts, return_cov=True)``.
-* Robots: :class:`Robot`, :class:`Section`; shipped calibrations in :mod:`cable.thesis`.
+* Robots: :class:`Robot`, :class:`Section`; shipped calibrations in :mod:`cable.thesis`;
+  a whole robot calibrated from tracked tips: :func:`fit_robot` (-> :class:`RobotFit`).
 * Data: :mod:`cable.datasets`. Errors: :mod:`cable.errors` (root :class:`CableError`).
 * Plots (``pip install cable[plot]``): :mod:`cable.plot`; ``python -m cable.reproduce``.
 """
@@ -35,6 +36,7 @@ from cable.errors import (
 )
 from cable.fit import BEYOND_DATA, COVERED, OUTSIDE_RANGE, UNSEEN_PATTERN, BasisModel, PlanarModel, PolyModel, fit_planar
 from cable.robot import Robot, Section
+from cable.robot_fit import RobotFit, fit_robot
 from cable.selection import SectionFit, fit_section
 from cable.shape import Shapes, lengths_from_shape, shape_from_lengths, shape_poses, split_compression
 
@@ -63,6 +65,8 @@ __all__ = [
     "fit_planar",
     "fit_section",
     "SectionFit",
+    "fit_robot",
+    "RobotFit",
     "Robot",
     "Section",
     "Shapes",

@@ -23,6 +23,7 @@ from cable.fit import (
     fit_planar as fit_planar,
 )
 from cable.robot import Robot as Robot, Section as Section
+from cable.robot_fit import RobotFit as RobotFit, fit_robot as fit_robot
 from cable.selection import SectionFit as SectionFit, fit_section as fit_section
 from cable.shape import (
     Shapes as Shapes,
@@ -56,6 +57,8 @@ __all__ = [
     "fit_planar",
     "fit_section",
     "SectionFit",
+    "fit_robot",
+    "RobotFit",
     "Robot",
     "Section",
     "Shapes",

@@ -32,6 +32,7 @@ __all__ = [
     "BasisCore",
     "SelectionCore",
     "default_families",
+    "fit_robot_json",
 ]
 
 _F64 = NDArray[np.float64]
@@ -73,6 +74,15 @@ def planar_sets() -> list[tuple[str, str, float, float]]: ...
 def appendix_c(which: str) -> _F64: ...
 def thesis_robot(which: str) -> RobotCore: ...
 def reproduction_json() -> str: ...
+def fit_robot_json(
+    calibration: str,
+    counts: _F64,
+    tips: _F64,
+    cov: _F64 | None = None,
+    folds: int = 5,
+    model_prior: float | None = None,
+    seed: int = 1,
+) -> tuple[str, str]: ...
 
 @final
 class PolyCore:
