@@ -22,6 +22,15 @@ pub enum Error {
     /// The work was stopped through its [`crate::selection::progress::Progress`].
     #[error("cancelled")]
     Cancelled,
+    /// A robot could not be calibrated from its tip samples (they do not match the
+    /// robot, are too few, or the fit failed).
+    #[error("{context}: {message}")]
+    RobotFit {
+        /// The samples (file, line).
+        context: String,
+        /// What is wrong.
+        message: String,
+    },
     /// A fit failed.
     #[error("{context}: {source}")]
     Fit {

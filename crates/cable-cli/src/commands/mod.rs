@@ -6,6 +6,7 @@ pub mod demo;
 pub mod feedback;
 pub mod fit;
 pub mod fit_family;
+pub mod fit_robot;
 pub mod fit_section;
 pub mod fk;
 pub mod goto;
