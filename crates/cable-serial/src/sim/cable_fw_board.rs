@@ -9,7 +9,7 @@
 //!   target, status lines go out every 100 ms.
 //! * Direction is known on the board: every encoder edge counts in the direction its
 //!   servo was last driven, and a servo is never reversed until its encoder has been
-//!   quiet for 100 ms, so the signed position is exact (the plant's coasting included).
+//!   quiet for 150 ms, so the signed position is exact (the plant's coasting included).
 //! * A move: cruise speed (`V`) until 10 counts before the target, then a linear
 //!   slow-down to 25 % of full speed; the servo stops on the count; after 100 ms without
 //!   an edge the move ends `ok` on target, or corrects at 25 % speed (again and again)
@@ -39,7 +39,7 @@ const TICK_S: f64 = 0.001;
 /// Status lines every (s).
 const STATUS_S: f64 = 0.1;
 /// An encoder quiet for this long (s) shows the tendon at rest.
-const QUIET_S: f64 = 0.1;
+const QUIET_S: f64 = 0.15;
 /// The slow-down starts this many counts before the target.
 const SLOW_ZONE: f64 = 10.0;
 /// The approach and correction speed (fraction of full speed): slow enough to coast a
