@@ -44,6 +44,8 @@ impl ShapeColumns<'_> {
 
 /// Shapes from observed tendon length changes (`compression = None`) or from modeled
 /// changes plus compression (eqs. 5.1-5.6). `lengths` is `3 N`, `compression` `N`.
+/// Rows outside the physical domain of a section shape
+/// ([`Section::check_physical`]: lambda >= r, |l_i| <= L0, s > 0) are refused.
 pub fn shapes_from_lengths(
     section: &Section<f64>,
     lengths: &[f64],
@@ -58,14 +60,24 @@ pub fn shapes_from_lengths(
     out.check(n)?;
     for (i, l) in lengths.chunks_exact(3).enumerate() {
         let l = [l[0], l[1], l[2]];
-        let arc = match compression {
-            None => section.arc_from_observed(l),
-            Some(c) => section.arc_from_modeled(l, c[i]),
-        }
-        .map_err(|e| BatchError::row(i, e))?;
+        let observed = match compression {
+            None => Ok(l),
+            Some(c) => finite_compression(c[i]).map(|c| l.map(|l| l + c)),
+        };
+        let arc = observed
+            .and_then(|o| section.physical_arc(o))
+            .map_err(|e| BatchError::row(i, e))?;
         out.write(i, &arc);
     }
     Ok(())
+}
+
+fn finite_compression(c: f64) -> core::result::Result<f64, Error> {
+    if c.is_finite() {
+        Ok(c)
+    } else {
+        Err(Error::NonFinite(Quantity::Compression))
+    }
 }
 
 /// The arc of a row given as bending angle phi (rad, >= 0), plane angle theta (rad) and
@@ -85,7 +97,8 @@ fn arc_from_phi(phi: f64, theta: f64, s: f64) -> core::result::Result<Arc<f64>, 
 }
 
 /// Observed tendon length changes of shapes (eqs. 5.20-5.22): `phi`, `theta`,
-/// `arc_length` are `N` each, `out` is `3 N`.
+/// `arc_length` are `N` each, `out` is `3 N`. Shapes outside the physical domain
+/// ([`Section::check_physical`]) are refused with their row.
 pub fn lengths_from_shapes(
     section: &Section<f64>,
     phi: &[f64],
@@ -99,7 +112,11 @@ pub fn lengths_from_shapes(
     check_len("out", out.len(), 3 * n)?;
     for (i, o) in out.chunks_exact_mut(3).enumerate() {
         let arc = arc_from_phi(phi[i], theta[i], arc_length[i]).map_err(|e| BatchError::row(i, e))?;
-        o.copy_from_slice(&section.observed_lengths(&arc));
+        o.copy_from_slice(
+            &section
+                .physical_lengths(&arc)
+                .map_err(|e| BatchError::row(i, e))?,
+        );
     }
     Ok(())
 }

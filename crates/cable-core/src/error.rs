@@ -86,6 +86,17 @@ pub enum Error {
     DegenerateTendonLayout,
     /// The length changes (with compression) give an arc length s <= 0: no physical shape.
     NonPositiveArcLength,
+    /// A tendon length change is larger in magnitude than the section's relaxed length
+    /// L0: outside the physical domain of a section shape ([`crate::Section::physical_arc`]).
+    /// `tendon` is 0-based.
+    LengthChangeBeyondSection {
+        /// Which tendon (0-based).
+        tendon: u8,
+    },
+    /// The radius of curvature lambda is smaller than the tendon radius r: a tendon on
+    /// the inside of the bend would need a negative length (eq. 5.20), outside the
+    /// physical domain of a section shape ([`crate::Section::physical_arc`]).
+    RadiusBelowTendonRadius,
     /// The image measurement describes more than a half circle (H > W/2), where
     /// eqs. 5.39-5.40 do not apply.
     ImageBeyondHalfCircle,
@@ -110,6 +121,14 @@ impl fmt::Display for Error {
             Error::NonPositiveArcLength => {
                 f.write_str("length changes give a non-positive arc length (no physical shape)")
             }
+            Error::LengthChangeBeyondSection { tendon } => write!(
+                f,
+                "the length change of tendon {} is larger in magnitude than the section length L0 (no physical shape)",
+                tendon + 1
+            ),
+            Error::RadiusBelowTendonRadius => f.write_str(
+                "the radius of curvature lambda is smaller than the tendon radius r (a tendon would need a negative length, eq. 5.20)",
+            ),
             Error::ImageBeyondHalfCircle => {
                 f.write_str("image height exceeds half the width: the arc is more than a half circle")
             }

@@ -43,6 +43,7 @@ mod real;
 pub mod robot;
 pub mod section;
 pub mod shape;
+pub mod status;
 #[doc(hidden)]
 pub mod tip;
 pub mod transform;
@@ -63,6 +64,7 @@ pub use section::{
     THESIS_SECTION_OFFSET_RAD, THESIS_TENDON_RADIUS_M,
 };
 pub use shape::Arc;
+pub use status::RowStatus;
 pub use transform::{PlanarArc, Pose};
 
 pub use nalgebra;

@@ -197,6 +197,83 @@ impl<T: Real> Section<T> {
         Arc::from_bending_vector(ux, uy, self.length() + extension)
     }
 
+    /// The shape from observed tendon length changes (m), refused outside the physical
+    /// domain of a section shape: the shape of [`Section::arc_from_observed`], checked by
+    /// [`Section::check_physical`].
+    ///
+    /// ```
+    /// use cable_core::{Error, Section};
+    /// let distal = Section::<f64>::thesis_distal(); // L0 = 0.34 m, r = 2.13 mm
+    /// assert!(distal.physical_arc([-0.004, 0.001, 0.0005]).is_ok());
+    /// // A tendon cannot shorten by more than its own length (eq. 5.20).
+    /// assert_eq!(
+    ///     distal.physical_arc([-1.0, 0.0, 0.0]),
+    ///     Err(Error::LengthChangeBeyondSection { tendon: 0 })
+    /// );
+    /// # Ok::<(), cable_core::Error>(())
+    /// ```
+    pub fn physical_arc(&self, observed: [T; 3]) -> Result<Arc<T>, Error> {
+        let arc = self.arc_from_observed(observed)?;
+        self.check_physical(observed, &arc)?;
+        Ok(arc)
+    }
+
+    /// The observed tendon length changes (m) of a shape (eqs. 5.20-5.22), refused
+    /// outside the physical domain of a section shape ([`Section::check_physical`]).
+    pub fn physical_lengths(&self, arc: &Arc<T>) -> Result<[T; 3], Error> {
+        let observed = self.observed_lengths(arc);
+        // a shape given directly: its radius is the first thing to say is wrong
+        self.check_radius(arc)?;
+        self.check_length_changes(observed)?;
+        Ok(observed)
+    }
+
+    /// The physical domain of a section shape, the one check behind
+    /// [`Section::physical_arc`] and [`Section::physical_lengths`]. A shape (an [`Arc`]
+    /// with observed length changes `observed`, m) is physical when:
+    ///
+    /// 1. every input is finite and the arc length is positive, s > 0 (eqs. 5.4, 5.6;
+    ///    [`Arc`] guarantees both);
+    /// 2. the radius of curvature is at least the tendon radius, lambda >= r, i.e.
+    ///    kappa r <= 1 ([`Error::RadiusBelowTendonRadius`]). By eq. 5.20 a tendon at
+    ///    angle b has length phi (lambda - r cos(theta - b)); it stays non-negative for
+    ///    every tendon angle only when lambda >= r (the tendon circle does not fold over
+    ///    the centre of the bend);
+    /// 3. no tendon length change is larger in magnitude than the relaxed section
+    ///    length, |l_i| <= L0 ([`Error::LengthChangeBeyondSection`]): l_i >= -L0 is a
+    ///    tendon of non-negative length (eq. 5.20 with L0 + l_i = phi (lambda -
+    ///    r cos(theta - b_i))); l_i <= L0 bounds the extension at twice the relaxed
+    ///    length, far beyond any spring of the prototype.
+    ///
+    /// The forward kinematics of a calibrated robot ([`crate::CalibratedSection::arc`])
+    /// checks only 1 (as the SIMD batch path does); shapes given directly by a user are
+    /// checked against all three.
+    pub fn check_physical(&self, observed: [T; 3], arc: &Arc<T>) -> Result<(), Error> {
+        self.check_length_changes(observed)?;
+        self.check_radius(arc)
+    }
+
+    /// Condition 3 of [`Section::check_physical`]: |l_i| <= L0.
+    fn check_length_changes(&self, observed: [T; 3]) -> Result<(), Error> {
+        for (i, l) in observed.into_iter().enumerate() {
+            let l = finite(l, Quantity::LengthChange)?;
+            if !(l.abs() <= self.length()) {
+                return Err(Error::LengthChangeBeyondSection { tendon: i as u8 });
+            }
+        }
+        Ok(())
+    }
+
+    /// Condition 2 of [`Section::check_physical`]: lambda >= r.
+    fn check_radius(&self, arc: &Arc<T>) -> Result<(), Error> {
+        // `Arc` holds a finite curvature; NaN would fail `<=`.
+        if arc.curvature() * self.tendon_radius() <= T::one() {
+            Ok(())
+        } else {
+            Err(Error::RadiusBelowTendonRadius)
+        }
+    }
+
     /// The shape from *modeled* length changes and compression c (m), eqs. 5.5, 5.2, 5.3
     /// and 5.6 (and 5.41-5.43 when they come from a count model). Modeled plus
     /// compression is the observed change (eqs. 5.23-5.25).
@@ -262,6 +339,51 @@ mod tests {
             assert!((a.bending_angle() - phi).abs() < 1e-12);
             assert!((a.plane_angle() - theta).abs() < 1e-12);
         }
+    }
+
+    /// The issue's unphysical shapes, and the edges of the domain.
+    #[test]
+    fn physical_domain() {
+        let sec = Section::<f64>::thesis_distal();
+        // -1 m: phi = 313 rad and a 21 um radius without the check
+        assert_eq!(
+            sec.physical_arc([-1.0, 0.0, 0.0]),
+            Err(Error::LengthChangeBeyondSection { tendon: 0 })
+        );
+        assert_eq!(
+            sec.physical_arc([0.0, 0.0, 1e300]),
+            Err(Error::LengthChangeBeyondSection { tendon: 2 })
+        );
+        // lambda = 3 r / 4 bent between tendons 1 and 2 (theta = 60 deg): every tendon
+        // keeps a positive length (phi (lambda - r cos(theta - b_i)) with cos <= 1/2),
+        // but the tendon circle folds over the centre of the bend
+        let folded = Arc::new(1.0 / (0.75 * 0.00213), core::f64::consts::FRAC_PI_3, 0.01).unwrap();
+        let l = sec.observed_lengths(&folded);
+        assert!(l.iter().all(|l| l.abs() <= 0.34 && 0.34 + l > 0.0), "{l:?}");
+        assert_eq!(sec.physical_arc(l), Err(Error::RadiusBelowTendonRadius));
+        // a tight but physical bend: lambda = 2 r, bent towards tendon 1
+        let arc = Arc::new(1.0 / (2.0 * 0.00213), 0.0, 0.2).unwrap();
+        let l = sec.physical_lengths(&arc).unwrap();
+        assert!((l[0] - (0.2 - 0.34 - 0.00213 * 0.2 / (2.0 * 0.00213))).abs() < 1e-12);
+        assert!(sec.physical_arc(l).is_ok());
+        // lambda = r / 2: refused both ways
+        let tight = Arc::new(2.0 / 0.00213, 0.0, 0.2).unwrap();
+        assert_eq!(sec.physical_lengths(&tight), Err(Error::RadiusBelowTendonRadius));
+        // lengths_from_shape([1000], [0], [0.34]): tendon 1 would be 2.13 m shorter
+        let a = Arc::from_bending_vector(1000.0, 0.0, 0.34).unwrap();
+        assert_eq!(sec.physical_lengths(&a), Err(Error::RadiusBelowTendonRadius));
+        // stretched to more than twice L0
+        let long = Arc::straight(0.69).unwrap();
+        assert_eq!(
+            sec.physical_lengths(&long),
+            Err(Error::LengthChangeBeyondSection { tendon: 0 })
+        );
+        assert!(sec.physical_lengths(&Arc::straight(0.68).unwrap()).is_ok());
+        // non-finite still says so
+        assert_eq!(
+            sec.physical_arc([f64::NAN, 0.0, 0.0]),
+            Err(Error::NonFinite(Quantity::LengthChange))
+        );
     }
 
     #[test]

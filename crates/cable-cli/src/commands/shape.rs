@@ -38,14 +38,49 @@ pub fn compute(
         }
     };
     let arc = section
-        .arc_from_observed(observed)
-        .map_err(|e| CliError::Input(format!("--lengths: {e}")))?;
+        .physical_arc(observed)
+        .map_err(|e| CliError::Input(domain_message(section, lengths, observed, e)))?;
     Ok(ShapeResult {
         observed,
         compression,
         modeled,
         arc,
     })
+}
+
+/// The message for a shape refused by [`Section::physical_arc`], naming the value.
+fn domain_message(
+    section: &Section<f64>,
+    lengths: [f64; 3],
+    observed: [f64; 3],
+    e: cable_core::Error,
+) -> String {
+    // shortest round-trip forms, as the user would type them
+    let v = |x: f64| {
+        if x == 0.0 || (1e-4..1e6).contains(&x.abs()) {
+            format!("{x}")
+        } else {
+            format!("{x:e}")
+        }
+    };
+    let given = format!("--lengths={},{},{}", v(lengths[0]), v(lengths[1]), v(lengths[2]));
+    match e {
+        cable_core::Error::LengthChangeBeyondSection { tendon } => format!(
+            "{given}: the observed change of tendon {} is {} m, larger in magnitude than the section length L0 = {} m (a tendon cannot shorten by more than its length, eq. 5.20)",
+            tendon + 1,
+            v(observed[tendon as usize]),
+            section.length()
+        ),
+        cable_core::Error::RadiusBelowTendonRadius => {
+            let radius = section.arc_from_observed(observed).map(|a| a.radius()).unwrap_or(f64::NAN);
+            format!(
+                "{given}: the radius of curvature would be {} m, smaller than the tendon radius r = {} m (a tendon would need a negative length, eq. 5.20)",
+                fmt_value(radius),
+                section.tendon_radius()
+            )
+        }
+        e => format!("{given}: {e}"),
+    }
 }
 
 /// Runs the command.
@@ -165,5 +200,20 @@ mod tests {
         assert!((a.arc.curvature() - b.arc.curvature()).abs() < 1e-12);
         assert!((a.arc.plane_angle() - b.arc.plane_angle()).abs() < 1e-12);
         assert!(compute(&s, [-0.4; 3], None).is_err());
+    }
+
+    /// Issue 12 item 5: unphysical length changes are refused, naming the value.
+    #[test]
+    fn refuses_unphysical_shapes() {
+        let s = Section::thesis_distal();
+        for (l, value) in [([-1.0, 0.0, 0.0], "-1 m"), ([1e300, 0.0, 0.0], "1e300 m")] {
+            let e = compute(&s, l, None).unwrap_err();
+            assert_eq!(e.exit_code(), 2);
+            let m = e.to_string();
+            assert!(
+                m.contains(value) && m.contains("tendon 1") && m.contains("0.34"),
+                "{m}"
+            );
+        }
     }
 }
