@@ -61,6 +61,7 @@ pub mod model;
 pub mod robot;
 pub mod section;
 pub mod simd;
+pub mod status;
 pub mod threads;
 
 pub use error::{BatchError, Result};

@@ -18,7 +18,7 @@ use crate::threads::{block_rows, run_parts, workers, Work};
 /// names the section. In strict mode, counts outside a section's fitted data are
 /// refused.
 #[inline]
-fn row_arcs(
+pub(crate) fn row_arcs(
     robot: &Robot<f64>,
     row: usize,
     counts: &[f64],

@@ -105,7 +105,7 @@ fn errors_name_the_row() {
     assert_eq!(e.to_string(), "row 1: tendon length change (m) is not finite");
     // A length change that leaves no arc length.
     let mut v = columns(1);
-    let e = shapes_from_lengths(&sec, &[-1.0, -1.0, -1.0], None, cols(&mut v)).unwrap_err();
+    let e = shapes_from_lengths(&sec, &[-0.34, -0.34, -0.34], None, cols(&mut v)).unwrap_err();
     assert!(matches!(
         e,
         BatchError::Row {
@@ -114,6 +114,22 @@ fn errors_name_the_row() {
             ..
         }
     ));
+    // A tendon shortened by more than the section is long: outside the physical domain.
+    let e = shapes_from_lengths(
+        &sec,
+        &[0.0, 0.0, 0.0, -1.0, 0.0, 0.0],
+        None,
+        cols(&mut columns(2)),
+    )
+    .unwrap_err();
+    assert_eq!(
+        e,
+        BatchError::Row {
+            row: 1,
+            section: None,
+            error: Error::LengthChangeBeyondSection { tendon: 0 }
+        }
+    );
     let mut out = [0.0; 3];
     let e = lengths_from_shapes(&sec, &[-0.1], &[0.0], &[0.3], &mut out).unwrap_err();
     assert!(matches!(
@@ -455,4 +471,78 @@ fn kernel_faults_name_the_global_row_and_the_section() {
             found: 10
         })
     );
+}
+
+/// Issue 12 item 6: 3,000 rows uniform within the fitted count ranges of the shipped
+/// thesis robot, some of which have no shape. Each row's status is what the row alone
+/// gives, and the good rows computed alone equal the per-row results.
+#[test]
+fn status_and_good_rows_of_a_box_sweep() {
+    use crate::status::{robot_status, status_of, GoodRows};
+    use cable_core::RowStatus;
+    let robot = cable_io::thesis::robot()
+        .unwrap()
+        .to_robot("thesis_robot.json")
+        .unwrap();
+    let ranges: Vec<[f64; 2]> = robot
+        .sections()
+        .flat_map(|s| s.model.domain().unwrap().range)
+        .collect();
+    let w = robot.count_len();
+    let n = 3000;
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut uniform = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let counts: Vec<f64> = (0..n * w)
+        .map(|k| {
+            let [lo, hi] = ranges[k % w];
+            lo + (hi - lo) * uniform()
+        })
+        .collect();
+    let mut status = vec![0u8; n];
+    robot_status(&robot, &counts, false, &mut status).unwrap();
+    let failing = status.iter().filter(|&&s| s != 0).count();
+    assert!((100..1000).contains(&failing), "{failing} of {n} rows fail");
+    let mut one = [0.0; 3];
+    for (i, &s) in status.iter().enumerate() {
+        let row = &counts[i * w..(i + 1) * w];
+        match robot_tip(&robot, row, false, &mut one) {
+            Ok(()) => assert_eq!(s, 0, "row {i}"),
+            Err(e) => assert_eq!(Some(s), status_of(&e).map(RowStatus::code), "row {i}: {e}"),
+        }
+    }
+    // the strict batch refuses the whole block, naming the first failing row
+    let first = status.iter().position(|&s| s != 0).unwrap();
+    let mut tips = vec![0.0; 3 * n];
+    match robot_tip(&robot, &counts, false, &mut tips).unwrap_err() {
+        BatchError::Row { row, .. } => assert_eq!(row, first),
+        e => panic!("{e}"),
+    }
+    // the good rows alone, scattered back: NaN exactly in the failing rows
+    let good = GoodRows::new(&robot, &counts, false, &mut status).unwrap();
+    assert_eq!(good.len(), n - failing);
+    let compact_counts = good.counts(&counts, w);
+    let mut compact = vec![0.0; 3 * good.len()];
+    robot_tip(&robot, &compact_counts, false, &mut compact).unwrap();
+    good.scatter(&compact, 3, &mut tips).unwrap();
+    for i in 0..n {
+        let t = &tips[3 * i..3 * i + 3];
+        if status[i] == 0 {
+            robot_tip(&robot, &counts[i * w..(i + 1) * w], false, &mut one).unwrap();
+            for a in 0..3 {
+                assert!((t[a] - one[a]).abs() < 1e-12, "row {i}");
+            }
+        } else {
+            assert!(t.iter().all(|v| v.is_nan()), "row {i}");
+        }
+    }
+    // strict mode adds the coverage reasons
+    let mut strict = vec![0u8; n];
+    robot_status(&robot, &counts, true, &mut strict).unwrap();
+    assert!(strict.iter().filter(|&&s| s != 0).count() >= failing);
+    assert!(strict.iter().any(|&s| s == RowStatus::UnseenPattern.code()));
 }
