@@ -121,7 +121,14 @@ pub struct SectionArgs {
 
 /// Arguments of `shape`.
 #[derive(Debug, Clone, Args)]
-#[command(after_help = "Example: cable-cli shape --lengths=-0.004,0.001,0.0005 --section distal")]
+#[command(
+    after_help = "Shapes outside the physical domain of a section are refused (exit 2, naming the \
+value): an arc length s <= 0 (eqs. 5.4, 5.6), a radius of curvature below the tendon radius (lambda < r, \
+where a tendon would need a negative length, eq. 5.20), or an observed change larger in magnitude than \
+the section length (|l_i| > L0).
+
+Example: cable-cli shape --lengths=-0.004,0.001,0.0005 --section distal"
+)]
 pub struct ShapeArgs {
     /// The three tendon length changes l1,l2,l3 (m; negative when a tendon shortens):
     /// observed changes, or modeled changes when --compression is given.
@@ -177,6 +184,24 @@ pub struct FkArgs {
     /// Write to FILE instead of stdout.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// What to do with a row the model gives no result for (counts whose length changes
+    /// leave no arc length, or overflow). `raise`: stop at the first such row with its
+    /// line, exit 2, write nothing. `nan`: write such rows as NaN (JSON: null) with a
+    /// `status` column (JSON key) naming the reason (no_arc_length, non_finite_shape,
+    /// model_error; `ok` for the other rows, which are exactly as with `raise`), exit 0.
+    /// Malformed fields (not a number, not finite, beyond the plausible counts) exit 2
+    /// either way.
+    #[arg(long, value_enum, default_value_t = RowErrors::Raise)]
+    pub errors: RowErrors,
+}
+
+/// `fk --errors`: what a row the model gives no result for does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RowErrors {
+    /// Stop with the row's error (exit 2, nothing written).
+    Raise,
+    /// Write the row as NaN with a `status` naming the reason, and go on.
+    Nan,
 }
 
 /// Output format of `ik`.

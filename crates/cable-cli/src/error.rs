@@ -62,7 +62,11 @@ impl CliError {
                 | cable_serial::Error::NoBoards
                 | cable_serial::Error::TooManyBoards { .. }
                 | cable_serial::Error::TargetCount { .. }
-                | cable_serial::Error::CalibrationMismatch { .. } => EXIT_BAD_INPUT,
+                | cable_serial::Error::CalibrationMismatch { .. }
+                // a corrupt session state file is bad input, as a corrupt data file is
+                | cable_serial::Error::Session(cable_serial::session::SessionError::Invalid { .. }) => {
+                    EXIT_BAD_INPUT
+                }
                 _ => EXIT_FAILURE,
             },
             CliError::Sim(_) | CliError::Failed(_) | CliError::Output { .. } => EXIT_FAILURE,

@@ -1337,3 +1337,108 @@ fn implausible_counts_and_coefficients_exit_2() {
         "{e}"
     );
 }
+
+// ---------------------------------------------------------------------------------------
+// issue 12: unphysical shapes and rows without a result
+
+#[test]
+fn shape_refuses_unphysical_lengths_naming_the_value() {
+    for (arg, value) in [("--lengths=-1,0,0", "-1 m"), ("--lengths=1e300,0,0", "1e300 m")] {
+        let e = bad(&["shape", arg]);
+        assert!(
+            e.contains(arg) && e.contains(value) && e.contains("tendon 1"),
+            "{e}"
+        );
+    }
+}
+
+/// 3,000 rows uniform within `count_range` of the shipped thesis robot, as in the issue:
+/// `--errors raise` stops at the first row without a shape; `--errors nan` writes every
+/// row, NaN with its status where the model gives no shape, and the others exactly as
+/// `raise` writes them.
+#[test]
+fn fk_errors_nan_keeps_the_good_rows() {
+    let d = scratch("fk-errors-nan");
+    let cal = data("calibration/thesis_robot.json");
+    let file: Value = serde_json::from_str(&std::fs::read_to_string(&cal).unwrap()).unwrap();
+    let ranges: Vec<[f64; 2]> = file["sections"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|s| {
+            s["model"]["count_range"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|r| [r[0].as_f64().unwrap(), r[1].as_f64().unwrap()])
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    assert_eq!(ranges.len(), 6);
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut rows = Vec::new();
+    for _ in 0..3000 {
+        let row: Vec<String> = ranges
+            .iter()
+            .map(|[lo, hi]| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                let u = (state >> 11) as f64 / (1u64 << 53) as f64;
+                format!("{}", (lo + (hi - lo) * u).round())
+            })
+            .collect();
+        rows.push(row.join(","));
+    }
+    let header = "sigma1,sigma2,sigma3,sigma4,sigma5,sigma6\n";
+    let counts = write(&d, "box.csv", &format!("{header}{}\n", rows.join("\n")));
+    // raise: today's behaviour, exit 2 naming the line, no output
+    let out = d.join("raise.csv");
+    let e = bad(&["fk", "--calib", p(&cal), p(&counts), "--out", p(&out)]);
+    assert!(e.contains("box.csv:") && e.contains("arc length"), "{e}");
+    assert!(!out.exists());
+    // nan: every row, with a status
+    let text = ok(&["fk", "--calib", p(&cal), p(&counts), "--errors", "nan", "--pose"]);
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "x_m,y_m,z_m,r11,r12,r13,r21,r22,r23,r31,r32,r33,status"
+    );
+    let out_rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(out_rows.len(), 3000);
+    let good: Vec<usize> = (0..3000).filter(|&i| out_rows[i][12] == "ok").collect();
+    let failed = 3000 - good.len();
+    assert!((100..1000).contains(&failed), "{failed} rows failed");
+    for r in &out_rows {
+        if r[12] != "ok" {
+            assert_eq!(r[12], "no_arc_length", "{r:?}");
+            assert!(r[..12].iter().all(|v| *v == "nan"), "{r:?}");
+        }
+    }
+    // the good rows alone, strict: the same numbers, row by row
+    let good_counts: Vec<&str> = good.iter().map(|&i| rows[i].as_str()).collect();
+    let good_file = write(&d, "good.csv", &format!("{header}{}\n", good_counts.join("\n")));
+    let strict = parse_fk_csv(&ok(&["fk", "--calib", p(&cal), p(&good_file), "--pose"]), true);
+    assert_eq!(strict.len(), good.len());
+    for (k, &i) in good.iter().enumerate() {
+        let nan_row: Vec<f64> = out_rows[i][..12].iter().map(|v| v.parse().unwrap()).collect();
+        assert_eq!(nan_row, strict[k], "row {i}");
+    }
+    // JSON: null tips with the status
+    let text = ok(&[
+        "fk",
+        "--calib",
+        p(&cal),
+        p(&counts),
+        "--errors",
+        "nan",
+        "--format",
+        "json",
+    ]);
+    let v = json(&text);
+    let list = v.as_array().unwrap();
+    assert_eq!(list.len(), 3000);
+    let nulls = list.iter().filter(|r| r["tip_m"].is_null()).count();
+    assert_eq!(nulls, failed);
+    assert!(list.iter().all(|r| r["status"].is_string()));
+}

@@ -197,6 +197,29 @@ fn send_runs_raw_commands() {
     assert!(out.contains("position [0, 0, 0]"), "{out}");
 }
 
+/// Issue 12: a session state file holding garbage is bad input (exit 2), naming the
+/// file, not a failure of the robot (exit 1).
+#[test]
+fn corrupt_state_file_exits_2() {
+    let d = scratch("corrupt-state");
+    let sim = Sim::start(&d, 1, "20");
+    let port = sim.paths[0].as_str();
+    ok(&d, &["send", "--port", port, "z"]);
+    let mut files = 0;
+    for entry in std::fs::read_dir(d.join("state")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "json") {
+            std::fs::write(&path, b"\x00garbage{{{").unwrap();
+            files += 1;
+        }
+    }
+    assert!(files >= 1, "send saved no state file");
+    let o = run(&d, &["send", "--port", port, "z"]);
+    let e = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("session state file") && e.contains("not valid"), "{e}");
+}
+
 #[test]
 fn demo_runs_to_its_summary() {
     let d = scratch("demo");

@@ -517,11 +517,21 @@ impl CalibrationFile {
 
     /// Reads a file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+        let bytes = std::fs::read(path).map_err(|source| Error::Io {
             path: path.to_path_buf(),
             source,
         })?;
-        Self::parse(&text, &path.display().to_string())
+        let file = path.display().to_string();
+        let text = String::from_utf8(bytes).map_err(|e| {
+            Error::calibration(
+                &file,
+                format!(
+                    "not UTF-8 text: invalid byte at offset {} (a calibration file is JSON)",
+                    e.utf8_error().valid_up_to()
+                ),
+            )
+        })?;
+        Self::parse(&text, &file)
     }
 
     /// Pretty JSON text.
@@ -597,6 +607,22 @@ impl CalibrationFile {
 mod tests {
     use super::*;
     use cable_core::Coverage;
+
+    /// Issue 12: a file that is not UTF-8 is a calibration error naming the file and the
+    /// byte offset, not an I/O error.
+    #[test]
+    fn non_utf8_file_names_the_offset() {
+        let path = std::env::temp_dir().join(format!("cable-io-latin1-{}.json", std::process::id()));
+        std::fs::write(&path, b"{\"format\": \"caf\xe9\"}").unwrap();
+        let e = CalibrationFile::load(&path).unwrap_err();
+        std::fs::remove_file(&path).unwrap();
+        assert!(matches!(e, Error::Calibration { .. }), "{e:?}");
+        let m = e.to_string();
+        assert!(
+            m.contains(&path.display().to_string()) && m.contains("offset 15"),
+            "{m}"
+        );
+    }
 
     #[test]
     fn pattern_sets_round_trip() {

@@ -6,11 +6,50 @@ use std::borrow::Cow;
 use cable_batch::section::ShapeColumns;
 use numpy::ndarray::{ArrayD, ArrayViewD, IxDyn};
 use numpy::{IntoPyArray, PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::PyMemoryError;
 use pyo3::prelude::*;
 
 use crate::errors::ShapeError;
 
 pub(crate) type F64Array<'py> = Bound<'py, PyArrayDyn<f64>>;
+
+/// The number of elements of an output array of shape `dims`, refused with a
+/// `ShapeError` when it overflows or its bytes exceed what any array can address
+/// (`isize::MAX`).
+pub(crate) fn out_len<T>(what: &str, dims: &[usize]) -> PyResult<usize> {
+    let n = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+    let bytes = n.and_then(|n| n.checked_mul(core::mem::size_of::<T>()));
+    match (n, bytes) {
+        (Some(n), Some(b)) if b <= isize::MAX as usize => Ok(n),
+        _ => Err(ShapeError::new_err((
+            format!(
+                "{what}: an output of shape {} is too large for any array ({} bytes)",
+                fmt_shape(dims),
+                dims.iter()
+                    .fold(core::mem::size_of::<T>() as f64, |a, &d| a * d as f64)
+            ),
+            None::<usize>,
+            None::<usize>,
+        ))),
+    }
+}
+
+/// A zeroed output buffer for an array of shape `dims`: sizes checked by [`out_len`]
+/// before anything is allocated, and an allocation that fails is a Python
+/// `MemoryError` naming the size (never an abort of the interpreter).
+pub(crate) fn zeros<T: Clone + Default>(what: &str, dims: &[usize]) -> PyResult<Vec<T>> {
+    let n = out_len::<T>(what, dims)?;
+    let mut v = Vec::new();
+    v.try_reserve_exact(n).map_err(|_| {
+        PyMemoryError::new_err(format!(
+            "{what}: cannot allocate an output of shape {} ({} bytes)",
+            fmt_shape(dims),
+            n * core::mem::size_of::<T>()
+        ))
+    })?;
+    v.resize(n, T::default());
+    Ok(v)
+}
 
 pub(crate) fn fmt_shape(s: &[usize]) -> String {
     match s {
@@ -87,8 +126,15 @@ pub(crate) type ShapeArrays<'py> = (
 pub(crate) struct ShapeBuffers([Vec<f64>; 5]);
 
 impl ShapeBuffers {
-    pub(crate) fn new(n: usize) -> Self {
-        Self(core::array::from_fn(|_| vec![0.0; n]))
+    /// Five columns of `dims` (checked and allocated by [`zeros`]).
+    pub(crate) fn new(what: &str, dims: &[usize]) -> PyResult<Self> {
+        Ok(Self([
+            zeros(what, dims)?,
+            zeros(what, dims)?,
+            zeros(what, dims)?,
+            zeros(what, dims)?,
+            zeros(what, dims)?,
+        ]))
     }
     pub(crate) fn columns(&mut self) -> ShapeColumns<'_> {
         let [a, b, c, d, e] = &mut self.0;
@@ -100,6 +146,20 @@ impl ShapeBuffers {
             radius: e,
         }
     }
+    /// Each column of the good rows (`per_row` values each) into the full-size columns
+    /// of `out`, NaN in the failing rows.
+    pub(crate) fn scatter(
+        &self,
+        good: &cable_batch::status::GoodRows,
+        per_row: usize,
+        out: &mut Self,
+    ) -> Result<(), cable_batch::BatchError> {
+        for (c, o) in self.0.iter().zip(out.0.iter_mut()) {
+            good.scatter(c, per_row, o)?;
+        }
+        Ok(())
+    }
+
     pub(crate) fn into_arrays<'py>(self, py: Python<'py>, shape: &[usize]) -> ShapeArrays<'py> {
         let [a, b, c, d, e] = self.0;
         (

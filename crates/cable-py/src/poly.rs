@@ -263,7 +263,7 @@ impl PolyCore {
     fn predict<'py>(&self, py: Python<'py>, counts: PyReadonlyArrayDyn<'py, f64>) -> PyResult<F64Array<'py>> {
         let n = rows_of(&counts, "counts", 3)?;
         let cv = counts.as_array();
-        let mut out = vec![0.0; 4 * n];
+        let mut out = zeros("predictions", &[n, 4])?;
         py.detach(|| batch::poly_predict(&self.model, &c_order(&cv), &mut out))
             .map_err(batch_error)?;
         Ok(new_array(py, out, &[n, 4]))
@@ -281,7 +281,7 @@ impl PolyCore {
         let fit = self.need_fit()?;
         let n = rows_of(&counts, "counts", 3)?;
         let cv = counts.as_array();
-        let mut out = vec![0.0; n];
+        let mut out = zeros("leverage", &[n])?;
         py.detach(|| batch::poly_leverage(fit, &c_order(&cv), &mut out))
             .map_err(batch_error)?;
         Ok(new_array(py, out, &[n]))
@@ -308,7 +308,7 @@ impl PolyCore {
             )));
         }
         let (cv, tv) = (counts.as_array(), targets.as_array());
-        let mut out = vec![0.0; 4 * n];
+        let mut out = zeros("predictions", &[n, 4])?;
         py.detach(|| batch::poly_loo(fit, &c_order(&cv), &c_order(&tv), &mut out))
             .map_err(batch_error)?;
         Ok(new_array(py, out, &[n, 4]))
@@ -325,7 +325,7 @@ impl PolyCore {
     ) -> PyResult<Bound<'py, PyArrayDyn<u8>>> {
         let n = rows_of(&counts, "counts", 3)?;
         let cv = counts.as_array();
-        let mut out = vec![0u8; n];
+        let mut out = zeros("coverage", &[n])?;
         py.detach(|| batch::poly_coverage(&self.model, &c_order(&cv), &mut out))
             .map_err(batch_error)?;
         Ok(u8_array(py, out, &[n]))

@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use cable_batch::ik::IkColumns;
 use cable_batch::robot as batch;
+use cable_batch::status::GoodRows;
 use cable_batch::BatchError;
 use cable_core::{IkSolver, Robot};
 use cable_io::CalibrationFile;
@@ -54,6 +55,43 @@ impl RobotCore {
 
     pub(crate) fn counts_rows(&self, counts: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<usize> {
         rows_of(counts, "counts", self.robot.count_len())
+    }
+
+    /// A robot batch of `per_row` outputs per configuration (output shape `(N,) +
+    /// row_shape`), by `run` over counts and an output slice. With `nan`
+    /// (`errors="nan"`), only the rows that give a result are computed (by `run`, so
+    /// exactly as the strict batch) and the others are NaN.
+    fn rows_batch<'py>(
+        &self,
+        py: Python<'py>,
+        counts: &PyReadonlyArrayDyn<'py, f64>,
+        strict: bool,
+        nan: bool,
+        what: &str,
+        row_shape: &[usize],
+        run: impl Fn(&[f64], &mut [f64]) -> Result<(), BatchError> + Sync,
+    ) -> PyResult<F64Array<'py>> {
+        let n = self.counts_rows(counts)?;
+        let shape: Vec<usize> = [n].iter().chain(row_shape).copied().collect();
+        let per_row = out_len::<f64>(what, row_shape)?;
+        let mut out = zeros(what, &shape)?;
+        let cv = counts.as_array();
+        let c = c_order(&cv);
+        if !nan {
+            py.detach(|| run(&c, &mut out)).map_err(batch_error)?;
+            return Ok(new_array(py, out, &shape));
+        }
+        let mut status = zeros("status", &[n])?;
+        let good = py
+            .detach(|| GoodRows::new(&self.robot, &c, strict, &mut status))
+            .map_err(batch_error)?;
+        let mut compact = zeros(what, &[good.len(), per_row])?;
+        py.detach(|| {
+            run(&good.counts(&c, self.robot.count_len()), &mut compact)?;
+            good.scatter(&compact, per_row, &mut out)
+        })
+        .map_err(batch_error)?;
+        Ok(new_array(py, out, &shape))
     }
 }
 
@@ -152,23 +190,21 @@ impl RobotCore {
         self.robot.section_offset()
     }
 
-    /// tip(counts, strict=False)
+    /// tip(counts, strict=False, nan=False)
     /// --
     ///
-    /// (N, 3) tip positions (m) for counts (N, 3 S).
-    #[pyo3(signature = (counts, strict=false))]
+    /// (N, 3) tip positions (m) for counts (N, 3 S); with `nan`, failing rows are NaN.
+    #[pyo3(signature = (counts, strict=false, nan=false))]
     fn tip<'py>(
         &self,
         py: Python<'py>,
         counts: PyReadonlyArrayDyn<'py, f64>,
         strict: bool,
+        nan: bool,
     ) -> PyResult<F64Array<'py>> {
-        let n = self.counts_rows(&counts)?;
-        let cv = counts.as_array();
-        let mut out = vec![0.0; 3 * n];
-        py.detach(|| batch::robot_tip(&self.robot, &c_order(&cv), strict, &mut out))
-            .map_err(batch_error)?;
-        Ok(new_array(py, out, &[n, 3]))
+        self.rows_batch(py, &counts, strict, nan, "tips", &[3], |c, o| {
+            batch::robot_tip(&self.robot, c, strict, o)
+        })
     }
 
     /// tip_cov(counts, strict=False)
@@ -188,8 +224,8 @@ impl RobotCore {
         let n = self.counts_rows(&counts)?;
         let w = self.robot.count_len();
         let cv = counts.as_array();
-        let mut tips = vec![0.0; 3 * n];
-        let mut cov = vec![0.0; 9 * n];
+        let mut tips = zeros("tips", &[n, 3])?;
+        let mut cov = zeros("covariances", &[n, 3, 3])?;
         py.detach(|| {
             let c = c_order(&cv);
             // the checks (and errors) of `tip`: non-finite counts, no shape, strict coverage
@@ -216,84 +252,131 @@ impl RobotCore {
         Ok((new_array(py, tips, &[n, 3]), new_array(py, cov, &[n, 3, 3])))
     }
 
-    /// poses(counts, strict=False)
+    /// poses(counts, strict=False, nan=False)
     /// --
     ///
-    /// (N, 4, 4) tip frames.
-    #[pyo3(signature = (counts, strict=false))]
+    /// (N, 4, 4) tip frames; with `nan`, failing rows are NaN.
+    #[pyo3(signature = (counts, strict=false, nan=false))]
     fn poses<'py>(
         &self,
         py: Python<'py>,
         counts: PyReadonlyArrayDyn<'py, f64>,
         strict: bool,
+        nan: bool,
     ) -> PyResult<F64Array<'py>> {
-        let n = self.counts_rows(&counts)?;
-        let cv = counts.as_array();
-        let mut out = vec![0.0; 16 * n];
-        py.detach(|| batch::robot_poses(&self.robot, &c_order(&cv), strict, &mut out))
-            .map_err(batch_error)?;
-        Ok(new_array(py, out, &[n, 4, 4]))
+        self.rows_batch(py, &counts, strict, nan, "poses", &[4, 4], |c, o| {
+            batch::robot_poses(&self.robot, c, strict, o)
+        })
     }
 
-    /// section_poses(counts, strict=False)
+    /// section_poses(counts, strict=False, nan=False)
     /// --
     ///
-    /// (N, S, 4, 4) section end frames in the base frame.
-    #[pyo3(signature = (counts, strict=false))]
+    /// (N, S, 4, 4) section end frames in the base frame; with `nan`, failing rows are
+    /// NaN.
+    #[pyo3(signature = (counts, strict=false, nan=false))]
     fn section_poses<'py>(
         &self,
         py: Python<'py>,
         counts: PyReadonlyArrayDyn<'py, f64>,
         strict: bool,
+        nan: bool,
     ) -> PyResult<F64Array<'py>> {
-        let n = self.counts_rows(&counts)?;
         let s = self.robot.len();
-        let cv = counts.as_array();
-        let mut out = vec![0.0; 16 * s * n];
-        py.detach(|| batch::robot_section_poses(&self.robot, &c_order(&cv), strict, &mut out))
-            .map_err(batch_error)?;
-        Ok(new_array(py, out, &[n, s, 4, 4]))
+        self.rows_batch(py, &counts, strict, nan, "section poses", &[s, 4, 4], |c, o| {
+            batch::robot_section_poses(&self.robot, c, strict, o)
+        })
     }
 
-    /// backbone(counts, points_per_section, strict=False)
+    /// backbone(counts, points_per_section, strict=False, nan=False)
     /// --
     ///
-    /// (N, 1 + S k, 3) backbone points (m).
-    #[pyo3(signature = (counts, points_per_section, strict=false))]
+    /// (N, 1 + S k, 3) backbone points (m); with `nan`, failing rows are NaN. Sizes are
+    /// checked before anything is allocated.
+    #[pyo3(signature = (counts, points_per_section, strict=false, nan=false))]
     fn backbone<'py>(
         &self,
         py: Python<'py>,
         counts: PyReadonlyArrayDyn<'py, f64>,
         points_per_section: usize,
         strict: bool,
+        nan: bool,
     ) -> PyResult<F64Array<'py>> {
-        let n = self.counts_rows(&counts)?;
-        let m = 1 + self.robot.len() * points_per_section;
-        let cv = counts.as_array();
-        let mut out = vec![0.0; 3 * m * n];
-        py.detach(|| batch::robot_backbone(&self.robot, &c_order(&cv), points_per_section, strict, &mut out))
-            .map_err(batch_error)?;
-        Ok(new_array(py, out, &[n, m, 3]))
+        let m = self
+            .robot
+            .len()
+            .checked_mul(points_per_section)
+            .and_then(|p| p.checked_add(1))
+            .ok_or_else(|| {
+                ShapeError::new_err((
+                    format!("backbone: {points_per_section} points per section is too many for any array"),
+                    None::<usize>,
+                    None::<usize>,
+                ))
+            })?;
+        self.rows_batch(py, &counts, strict, nan, "backbone", &[m, 3], |c, o| {
+            batch::robot_backbone(&self.robot, c, points_per_section, strict, o)
+        })
     }
 
-    /// shapes(counts, strict=False)
+    /// shapes(counts, strict=False, nan=False)
     /// --
     ///
-    /// Section shapes (curvature, phi, theta, arc_length, radius), each (N, S).
-    #[pyo3(signature = (counts, strict=false))]
+    /// Section shapes (curvature, phi, theta, arc_length, radius), each (N, S); with
+    /// `nan`, failing rows are NaN.
+    #[pyo3(signature = (counts, strict=false, nan=false))]
     fn shapes<'py>(
         &self,
         py: Python<'py>,
         counts: PyReadonlyArrayDyn<'py, f64>,
         strict: bool,
+        nan: bool,
     ) -> PyResult<ShapeArrays<'py>> {
         let n = self.counts_rows(&counts)?;
         let s = self.robot.len();
+        let mut out = ShapeBuffers::new("shapes", &[n, s])?;
         let cv = counts.as_array();
-        let mut out = ShapeBuffers::new(n * s);
-        py.detach(|| batch::robot_shapes(&self.robot, &c_order(&cv), strict, out.columns()))
+        let c = c_order(&cv);
+        if !nan {
+            py.detach(|| batch::robot_shapes(&self.robot, &c, strict, out.columns()))
+                .map_err(batch_error)?;
+            return Ok(out.into_arrays(py, &[n, s]));
+        }
+        let mut status = zeros("status", &[n])?;
+        let good = py
+            .detach(|| GoodRows::new(&self.robot, &c, strict, &mut status))
             .map_err(batch_error)?;
+        let mut compact = ShapeBuffers::new("shapes", &[good.len(), s])?;
+        py.detach(|| {
+            batch::robot_shapes(
+                &self.robot,
+                &good.counts(&c, self.robot.count_len()),
+                strict,
+                compact.columns(),
+            )?;
+            compact.scatter(&good, s, &mut out)
+        })
+        .map_err(batch_error)?;
         Ok(out.into_arrays(py, &[n, s]))
+    }
+
+    /// status(counts, strict=False)
+    /// --
+    ///
+    /// (N,) uint8 `RowStatus` codes of counts (N, 3 S): 0 where the batch gives a result.
+    #[pyo3(signature = (counts, strict=false))]
+    fn status<'py>(
+        &self,
+        py: Python<'py>,
+        counts: PyReadonlyArrayDyn<'py, f64>,
+        strict: bool,
+    ) -> PyResult<Bound<'py, PyArrayDyn<u8>>> {
+        let n = self.counts_rows(&counts)?;
+        let mut out = zeros("status", &[n])?;
+        let cv = counts.as_array();
+        py.detach(|| cable_batch::status::robot_status(&self.robot, &c_order(&cv), strict, &mut out))
+            .map_err(batch_error)?;
+        Ok(u8_array(py, out, &[n]))
     }
 
     /// jacobian(counts)
@@ -308,7 +391,7 @@ impl RobotCore {
         let n = self.counts_rows(&counts)?;
         let w = self.robot.count_len();
         let cv = counts.as_array();
-        let mut out = vec![0.0; 3 * w * n];
+        let mut out = zeros("jacobians", &[n, 3, w])?;
         py.detach(|| batch::robot_jacobian(&self.robot, &c_order(&cv), &mut out))
             .map_err(batch_error)?;
         Ok(new_array(py, out, &[n, 3, w]))
@@ -343,7 +426,11 @@ impl RobotCore {
         let solver = self.solver(py)?;
         let tv = targets.as_array();
         let iv = initial.as_ref().map(|i| i.as_array());
-        let (mut counts, mut residual, mut converged) = (vec![0.0; w * n], vec![0.0; n], vec![false; n]);
+        let (mut counts, mut residual, mut converged) = (
+            zeros("counts", &[n, w])?,
+            zeros("residual", &[n])?,
+            zeros("converged", &[n])?,
+        );
         py.detach(|| {
             let t = c_order(&tv);
             let i = iv.as_ref().map(c_order);
@@ -379,7 +466,7 @@ impl RobotCore {
         let n = self.counts_rows(&counts)?;
         let s = self.robot.len();
         let cv = counts.as_array();
-        let mut out = vec![0u8; n * s];
+        let mut out = zeros("coverage", &[n, s])?;
         py.detach(|| batch::robot_coverage(&self.robot, &c_order(&cv), &mut out))
             .map_err(batch_error)?;
         Ok(u8_array(py, out, &[n, s]))

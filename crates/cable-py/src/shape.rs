@@ -46,7 +46,7 @@ pub(crate) fn shape_from_lengths<'py>(
     let section = geometry(length, tendon_radius, tendon_angles, true)?;
     let lv = lengths.as_array();
     let cv = compression.as_ref().map(|c| c.as_array());
-    let mut out = ShapeBuffers::new(n);
+    let mut out = ShapeBuffers::new("shapes", &[n])?;
     py.detach(|| {
         let l = c_order(&lv);
         let c = cv.as_ref().map(c_order);
@@ -77,7 +77,7 @@ pub(crate) fn lengths_from_shape<'py>(
     len_of(&arc_length, "arc_length", Some(n))?;
     let section = geometry(length, tendon_radius, tendon_angles, true)?;
     let (pv, tv, sv) = (phi.as_array(), theta.as_array(), arc_length.as_array());
-    let mut out = vec![0.0; 3 * n];
+    let mut out = zeros("lengths", &[n, 3])?;
     py.detach(|| batch::lengths_from_shapes(&section, &c_order(&pv), &c_order(&tv), &c_order(&sv), &mut out))
         .map_err(batch_error)?;
     Ok(new_array(py, out, &[n, 3]))
@@ -123,7 +123,7 @@ pub(crate) fn shape_poses<'py>(
     }
     let (n, s) = (shape[0], shape[1]);
     let (pv, tv, sv) = (phi.as_array(), theta.as_array(), arc_length.as_array());
-    let mut out = vec![0.0; 16 * s * n];
+    let mut out = zeros("poses", &[n, s, 4, 4])?;
     py.detach(|| {
         batch::shape_poses(
             s,
@@ -154,8 +154,8 @@ pub(crate) fn split_compression<'py>(
     // Only `springs` matters for the split.
     let section = geometry(1.0, 1.0, None, springs)?;
     let ov = observed.as_array();
-    let mut c = vec![0.0; n];
-    let mut m = vec![0.0; 3 * n];
+    let mut c = zeros("compression", &[n])?;
+    let mut m = zeros("modeled", &[n, 3])?;
     py.detach(|| batch::split_compression(&section, &c_order(&ov), &mut c, &mut m))
         .map_err(batch_error)?;
     Ok((new_array(py, c, &[n]), new_array(py, m, &[n, 3])))

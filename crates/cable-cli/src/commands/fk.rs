@@ -6,19 +6,21 @@ use std::fs::File;
 use std::io::{self, BufRead, BufReader, Write};
 use std::path::Path;
 
-use cable_core::{chain_pose, Arc, Coverage, Pose, Robot, TipPrediction, UncertaintyStatus, MAX_SECTIONS};
+use cable_core::{
+    chain_pose, Arc, Coverage, Pose, Robot, RowStatus, TipPrediction, UncertaintyStatus, MAX_SECTIONS,
+};
 use cable_io::output_file::refuse_output_naming_input;
 use cable_io::table::{split_fields, Table};
 use cable_io::CalibrationFile;
 
-use crate::cli::{FkArgs, TableFormat};
+use crate::cli::{FkArgs, RowErrors, TableFormat};
 use crate::error::{CliError, CliResult};
 use crate::interrupt;
 use crate::output::{write_num, Output};
 use crate::progress;
 
-/// The CSV header of the output.
-pub fn csv_header(pose: bool, cov: bool) -> String {
+/// The CSV header of the output (`status`: the column of `--errors nan`).
+pub fn csv_header(pose: bool, cov: bool, status: bool) -> String {
     let mut h = String::from("x_m,y_m,z_m");
     if pose {
         h.push_str(",r11,r12,r13,r21,r22,r23,r31,r32,r33");
@@ -27,6 +29,9 @@ pub fn csv_header(pose: bool, cov: bool) -> String {
         h.push(',');
         h.push_str(&COV_COLUMNS.join(","));
         h.push_str(",uncertainty");
+    }
+    if status {
+        h.push_str(",status");
     }
     h.push('\n');
     h
@@ -119,13 +124,15 @@ pub fn select_columns(headers: &[String], count_len: usize) -> Result<Vec<usize>
 /// Writes one output row (CSV) or one element of the JSON list (with its leading comma
 /// unless `first`); with `cov`, the tip covariance of a new measurement and its status
 /// (CSV: `inf` entries when unbounded, empty when the model has no uncertainty; JSON:
-/// `tip_cov_m2` null unless bounded).
+/// `tip_cov_m2` null unless bounded); with `status` (`--errors nan`), the row's status
+/// last.
 pub fn write_row(
     w: &mut impl Write,
     format: TableFormat,
     pose: bool,
     p: &Pose<f64>,
     cov: Option<&TipPrediction<f64>>,
+    status: Option<RowStatus>,
     first: bool,
 ) -> io::Result<()> {
     let t = &p.translation;
@@ -156,6 +163,9 @@ pub fn write_row(
                 }
                 w.write_all(b",")?;
                 w.write_all(status_name(c.status).as_bytes())?;
+            }
+            if let Some(s) = status {
+                write!(w, ",{s}")?;
             }
             w.write_all(b"\n")
         }
@@ -202,7 +212,47 @@ pub fn write_row(
                 }
                 write!(w, ", \"uncertainty\": \"{}\"", status_name(c.status))?;
             }
+            if let Some(s) = status {
+                write!(w, ", \"status\": \"{s}\"")?;
+            }
             w.write_all(b"}")
+        }
+    }
+}
+
+/// Writes a row the model gave no result for (`--errors nan`): NaN in every number (JSON:
+/// null), `unavailable` uncertainty, and the status naming the reason; the columns of
+/// [`write_row`].
+pub fn write_failed_row(
+    w: &mut impl Write,
+    format: TableFormat,
+    pose: bool,
+    cov: bool,
+    status: RowStatus,
+    first: bool,
+) -> io::Result<()> {
+    match format {
+        TableFormat::Csv => {
+            w.write_all(b"nan,nan,nan")?;
+            if pose {
+                w.write_all(&b",nan".repeat(9))?;
+            }
+            if cov {
+                w.write_all(&b",nan".repeat(COV_COLUMNS.len()))?;
+                w.write_all(b",unavailable")?;
+            }
+            writeln!(w, ",{status}")
+        }
+        TableFormat::Json => {
+            w.write_all(if first { b"  " } else { b",\n  " })?;
+            w.write_all(b"{\"tip_m\": null")?;
+            if pose {
+                w.write_all(b", \"rotation\": null")?;
+            }
+            if cov {
+                w.write_all(b", \"tip_cov_m2\": null, \"uncertainty\": \"unavailable\"")?;
+            }
+            write!(w, ", \"status\": \"{status}\"}}")
         }
     }
 }
@@ -302,7 +352,44 @@ pub fn run(args: &FkArgs) -> CliResult {
     }
 }
 
+/// The tip pose (and with `cov` its covariance) of one row of counts, or the status and
+/// message of why the model gives none.
+fn row_result(
+    robot: &Robot<f64>,
+    names: &[String],
+    counts: &[f64],
+    cov: bool,
+    arcs: &mut [Arc<f64>; MAX_SECTIONS],
+) -> Result<(Pose<f64>, Option<TipPrediction<f64>>), (RowStatus, String)> {
+    for (j, sec) in robot.sections().enumerate() {
+        arcs[j] = sec
+            .arc([counts[3 * j], counts[3 * j + 1], counts[3 * j + 2]])
+            .map_err(|e| (RowStatus::of_error(e), format!("section `{}`: {e}", names[j])))?;
+    }
+    let pose = chain_pose(&arcs[..robot.len()], robot.section_offset());
+    if !(pose.translation.iter().all(|v| v.is_finite()) && pose.rotation.iter().all(|v| v.is_finite())) {
+        return Err((
+            RowStatus::NonFiniteShape,
+            "the model gives a non-finite pose".into(),
+        ));
+    }
+    if !cov {
+        return Ok((pose, None));
+    }
+    let c = robot
+        .tip_with_covariance(counts)
+        .map_err(|e| (RowStatus::of_error(e), e.to_string()))?;
+    if c.status == UncertaintyStatus::Bounded && !c.covariance.iter().all(|v| v.is_finite()) {
+        return Err((
+            RowStatus::NonFiniteShape,
+            "the model gives a non-finite covariance".into(),
+        ));
+    }
+    Ok((pose, Some(c)))
+}
+
 fn stream(args: &FkArgs, robot: &Robot<f64>, names: &[String], out: &mut Output) -> CliResult {
+    let nan_rows = args.errors == RowErrors::Nan;
     let path: &Path = &args.counts;
     let file_name = path.display().to_string();
     let io_err = |source: io::Error| {
@@ -358,7 +445,9 @@ fn stream(args: &FkArgs, robot: &Robot<f64>, names: &[String], out: &mut Output)
                 select_columns(&headers, count_len).map_err(|m| csv_error(&file_name, line_no, None, m))?;
             let e = out.error();
             match args.format {
-                TableFormat::Csv => out.writer().write_all(csv_header(args.pose, args.cov).as_bytes()),
+                TableFormat::Csv => out
+                    .writer()
+                    .write_all(csv_header(args.pose, args.cov, nan_rows).as_bytes()),
                 TableFormat::Json => out.writer().write_all(b"[\n"),
             }
             .map_err(e)?;
@@ -408,41 +497,27 @@ fn stream(args: &FkArgs, robot: &Robot<f64>, names: &[String], out: &mut Output)
                 listed.push(format!("line {line_no} ({note})"));
             }
         }
-        for (j, sec) in robot.sections().enumerate() {
-            arcs[j] = sec
-                .arc([counts[3 * j], counts[3 * j + 1], counts[3 * j + 2]])
-                .map_err(|e| {
-                    CliError::Input(format!("{file_name}:{line_no}: section `{}`: {e}", names[j]))
-                })?;
-        }
-        let pose = chain_pose(&arcs[..robot.len()], robot.section_offset());
-        if !(pose.translation.iter().all(|v| v.is_finite()) && pose.rotation.iter().all(|v| v.is_finite())) {
-            return Err(CliError::Input(format!(
-                "{file_name}:{line_no}: the model gives a non-finite pose"
-            )));
-        }
-        let cov = if args.cov {
-            let c = robot
-                .tip_with_covariance(counts)
-                .map_err(|e| CliError::Input(format!("{file_name}:{line_no}: {e}")))?;
-            if c.status == UncertaintyStatus::Bounded && !c.covariance.iter().all(|v| v.is_finite()) {
-                return Err(CliError::Input(format!(
-                    "{file_name}:{line_no}: the model gives a non-finite covariance"
-                )));
-            }
-            Some(c)
-        } else {
-            None
-        };
         let e = out.error();
-        write_row(
-            &mut out.writer(),
-            args.format,
-            args.pose,
-            &pose,
-            cov.as_ref(),
-            rows == 0,
-        )
+        match row_result(robot, names, counts, args.cov, &mut arcs) {
+            Ok((pose, cov)) => write_row(
+                &mut out.writer(),
+                args.format,
+                args.pose,
+                &pose,
+                cov.as_ref(),
+                nan_rows.then_some(RowStatus::Ok),
+                rows == 0,
+            ),
+            Err((status, _)) if nan_rows => write_failed_row(
+                &mut out.writer(),
+                args.format,
+                args.pose,
+                args.cov,
+                status,
+                rows == 0,
+            ),
+            Err((_, message)) => return Err(CliError::Input(format!("{file_name}:{line_no}: {message}"))),
+        }
         .map_err(e)?;
         rows += 1;
         if rows % INTERRUPT_EVERY == 0
@@ -548,23 +623,23 @@ mod tests {
             translation: cable_core::nalgebra::Vector3::new(0.0, -0.0, 0.79),
         };
         let mut v = Vec::new();
-        write_row(&mut v, TableFormat::Csv, false, &p, None, true).unwrap();
-        write_row(&mut v, TableFormat::Csv, true, &p, None, false).unwrap();
+        write_row(&mut v, TableFormat::Csv, false, &p, None, None, true).unwrap();
+        write_row(&mut v, TableFormat::Csv, true, &p, None, None, false).unwrap();
         assert_eq!(
             String::from_utf8(v).unwrap(),
             "0.0,0.0,0.79\n0.0,0.0,0.79,1.0,0.0,0.0,0.0,0.0,-1.0,0.0,1.0,0.0\n"
         );
         let mut v = b"[\n".to_vec();
-        write_row(&mut v, TableFormat::Json, true, &p, None, true).unwrap();
-        write_row(&mut v, TableFormat::Json, false, &p, None, false).unwrap();
+        write_row(&mut v, TableFormat::Json, true, &p, None, None, true).unwrap();
+        write_row(&mut v, TableFormat::Json, false, &p, None, None, false).unwrap();
         v.extend_from_slice(b"\n]\n");
         let parsed: serde_json::Value = serde_json::from_slice(&v).unwrap();
         assert_eq!(parsed[0]["tip_m"], serde_json::json!([0.0, 0.0, 0.79]));
         assert_eq!(parsed[0]["rotation"][1], serde_json::json!([0.0, 0.0, -1.0]));
         assert!(parsed[1].get("rotation").is_none());
-        assert_eq!(csv_header(false, false), "x_m,y_m,z_m\n");
-        assert_eq!(csv_header(true, false).trim_end().split(',').count(), 12);
-        assert_eq!(csv_header(false, true).trim_end().split(',').count(), 10);
+        assert_eq!(csv_header(false, false, false), "x_m,y_m,z_m\n");
+        assert_eq!(csv_header(true, false, false).trim_end().split(',').count(), 12);
+        assert_eq!(csv_header(false, true, false).trim_end().split(',').count(), 10);
     }
 
     #[test]
@@ -586,7 +661,7 @@ mod tests {
             UncertaintyStatus::Unbounded,
             UncertaintyStatus::Unavailable,
         ] {
-            write_row(&mut v, TableFormat::Csv, false, &p, Some(&pred(s)), true).unwrap();
+            write_row(&mut v, TableFormat::Csv, false, &p, Some(&pred(s)), None, true).unwrap();
         }
         assert_eq!(
             String::from_utf8(v).unwrap(),
@@ -601,6 +676,7 @@ mod tests {
             false,
             &p,
             Some(&pred(UncertaintyStatus::Bounded)),
+            None,
             true,
         )
         .unwrap();
@@ -610,6 +686,7 @@ mod tests {
             false,
             &p,
             Some(&pred(UncertaintyStatus::Unbounded)),
+            None,
             false,
         )
         .unwrap();
@@ -619,5 +696,53 @@ mod tests {
         assert_eq!(parsed[0]["uncertainty"], "bounded");
         assert!(parsed[1]["tip_cov_m2"].is_null());
         assert_eq!(parsed[1]["uncertainty"], "unbounded");
+    }
+
+    /// `--errors nan`: a failed row has the columns of a good one, NaN (JSON: null) in
+    /// every number, and its status last.
+    #[test]
+    fn failed_rows_keep_the_columns() {
+        let p = Pose::<f64>::identity();
+        for (pose, cov) in [(false, false), (true, false), (true, true)] {
+            let mut v = Vec::new();
+            write_row(
+                &mut v,
+                TableFormat::Csv,
+                pose,
+                &p,
+                None,
+                Some(RowStatus::Ok),
+                true,
+            )
+            .unwrap();
+            let header = csv_header(pose, cov, true);
+            let mut f = Vec::new();
+            write_failed_row(&mut f, TableFormat::Csv, pose, cov, RowStatus::NoArcLength, false).unwrap();
+            let f = String::from_utf8(f).unwrap();
+            assert_eq!(f.split(',').count(), header.split(',').count(), "{f}");
+            assert!(
+                f.ends_with(",no_arc_length\n") && f.starts_with("nan,nan,nan"),
+                "{f}"
+            );
+            if !cov {
+                let v = String::from_utf8(v).unwrap();
+                assert_eq!(v.split(',').count(), header.split(',').count(), "{v}");
+                assert!(v.ends_with(",ok\n"), "{v}");
+            }
+        }
+        let mut v = b"[\n".to_vec();
+        write_failed_row(
+            &mut v,
+            TableFormat::Json,
+            true,
+            true,
+            RowStatus::NonFiniteShape,
+            true,
+        )
+        .unwrap();
+        v.extend_from_slice(b"\n]\n");
+        let parsed: serde_json::Value = serde_json::from_slice(&v).unwrap();
+        assert!(parsed[0]["tip_m"].is_null() && parsed[0]["rotation"].is_null());
+        assert_eq!(parsed[0]["status"], "non_finite_shape");
     }
 }

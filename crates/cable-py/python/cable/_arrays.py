@@ -15,7 +15,13 @@ _REAL_KINDS = "fiu"
 
 
 def as_f64(x, name):
-    """``x`` as a float64 array, without a copy when it already is one."""
+    """``x`` as a float64 array, without a copy when it already is one. Masked arrays
+    are refused: their mask would be silently dropped."""
+    if isinstance(x, np.ma.MaskedArray):
+        raise DtypeError(
+            f"{name}: masked arrays are not supported (the mask would be ignored); pass "
+            "x.filled(np.nan) or drop the masked rows"
+        )
     a = np.asarray(x)
     if a.dtype.kind not in _REAL_KINDS:
         raise DtypeError(

@@ -51,7 +51,8 @@ class ShapeError(CableError, ValueError):
 
 
 class DtypeError(CableError, TypeError):
-    """An array is not of a real numeric dtype (float, signed or unsigned integer)."""
+    """An array is not of a real numeric dtype (float, signed or unsigned integer), or is
+    a masked array (whose mask would be ignored)."""
 
 
 class ArgumentTypeError(CableError, TypeError):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 
 import numpy as np
 
@@ -26,6 +27,13 @@ from cable.shape import Shapes
 __all__ = ["Section", "Robot"]
 
 _DEFAULT_ANGLES = tuple(float(a) for a in _cable.DEFAULT_TENDON_ANGLES_RAD)
+
+
+def _nan_mode(errors):
+    """``errors="raise"`` -> False, ``"nan"`` -> True."""
+    if isinstance(errors, str) and errors in ("raise", "nan"):
+        return errors == "nan"
+    raise ArgumentTypeError(f'errors: expected "raise" or "nan", got {errors!r}')
 
 
 class Section:
@@ -234,7 +242,46 @@ class Robot:
     def _counts(self, counts):
         return rows(counts, "counts", self.count_len, single=True)
 
-    def tip(self, counts, strict=False, return_cov=False):
+    def status(self, counts, strict=False):
+        """Why each configuration has no result: a uint8 code per row, 0 for a row that
+        :meth:`tip`, :meth:`poses`, :meth:`section_poses`, :meth:`backbone` and
+        :meth:`shapes` compute (with the same ``strict``), else the reason they refuse
+        it (with ``errors="nan"`` that row is NaN).
+
+        The codes (``RowStatus`` of ``cable-core``, also the ``status`` column of
+        ``cable-cli fk --errors nan``, where they are written as the names in
+        brackets):
+
+        * 0 (``ok``): the row has a result.
+        * 1 (``non_finite_count``): a count is NaN or infinite.
+        * 2 (``outside_range``): ``strict`` only: a count is outside the range its
+          section's model was fitted on.
+        * 3 (``unseen_pattern``): ``strict`` only: the counts pull a combination of
+          tendons the fit data never had.
+        * 4 (``beyond_data``): ``strict`` only: farther from the fit data than any
+          fitted row.
+        * 5 (``no_arc_length``): a section's model gives length changes that leave an
+          arc length s <= 0 (eq. 5.6): no physical shape (typically all three tendons
+          pulled far beyond the data).
+        * 6 (``non_finite_shape``): a section's model gives non-finite length changes
+          (counts so large that the polynomial overflows).
+        * 7 (``model_error``): any other refusal of the model.
+
+        Args:
+            counts: (N, 3 S) encoder counts, or (3 S,).
+            strict: also refuse counts outside each model's fit data (codes 2-4).
+
+        Returns:
+            (N,) uint8 codes; a 0-d uint8 array for one configuration.
+
+        Raises:
+            ShapeError: counts not (N, 3 S).
+        """
+        c, single = self._counts(counts)
+        out = self._core.status(c, bool(strict))
+        return out[0, ...] if single else out
+
+    def tip(self, counts, strict=False, return_cov=False, errors="raise"):
         """Tip positions in the base frame (eq. 5.46), optionally with their predictive
         covariance.
 
@@ -242,6 +289,10 @@ class Robot:
             counts: (N, 3 S) encoder counts, sections base to tip; or (3 S,).
             strict: refuse counts outside each model's fit data.
             return_cov: also return the covariance of a new measurement of each tip.
+            errors: ``"raise"`` (default) raises for the first row without a result;
+                ``"nan"`` makes such rows all NaN and computes the others exactly as
+                ``"raise"`` would (:meth:`status` says why a row failed).
+                Not with ``return_cov``.
 
         Returns:
             (N, 3) float64 tip positions x, y, z (m); (3,) for one configuration.
@@ -266,52 +317,68 @@ class Robot:
             NonFiniteError: NaN/inf counts (``row``, ``section`` say where).
             DomainError: a model gives no physical shape (arc length <= 0).
             CoverageError: with ``strict``, counts outside the fit data.
+            ArgumentTypeError: ``errors`` not ``"raise"`` or ``"nan"``, or ``"nan"``
+                with ``return_cov``.
         """
+        nan = _nan_mode(errors)
         c, single = self._counts(counts)
         if return_cov:
+            if nan:
+                raise ArgumentTypeError('errors="nan" does not go with return_cov=True')
             tips, cov = self._core.tip_cov(c, bool(strict))
             return (tips[0], cov[0]) if single else (tips, cov)
-        out = self._core.tip(c, bool(strict))
+        out = self._core.tip(c, bool(strict), nan)
         return out[0] if single else out
 
-    def poses(self, counts, strict=False):
+    def poses(self, counts, strict=False, errors="raise"):
         """Tip frames: homogeneous transforms base -> tip (eq. 5.46).
 
         Args:
             counts: (N, 3 S) encoder counts, or (3 S,).
             strict: refuse counts outside each model's fit data.
+            errors: ``"raise"`` (default) raises for the first row without a result;
+                ``"nan"`` makes such rows all NaN and computes the others exactly as
+                ``"raise"`` would (:meth:`status` says why a row failed).
 
         Returns:
             (N, 4, 4) float64: rotation in ``[:, :3, :3]``, position (m) in
             ``[:, :3, 3]``, last row (0, 0, 0, 1); (4, 4) for one configuration.
         """
+        nan = _nan_mode(errors)
         c, single = self._counts(counts)
-        out = self._core.poses(c, bool(strict))
+        out = self._core.poses(c, bool(strict), nan)
         return out[0] if single else out
 
-    def section_poses(self, counts, strict=False):
+    def section_poses(self, counts, strict=False, errors="raise"):
         """The frame at the end of each section, in the base frame, as chained by
         eq. 5.46 (``section_poses(c)[:, -1]`` equals ``poses(c)``).
 
         Args:
             counts: (N, 3 S) encoder counts, or (3 S,).
             strict: refuse counts outside each model's fit data.
+            errors: ``"raise"`` (default) raises for the first row without a result;
+                ``"nan"`` makes such rows all NaN and computes the others exactly as
+                ``"raise"`` would (:meth:`status` says why a row failed).
 
         Returns:
             (N, S, 4, 4) float64 homogeneous transforms (m); (S, 4, 4) for one
             configuration.
         """
+        nan = _nan_mode(errors)
         c, single = self._counts(counts)
-        out = self._core.section_poses(c, bool(strict))
+        out = self._core.section_poses(c, bool(strict), nan)
         return out[0] if single else out
 
-    def backbone(self, counts, points_per_section=10, strict=False):
+    def backbone(self, counts, points_per_section=10, strict=False, errors="raise"):
         """Points along the backbone, for drawing.
 
         Args:
             counts: (N, 3 S) encoder counts, or (3 S,).
             points_per_section: k >= 1 points per section.
             strict: refuse counts outside each model's fit data.
+            errors: ``"raise"`` (default) raises for the first row without a result;
+                ``"nan"`` makes such rows all NaN and computes the others exactly as
+                ``"raise"`` would (:meth:`status` says why a row failed).
 
         Returns:
             (N, 1 + S k, 3) float64 points (m) in the base frame: the base origin, then
@@ -320,27 +387,37 @@ class Robot:
 
         Raises:
             DomainError: ``points_per_section`` < 1.
+            ShapeError: the output would be too large for any array.
+            MemoryError: the output cannot be allocated (sizes are checked first:
+                never an abort).
         """
+        nan = _nan_mode(errors)
         k = integer(points_per_section, "points_per_section")
         if k < 1:
             raise DomainError(f"points_per_section: expected >= 1, got {k}")
+        if k > sys.maxsize:
+            raise ShapeError(f"points_per_section: {k} points per section is too many for any array")
         c, single = self._counts(counts)
-        out = self._core.backbone(c, k, bool(strict))
+        out = self._core.backbone(c, k, bool(strict), nan)
         return out[0] if single else out
 
-    def shapes(self, counts, strict=False):
+    def shapes(self, counts, strict=False, errors="raise"):
         """The shape of every section: each count model, then eqs. 5.41-5.43.
 
         Args:
             counts: (N, 3 S) encoder counts, or (3 S,).
             strict: refuse counts outside each model's fit data.
+            errors: ``"raise"`` (default) raises for the first row without a result;
+                ``"nan"`` makes such rows all NaN and computes the others exactly as
+                ``"raise"`` would (:meth:`status` says why a row failed).
 
         Returns:
             :class:`cable.Shapes` of (N, S) arrays (curvature 1/m, phi rad, theta rad,
             arc_length m, radius m); (S,) arrays for one configuration.
         """
+        nan = _nan_mode(errors)
         c, single = self._counts(counts)
-        out = self._core.shapes(c, bool(strict))
+        out = self._core.shapes(c, bool(strict), nan)
         return Shapes(*(a[0] for a in out)) if single else Shapes(*out)
 
     def coverage(self, counts):

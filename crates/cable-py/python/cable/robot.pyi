@@ -62,26 +62,45 @@ class Robot:
     def __len__(self) -> int: ...
     @overload
     def tip(
-        self, counts: ArrayLike, strict: bool = False, return_cov: Literal[False] = False
+        self,
+        counts: ArrayLike,
+        strict: bool = False,
+        return_cov: Literal[False] = False,
+        errors: Literal["raise", "nan"] = "raise",
     ) -> NDArray[np.float64]: ...
     @overload
     def tip(
-        self, counts: ArrayLike, strict: bool = False, *, return_cov: Literal[True]
+        self, counts: ArrayLike, strict: bool = False, *, return_cov: Literal[True], errors: Literal["raise"] = "raise"
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
     @overload
     def tip(
-        self, counts: ArrayLike, strict: bool, return_cov: Literal[True]
+        self, counts: ArrayLike, strict: bool, return_cov: Literal[True], errors: Literal["raise"] = "raise"
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
     @overload
     def tip(
-        self, counts: ArrayLike, strict: bool = False, return_cov: bool = False
+        self,
+        counts: ArrayLike,
+        strict: bool = False,
+        return_cov: bool = False,
+        errors: Literal["raise", "nan"] = "raise",
     ) -> NDArray[np.float64] | tuple[NDArray[np.float64], NDArray[np.float64]]: ...
-    def poses(self, counts: ArrayLike, strict: bool = False) -> NDArray[np.float64]: ...
-    def section_poses(self, counts: ArrayLike, strict: bool = False) -> NDArray[np.float64]: ...
-    def backbone(
-        self, counts: ArrayLike, points_per_section: int = 10, strict: bool = False
+    def poses(
+        self, counts: ArrayLike, strict: bool = False, errors: Literal["raise", "nan"] = "raise"
     ) -> NDArray[np.float64]: ...
-    def shapes(self, counts: ArrayLike, strict: bool = False) -> Shapes: ...
+    def section_poses(
+        self, counts: ArrayLike, strict: bool = False, errors: Literal["raise", "nan"] = "raise"
+    ) -> NDArray[np.float64]: ...
+    def backbone(
+        self,
+        counts: ArrayLike,
+        points_per_section: int = 10,
+        strict: bool = False,
+        errors: Literal["raise", "nan"] = "raise",
+    ) -> NDArray[np.float64]: ...
+    def shapes(
+        self, counts: ArrayLike, strict: bool = False, errors: Literal["raise", "nan"] = "raise"
+    ) -> Shapes: ...
+    def status(self, counts: ArrayLike, strict: bool = False) -> NDArray[np.uint8]: ...
     def coverage(self, counts: ArrayLike) -> NDArray[np.uint8]: ...
     def jacobian(self, counts: ArrayLike) -> NDArray[np.float64]: ...
     def ik(

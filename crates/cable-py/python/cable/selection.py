@@ -248,8 +248,8 @@ def fit_section(
         springs: whether the section compresses.
         tendon_angles: (3,) tendon angles (rad); default (0, 2 pi/3, 4 pi/3).
         model: ``"auto"`` or one family name.
-        families: with ``"auto"``, the candidate names; default
-            :data:`DEFAULT_FAMILIES`.
+        families: with ``"auto"``, the candidate names (a list, or one name as a
+            str); default :data:`DEFAULT_FAMILIES`.
         folds: folds of the repeated k-fold cross-validation (>= 2).
         repeats: its repeats (seeds 1..repeats, >= 1).
         loo: also leave-one-out (one refit per row; the kernel families make it slow:
@@ -339,7 +339,13 @@ def fit_section(
         note = f"all {n} rows"
     model = str(model)
     if model == "auto":
-        fams = list(DEFAULT_FAMILIES) if families is None else [str(f) for f in families]
+        if families is None:
+            fams = list(DEFAULT_FAMILIES)
+        elif isinstance(families, str):
+            # one name, not its characters
+            fams = [families]
+        else:
+            fams = [str(f) for f in families]
     else:
         if families is not None:
             raise ArgumentTypeError(f"families: only with model='auto' (got model={model!r})")
