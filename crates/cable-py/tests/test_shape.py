@@ -3,7 +3,7 @@ against the equations in numpy (tests/reference.py)."""
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import cable
@@ -97,6 +97,11 @@ def test_other_tendon_layouts(rng):
     r=st.floats(5e-4, 0.02),
 )
 def test_round_trip_shape_lengths_shape(phi, theta, s, length, r):
+    # inside the physical domain of a shape (lambda >= r, |l_i| <= L0; eq. 5.20), which
+    # both functions refuse to leave
+    b = np.array([0.0, 2 * np.pi / 3, 4 * np.pi / 3])
+    assume(phi * r <= s * (1 - 1e-9))
+    assume(np.all(np.abs(s - length - r * phi * np.cos(theta - b)) <= length * (1 - 1e-9)))
     l = cable.lengths_from_shape([phi], [theta], [s], length, r)
     back = cable.shape_from_lengths(l, length, r)
     assert back.arc_length[0] == pytest.approx(s, rel=1e-12, abs=1e-14)
