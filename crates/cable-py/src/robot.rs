@@ -18,6 +18,13 @@ use crate::arrays::*;
 use crate::calibration::SectionCore;
 use crate::errors::*;
 
+/// `strict` coverage checks, and `errors="nan"` (`nan`) of a robot batch.
+#[derive(Debug, Clone, Copy)]
+struct RowMode {
+    strict: bool,
+    nan: bool,
+}
+
 /// A calibrated multi-section cable and the calibration file it came from. Private: use
 /// `cable.Robot`.
 #[pyclass(name = "RobotCore", module = "cable._cable", frozen)]
@@ -65,8 +72,7 @@ impl RobotCore {
         &self,
         py: Python<'py>,
         counts: &PyReadonlyArrayDyn<'py, f64>,
-        strict: bool,
-        nan: bool,
+        RowMode { strict, nan }: RowMode,
         what: &str,
         row_shape: &[usize],
         run: impl Fn(&[f64], &mut [f64]) -> Result<(), BatchError> + Sync,
@@ -202,7 +208,7 @@ impl RobotCore {
         strict: bool,
         nan: bool,
     ) -> PyResult<F64Array<'py>> {
-        self.rows_batch(py, &counts, strict, nan, "tips", &[3], |c, o| {
+        self.rows_batch(py, &counts, RowMode { strict, nan }, "tips", &[3], |c, o| {
             batch::robot_tip(&self.robot, c, strict, o)
         })
     }
@@ -264,7 +270,7 @@ impl RobotCore {
         strict: bool,
         nan: bool,
     ) -> PyResult<F64Array<'py>> {
-        self.rows_batch(py, &counts, strict, nan, "poses", &[4, 4], |c, o| {
+        self.rows_batch(py, &counts, RowMode { strict, nan }, "poses", &[4, 4], |c, o| {
             batch::robot_poses(&self.robot, c, strict, o)
         })
     }
@@ -283,9 +289,14 @@ impl RobotCore {
         nan: bool,
     ) -> PyResult<F64Array<'py>> {
         let s = self.robot.len();
-        self.rows_batch(py, &counts, strict, nan, "section poses", &[s, 4, 4], |c, o| {
-            batch::robot_section_poses(&self.robot, c, strict, o)
-        })
+        self.rows_batch(
+            py,
+            &counts,
+            RowMode { strict, nan },
+            "section poses",
+            &[s, 4, 4],
+            |c, o| batch::robot_section_poses(&self.robot, c, strict, o),
+        )
     }
 
     /// backbone(counts, points_per_section, strict=False, nan=False)
@@ -314,9 +325,14 @@ impl RobotCore {
                     None::<usize>,
                 ))
             })?;
-        self.rows_batch(py, &counts, strict, nan, "backbone", &[m, 3], |c, o| {
-            batch::robot_backbone(&self.robot, c, points_per_section, strict, o)
-        })
+        self.rows_batch(
+            py,
+            &counts,
+            RowMode { strict, nan },
+            "backbone",
+            &[m, 3],
+            |c, o| batch::robot_backbone(&self.robot, c, points_per_section, strict, o),
+        )
     }
 
     /// shapes(counts, strict=False, nan=False)

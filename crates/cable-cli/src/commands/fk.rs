@@ -352,6 +352,9 @@ pub fn run(args: &FkArgs) -> CliResult {
     }
 }
 
+/// A row's tip pose and covariance, or why it has none (status and message).
+type RowResult = Result<(Pose<f64>, Option<TipPrediction<f64>>), (RowStatus, String)>;
+
 /// The tip pose (and with `cov` its covariance) of one row of counts, or the status and
 /// message of why the model gives none.
 fn row_result(
@@ -360,7 +363,7 @@ fn row_result(
     counts: &[f64],
     cov: bool,
     arcs: &mut [Arc<f64>; MAX_SECTIONS],
-) -> Result<(Pose<f64>, Option<TipPrediction<f64>>), (RowStatus, String)> {
+) -> RowResult {
     for (j, sec) in robot.sections().enumerate() {
         arcs[j] = sec
             .arc([counts[3 * j], counts[3 * j + 1], counts[3 * j + 2]])

@@ -71,7 +71,10 @@ def shape_from_lengths(lengths, length, tendon_radius, compression=None, tendon_
         ShapeError: ``lengths`` is not (N, 3) or ``compression`` not (N,).
         DtypeError: an array is not real-valued.
         NonFiniteError: a NaN or inf, ``row`` names the first such row.
-        DomainError: a row's changes leave an arc length s <= 0.
+        DomainError: a row outside the physical domain of a section shape (``row``
+            names it): an arc length s <= 0 (eqs. 5.4, 5.6), an observed change larger in
+            magnitude than the section, |l_i| > L0, or a radius of curvature below the
+            tendon radius, lambda < r (a tendon would need a negative length, eq. 5.20).
         GeometryError: L0 or r not positive, or degenerate tendon angles.
     """
     lv, _ = rows(lengths, "lengths", 3)
@@ -92,7 +95,9 @@ def lengths_from_shape(phi, theta, arc_length, length, tendon_radius, tendon_ang
     """Observed tendon length changes of section shapes (eqs. 5.20-5.22).
 
     ``l_i = s - L0 - r * phi * cos(theta - b_i)``, which equals
-    ``phi * (lambda - r cos(theta - b_i)) - L0`` and also holds when straight.
+    ``phi * (lambda - r cos(theta - b_i)) - L0`` and also holds when straight. The
+    tendon length ``L0 + l_i`` is non-negative for every tendon only when lambda >= r,
+    so shapes bent tighter than the tendon radius are refused.
 
     Args:
         phi: (N,) bending angles (rad), >= 0.
@@ -107,8 +112,10 @@ def lengths_from_shape(phi, theta, arc_length, length, tendon_radius, tendon_ang
         (N, 3) float64 observed length changes (m), negative when a tendon shortens.
 
     Raises:
-        ShapeError, DtypeError, NonFiniteError (with ``row``), DomainError (phi < 0 or
-        s <= 0, with ``row``), GeometryError.
+        ShapeError, DtypeError, NonFiniteError (with ``row``), DomainError (with
+        ``row``: phi < 0, s <= 0, or a shape outside the physical domain: a radius of
+        curvature below the tendon radius, lambda = s / phi < r, or a resulting change
+        larger in magnitude than the section, |l_i| > L0), GeometryError.
     """
     p, t, s = vectors(["phi", "theta", "arc_length"], phi, theta, arc_length)
     return _cable.lengths_from_shape(
