@@ -65,14 +65,25 @@ fn domain_message(
     };
     let given = format!("--lengths={},{},{}", v(lengths[0]), v(lengths[1]), v(lengths[2]));
     match e {
-        cable_core::Error::LengthChangeBeyondSection { tendon } => format!(
-            "{given}: the observed change of tendon {} is {} m, larger in magnitude than the section length L0 = {} m (a tendon cannot shorten by more than its length, eq. 5.20)",
-            tendon + 1,
-            v(observed[tendon as usize]),
-            section.length()
-        ),
+        cable_core::Error::LengthChangeBeyondSection { tendon } => {
+            let l = observed[tendon as usize];
+            format!(
+                "{given}: the observed change of tendon {} is {} m, larger in magnitude than the section length L0 = {} m ({})",
+                tendon + 1,
+                v(l),
+                section.length(),
+                if l < 0.0 {
+                    "a tendon cannot shorten by more than its length, eq. 5.20"
+                } else {
+                    "a tendon cannot stretch to more than twice its relaxed length"
+                }
+            )
+        }
         cable_core::Error::RadiusBelowTendonRadius => {
-            let radius = section.arc_from_observed(observed).map(|a| a.radius()).unwrap_or(f64::NAN);
+            let radius = section
+                .arc_from_observed(observed)
+                .map(|a| a.radius())
+                .unwrap_or(f64::NAN);
             format!(
                 "{given}: the radius of curvature would be {} m, smaller than the tendon radius r = {} m (a tendon would need a negative length, eq. 5.20)",
                 fmt_value(radius),
