@@ -97,9 +97,18 @@ fn goto_feedback_closes_the_loop_through_the_tracker_of_another_process() {
         "position",
         "target_m",
         "tip_tolerance_m",
+        "firmware",
+        "position_error_counts",
     ] {
         assert!(v.get(key).is_some(), "{key} missing: {stdout}");
     }
+    // the keys an open-loop goto prints too: the boards run (simulated) D.9
+    assert_eq!(v["firmware"], serde_json::json!(["D.9", "D.9"]), "{stdout}");
+    assert_eq!(
+        v["position_error_counts"].as_array().map(Vec::len),
+        Some(2),
+        "{stdout}"
+    );
     let reached = v["reached"].as_bool().unwrap();
     assert_eq!(o.status.success(), reached, "{stderr}");
     assert!(

@@ -231,11 +231,21 @@ pub fn goto(args: &GotoArgs, xyz: [f64; 3], spec: &str) -> CliResult {
         .chunks(3)
         .map(|c| [c[0], c[1], c[2]])
         .collect();
+    // the keys of an open-loop goto that say how far the tendons ended from their last
+    // commanded counts, and which firmware each board runs
+    let position_error_counts: Vec<[i64; 3]> = target_counts
+        .iter()
+        .zip(&positions)
+        .map(|(t, p)| [t[0] - p[0], t[1] - p[1], t[2] - p[2]])
+        .collect();
+    let firmware: Vec<_> = (0..positions.len()).map(|b| fb.live.robot.firmware(b)).collect();
     match args.format.format {
         ReportFormat::Json => {
             let v = serde_json::json!({
                 "reached": r.reached,
                 "position": positions,
+                "position_error_counts": position_error_counts,
+                "firmware": firmware,
                 "target_counts": target_counts,
                 "target_m": xyz,
                 "ik_converged": open_loop.converged,
