@@ -30,10 +30,13 @@ THESIS = os.environ.get("CABLE_TEST_THESIS") == "1"
 CALIB = os.path.join(REPO, "data", "calibration", "thesis_robot.json")
 FIRMWARES = ["builtin", pytest.param("thesis", marks=pytest.mark.skipif(not THESIS, reason="CABLE_TEST_THESIS=1 not set"))]
 
-GOTO_KEYS = {"board", "elapsed_s", "moves", "outcome", "position", "reached", "target", "tip", "tolerance"}
+GOTO_KEYS = {
+    "board", "elapsed_s", "firmware", "moves", "outcome", "position", "position_error_counts", "reached",
+    "target", "tip", "tolerance",
+}
 XYZ_KEYS = {
-    "elapsed_s", "ik_converged", "ik_residual_m", "moves", "planned_tip_m", "position", "reached",
-    "target_counts", "target_m", "tip_error_m", "tip_m", "tip_tolerance_m",
+    "elapsed_s", "firmware", "ik_converged", "ik_residual_m", "moves", "planned_tip_m", "position",
+    "position_error_counts", "reached", "target_counts", "target_m", "tip_error_m", "tip_m", "tip_tolerance_m",
 }
 
 
@@ -76,6 +79,8 @@ def test_goto_reaches_and_reports_the_cli_keys(firmware):
     with cable.connect(sim_boards=1, firmware=firmware) as rig:
         r = rig.goto([30, 0, 15])
         assert set(r) == GOTO_KEYS
+        assert r["firmware"] == "D.9"  # the built-in simulator and the thesis sketch both
+        assert r["position_error_counts"] == (np.array(r["target"]) - r["position"]).tolist()
         assert r["reached"] is True and r["outcome"] == {"kind": "reached"}
         assert r["board"] == 0 and r["target"] == [30, 0, 15]
         err = np.abs(np.array(r["position"]) - [30, 0, 15])
@@ -85,6 +90,17 @@ def test_goto_reaches_and_reports_the_cli_keys(firmware):
         s = rig.sample()
         np.testing.assert_array_equal(s["position"][0], r["position"])
         np.testing.assert_allclose(r["tip"], rig.robot.tip(np.array(r["position"], dtype=float)), atol=1e-9)
+
+
+def test_goto_on_cable_fw_boards_is_exact():
+    """Our firmware's simulated board moves by count: the goto ends on the target."""
+    with cable.connect(sim_boards=1, firmware="cable-fw") as rig:
+        assert rig.sim_kind == "cable-fw"
+        r = rig.goto([30, 0, 15])
+        assert set(r) == GOTO_KEYS
+        assert r["firmware"] == "cable-fw" and r["reached"] is True
+        assert r["position"] == [30, 0, 15] and r["position_error_counts"] == [0, 0, 0], r
+        assert rig.sample()["position"][0].tolist() == [30, 0, 15]
 
 
 def test_goto_xyz_runs_inverse_kinematics():

@@ -213,11 +213,12 @@ class Rig:
         Returns:
             The dict ``cable-cli goto --format json`` prints, with the same keys (built
             from the same Rust struct): for ``position``: ``board``, ``elapsed_s``,
-            ``moves``, ``outcome``, ``position``, ``reached``, ``target``, ``tolerance``
-            and ``tip`` (m, with a calibration); for ``xyz``: ``elapsed_s``,
-            ``ik_converged``, ``ik_residual_m``, ``moves``, ``planned_tip_m``,
-            ``position``, ``reached``, ``target_counts``, ``target_m``, ``tip_error_m``,
-            ``tip_m``, ``tip_tolerance_m``.
+            ``firmware``, ``moves``, ``outcome``, ``position``, ``position_error_counts``,
+            ``reached``, ``target``, ``tolerance`` and ``tip`` (m, with a calibration);
+            for ``xyz``: ``elapsed_s``, ``firmware``, ``ik_converged``,
+            ``ik_residual_m``, ``moves``, ``planned_tip_m``, ``position``,
+            ``position_error_counts``, ``reached``, ``target_counts``, ``target_m``,
+            ``tip_error_m``, ``tip_m``, ``tip_tolerance_m``.
 
         Raises:
             GotoError: not reached (a stalled tendon, the tip outside its tolerance),
