@@ -122,6 +122,18 @@ pub fn givens_add_row<T: Real, const N: usize, const M: usize>(r: &mut [[T; M]; 
 /// it with L; `b` becomes x. False when A is not numerically positive definite (a pivot
 /// <= 0 or not finite); `a` and `b` are then partly overwritten. Accuracy: module docs.
 pub fn cholesky_solve<T: Real, const N: usize>(a: &mut [[T; N]; N], b: &mut [T; N], n: usize) -> bool {
+    if !cholesky_factor(a, n) {
+        return false;
+    }
+    cholesky_substitute(a, b, n);
+    true
+}
+
+/// Factors the leading n x n block of a symmetric positive definite A in place as
+/// A = L L^T: reads the lower triangle of `a` (by rows) and overwrites it with L. False
+/// when A is not numerically positive definite (a pivot <= 0 or not finite); `a` is then
+/// partly overwritten.
+pub fn cholesky_factor<T: Real, const N: usize>(a: &mut [[T; N]; N], n: usize) -> bool {
     debug_assert!(n <= N);
     for j in 0..n {
         let mut d = a[j][j];
@@ -141,21 +153,27 @@ pub fn cholesky_solve<T: Real, const N: usize>(a: &mut [[T; N]; N], b: &mut [T; 
             a[i][j] = s / d;
         }
     }
+    true
+}
+
+/// Solves L L^T x = b in place for the factor L of [`cholesky_factor`] (its lower
+/// triangle, by rows); `b` becomes x. One factor serves any number of right-hand sides.
+pub fn cholesky_substitute<T: Real, const N: usize>(l: &[[T; N]; N], b: &mut [T; N], n: usize) {
+    debug_assert!(n <= N);
     for i in 0..n {
         let mut s = b[i];
         for k in 0..i {
-            s -= a[i][k] * b[k];
+            s -= l[i][k] * b[k];
         }
-        b[i] = s / a[i][i];
+        b[i] = s / l[i][i];
     }
     for i in (0..n).rev() {
         let mut s = b[i];
         for k in (i + 1)..n {
-            s -= a[k][i] * b[k];
+            s -= l[k][i] * b[k];
         }
-        b[i] = s / a[i][i];
+        b[i] = s / l[i][i];
     }
-    true
 }
 
 /// The lower Cholesky factor L (L L^T = A) of the leading n x n block of a symmetric

@@ -268,6 +268,25 @@ impl<T: Real> IkSolver<T> {
     /// a zero tangent); an unreachable target is an `Ok` with
     /// [`IkStatus::Unreachable`].
     pub fn solve(&self, target: &IkTarget<T>, current: &[T]) -> Result<IkSolution<T>, Error> {
+        let (goal, reference) = self.checked(target, current)?;
+        Ok(self.solve_goal(&goal, &reference, false))
+    }
+
+    /// Solves for `target` *locally*, as one step of [`IkSolver::path`] does: warm-started
+    /// from and regularised towards `current`, confined to +-[`IkOptions::path_window`] of
+    /// each count range around it, with no restarts except face switches that release a
+    /// count already at 0. The solution stays on the branch of `current` (the nearest
+    /// configuration that reaches the target, or the closest it can come within the
+    /// window), where [`IkSolver::solve`] may jump to any start whose tip is nearer.
+    /// Fails only on invalid input, as [`IkSolver::solve`] does.
+    pub fn solve_local(&self, target: &IkTarget<T>, current: &[T]) -> Result<IkSolution<T>, Error> {
+        let (goal, reference) = self.checked(target, current)?;
+        Ok(self.solve_goal(&goal, &reference, true))
+    }
+
+    /// The goal and the reference configuration of a solve, checked (finite, the right
+    /// number of counts, a non-zero tangent).
+    fn checked(&self, target: &IkTarget<T>, current: &[T]) -> Result<(Goal<T>, [T; MAX_COUNTS]), Error> {
         let n = self.robot.count_len();
         if current.len() != n {
             return Err(Error::CountsLength);
@@ -293,7 +312,7 @@ impl<T: Real> IkSolver<T> {
             position: target.position,
             tangent,
         };
-        Ok(self.solve_goal(&goal, &reference, false))
+        Ok((goal, reference))
     }
 
     /// The number of steps [`IkSolver::path`] produces for these arguments.

@@ -6,40 +6,54 @@
 //! # The model of the plant
 //!
 //! The robot's true tip g(q) differs from the model's tip f(q) (eq. 5.46 through the
-//! count models, [`Robot::tip`](crate::Robot::tip)) by an offset c(q) = g(q) - f(q). After each move the
-//! controller knows the measured tip y at the counts q, so at the best configuration seen
-//! so far, q_b (the smallest measured error), it writes the plant as
+//! count models, [`Robot::tip`](crate::Robot::tip)) by an offset c(q) = g(q) - f(q).
+//! Every measurement (the filtered tip y at the whole counts q where the robot rests)
+//! gives c at one configuration; the controller keeps them all and estimates c between
+//! and around them by Gaussian-process regression ([`offset`] module docs: the prior
+//! mean is c_b = y_b - f(q_b), the offset at the best configuration so far, q_b, the one
+//! of smallest measured error). Its plant is then
 //!
-//! g(q) ~ f(q) + c_b + D (q - q_b),  c_b = y_b - f(q_b),
+//! h(q) = f(q) + c(q),   J_h = J_f + dc/dq,
 //!
-//! with D (3 x 3S, m per count) a correction of the model's Jacobian (J_f, the analytic
-//! d(tip)/d(counts) of [`Robot::tip_jacobian`](crate::Robot::tip_jacobian), chained through eqs. 5.20-5.25, 5.45 and
-//! 5.46) learnt from the measured response by Broyden's update on the offset: after a move
-//! from q_b to q with measured displacement dy, the part of it the model and D did not
-//! predict, r = dy - (f(q) - f(q_b)) - D dq, is added as D += w r dq^T / (dq^T dq), with
-//! the weight w = |dy|^2 / (|dy|^2 + 9 sigma^2) that ignores displacements within the
-//! measurement noise sigma.
+//! with J_f the analytic d(tip)/d(counts) of
+//! [`Robot::tip_jacobian`](crate::Robot::tip_jacobian) (eqs. 5.20-5.25, 5.45, 5.46).
+//! Near one measurement h is the model shifted by the measured offset; with several
+//! nearby, c carries the local slope and curvature of the true plant that the model
+//! lacks, fitted to all of them at once.
 //!
 //! # The steps
 //!
 //! * **Far** (measured error above [`ControlOptions::correction_switch_m`]): the
-//!   model's inverse kinematics ([`IkSolver`]) on the corrected target x* - c_b, warm
-//!   from q_b; the offset changes slowly with q, so this fixed-point iteration removes
-//!   most of the model's error in a few moves.
-//! * **Near**, or when a far step did not improve the error: a damped least-squares step
-//!   with the corrected Jacobian J = J_f(q_b) + D,
-//!   dq = J^T (J J^T + lambda^2 I)^-1 (x* - y_b), within a trust region in counts that
-//!   grows after a step that improved the error and shrinks after one that did not.
+//!   model's inverse kinematics ([`IkSolver::solve`]) on the corrected target x* - c_b,
+//!   warm from q_b, which picks the branch (tendon patterns, redundant configuration);
+//!   from the second move on it is refined by the offset fixed point below from there.
+//! * **Near**, or when a far step did not improve the error: the better, on h, of two
+//!   proposals: a damped Gauss-Newton minimisation of |x* - h(q)| in a trust region of
+//!   counts around q_b (it grows after a step that improved the error and shrinks after
+//!   one that did not), and the offset fixed point q_{k+1} = IK(x* - c(q_k)) from q_b
+//!   ([`IkSolver::solve_local`] each time, so it keeps the solver's limits, faces and
+//!   coverage envelope).
+//! * **Probes**: after [`PROBE_AFTER`] moves without a better best, or when nothing
+//!   better than q_b is predicted, the robot moves each channel in turn by
+//!   [`PROBE_COUNTS`] from q_b and back, so that c learns the plant's response in every
+//!   direction there (where the true plant is steep, as a tendon robot is near slack
+//!   tendons, the model's slopes are wrong by several times). Once per best
+//!   configuration.
 //!
-//! Either continuous solution becomes whole counts by rounding and then a coordinate
-//! search over +-1 count per channel on the linear prediction y_b + J (q - q_b), inside the
+//! Either continuous proposal becomes whole counts by rounding and then a coordinate
+//! search over +-1 count per channel (and pairs of channels) on h itself, inside the
 //! supported region of the solver (count box, faces, coverage envelope,
 //! [`IkSolver::is_supported`]). The controller stops with [`ControlStep::Reached`] when
 //! the measured error is within [`ControlOptions::tolerance_m`], and with
 //! [`ControlStep::Stop`] (the best configuration and why) when
-//! [`ControlOptions::stall_moves`] moves in a row did not improve the best error.
+//! [`ControlOptions::stall_moves`] moves in a row (probes not counted) did not improve
+//! the best error, or when nothing is left to try.
+
+pub mod offset;
 
 use nalgebra::{Matrix3, SMatrix, Vector3};
+
+use offset::OffsetModel;
 
 use crate::error::{Error, Quantity};
 use crate::ik::{IkSolver, IkTarget};
@@ -49,6 +63,13 @@ use crate::Real;
 /// Above this measured error (m) far steps are always tried, even after one failed: 20 mm,
 /// about the model's own error (the two thesis calibrations differ by 23 mm RMS).
 const FAR_ALWAYS_M: f64 = 0.020;
+
+/// Inner iterations of [`TipController::offset_fixed_point`].
+const FIXED_POINT_ITERATIONS: usize = 6;
+/// Moves without a better best error after which the plant is probed around it.
+pub const PROBE_AFTER: usize = 2;
+/// The size of a probe move (counts).
+pub const PROBE_COUNTS: f64 = 3.0;
 
 /// Settings of a [`TipController`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,6 +98,12 @@ pub struct ControlOptions<T: Real> {
     /// Moves in a row without a better best error after which the controller stops.
     /// Default 8.
     pub stall_moves: usize,
+    /// Length scale of the learnt offset ([`offset`](self) module docs) as a fraction of
+    /// each channel's count range. Default 0.15.
+    pub offset_length: T,
+    /// Prior standard deviation of the learnt offset about the offset at the best
+    /// configuration (m). Default 10 mm.
+    pub offset_signal_m: T,
 }
 
 impl<T: Real> Default for ControlOptions<T> {
@@ -90,6 +117,8 @@ impl<T: Real> Default for ControlOptions<T> {
             noise_m: T::lit(2e-4),
             min_move_counts: T::one(),
             stall_moves: 8,
+            offset_length: T::lit(0.15),
+            offset_signal_m: T::lit(0.01),
         }
     }
 }
@@ -160,8 +189,8 @@ pub struct TipController<T: Real> {
     pub options: ControlOptions<T>,
     target: Vector3<T>,
     len: usize,
-    /// The Broyden correction D of the model's Jacobian (m per count).
-    correction: SMatrix<T, 3, MAX_COUNTS>,
+    /// The offsets measured so far and their regression.
+    offsets: OffsetModel<T>,
     best: Option<Measured<T>>,
     trust: T,
     since_best: usize,
@@ -176,6 +205,13 @@ pub struct TipController<T: Real> {
     /// The stretched single-channel moves tried from the best configuration (bit 2i for
     /// channel i down, 2i + 1 up), so that a failed one is not repeated.
     stretched: u64,
+    /// The configuration the probe moves are made around, while they go on.
+    probe_center: Option<[T; MAX_COUNTS]>,
+    /// The configuration of the last completed probing.
+    probed_at: Option<[T; MAX_COUNTS]>,
+    /// The next channel to probe.
+    probe_next: usize,
+    last_was_probe: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -199,6 +235,8 @@ impl<T: Real> TipController<T> {
             options.trust_counts,
             options.max_trust_counts,
             options.min_move_counts,
+            options.offset_length,
+            options.offset_signal_m,
         ] {
             if !(v > T::zero() && v.is_finite()) {
                 return Err(Error::NotPositive(Quantity::Target));
@@ -207,11 +245,23 @@ impl<T: Real> TipController<T> {
         if !(options.damping_m >= T::zero() && options.noise_m >= T::zero()) {
             return Err(Error::Negative(Quantity::Target));
         }
+        let len = solver.robot().count_len();
+        let mut length = [T::one(); MAX_COUNTS];
+        for (k, l) in length.iter_mut().enumerate().take(len) {
+            let lim = solver.limits(k / 3).ok_or(Error::SectionCount)?;
+            let range = lim.upper[k % 3] - lim.lower[k % 3];
+            let range = if range.is_finite() && range > T::zero() {
+                range
+            } else {
+                T::lit(100.0)
+            };
+            *l = (options.offset_length * range).max(T::one());
+        }
         Ok(Self {
             options,
             target,
-            len: solver.robot().count_len(),
-            correction: SMatrix::zeros(),
+            len,
+            offsets: OffsetModel::new(len, &length, options.offset_signal_m, options.noise_m),
             best: None,
             trust: options.trust_counts,
             since_best: 0,
@@ -222,6 +272,10 @@ impl<T: Real> TipController<T> {
             last_ik_converged: true,
             last_limited: false,
             stretched: 0,
+            probe_center: None,
+            probed_at: None,
+            probe_next: 0,
+            last_was_probe: false,
         })
     }
 
@@ -267,8 +321,8 @@ impl<T: Real> TipController<T> {
             model,
             error,
         };
+        self.offsets.push(&now.counts, now.tip - now.model);
         if let Some(best) = self.best {
-            self.learn(&best, &now);
             let improved = error < best.error - self.options.noise_m.min(best.error * T::lit(0.05));
             // a far step must cut the error clearly; once one fails, the steps stay local
             if self.last_was_far && !(error < best.error) {
@@ -281,7 +335,7 @@ impl<T: Real> TipController<T> {
                 if !self.last_was_far {
                     self.trust = (self.trust * T::lit(1.5)).min(self.options.max_trust_counts);
                 }
-            } else {
+            } else if !self.last_was_probe {
                 self.since_best += 1;
                 if !self.last_was_far {
                     self.trust = (self.trust * T::lit(0.5)).max(T::one());
@@ -359,66 +413,41 @@ impl<T: Real> TipController<T> {
         }
     }
 
-    /// Broyden's update of the correction D from the move best -> now (module docs).
-    fn learn(&mut self, best: &Measured<T>, now: &Measured<T>) {
-        let n = self.len;
-        let mut dq2 = T::zero();
-        let mut dq = [T::zero(); MAX_COUNTS];
-        for i in 0..n {
-            dq[i] = now.counts[i] - best.counts[i];
-            dq2 += dq[i] * dq[i];
-        }
-        let largest = dq[..n].iter().fold(T::zero(), |m, d| m.max(d.abs()));
-        if dq2 == T::zero() || largest > self.options.max_trust_counts {
-            // a long move's secant says nothing about the local slope
-            return;
-        }
-        let dy = now.tip - best.tip;
-        let mut r = dy - (now.model - best.model);
-        for i in 0..n {
-            r -= self.correction.column(i) * dq[i];
-        }
-        let s2 = T::lit(9.0) * self.options.noise_m * self.options.noise_m;
-        let dy2 = dy.norm_squared();
-        let w = if dy2 + s2 > T::zero() {
-            dy2 / (dy2 + s2)
-        } else {
-            T::one()
-        };
-        for i in 0..n {
-            let col = r * (w * dq[i] / dq2);
-            let mut c = self.correction.column_mut(i);
-            c += col;
-        }
-    }
-
-    /// The corrected Jacobian J_f(q) + D at `counts`.
+    /// The corrected Jacobian J_f(q) + dc/dq at `counts`.
     fn jacobian(&self, solver: &IkSolver<T>, counts: &[T]) -> Result<SMatrix<T, 3, MAX_COUNTS>, Error> {
         let j = solver.robot().tip_jacobian(counts)?;
-        Ok(j.position + self.correction)
+        Ok(j.position + self.offsets.jacobian(counts))
     }
 
     /// The next whole-count configuration, or `None` when no step is predicted to help.
     fn propose(&mut self, solver: &IkSolver<T>, best: &Measured<T>) -> Result<Option<CountVector>, Error> {
-        let n = self.len;
         let offset = best.tip - best.model;
+        self.offsets.fit(offset);
         let far = best.error > self.options.correction_switch_m
             && (!self.far_failed || best.error > T::lit(FAR_ALWAYS_M));
         self.last_limited = false;
         self.last_was_far = false;
+        self.last_was_probe = false;
         if far {
             if let Some(next) = self.far_step(solver, best, offset)? {
                 return Ok(Some(next));
             }
+        } else if let Some(next) = self.probe_step(solver, best, false) {
+            self.last_was_probe = true;
+            return Ok(Some(next));
         }
-        let (qc, predicted, limited) = self.local_solve(solver, best, offset)?;
-        let jac = self.jacobian(solver, &qc[..n])?;
-        let next = self.integer_search(solver, &qc, predicted, &jac, best);
-        let moved = next
-            .as_slice()
-            .iter()
-            .zip(&best.counts[..n])
-            .any(|(&c, &b)| T::lit(c as f64) != b);
+        // near: the better (on the corrected plant) of the Gauss-Newton step in the trust
+        // region and the offset fixed point from q_b
+        let (qc, limited) = self.local_solve(solver, best)?;
+        let step = self.integer_search(solver, &qc, best);
+        let qf = self.offset_fixed_point(solver, &best.counts)?;
+        let fixed = self.integer_search(solver, &qf, best);
+        let next = if self.predicted_error(solver, &fixed) < self.predicted_error(solver, &step) {
+            fixed
+        } else {
+            step
+        };
+        let moved = differs(&next, &best.counts);
         if !moved && !far && best.error > self.options.correction_switch_m && self.since_best > 0 {
             // the local steps are stuck far from the target: one more try from the model's
             // inverse kinematics on the corrected target
@@ -426,12 +455,62 @@ impl<T: Real> TipController<T> {
                 return Ok(Some(next));
             }
         }
+        if !moved {
+            // nothing better is predicted here: learn the plant's response around q_b
+            if let Some(next) = self.probe_step(solver, best, true) {
+                self.last_was_probe = true;
+                return Ok(Some(next));
+            }
+        }
         self.last_limited = limited && !moved;
         Ok(moved.then_some(next))
     }
 
-    /// The far step (module docs): the model's inverse kinematics on the corrected target,
-    /// or `None` when it does not move.
+    /// |x* - h(q)| at whole counts (infinite where the model has no tip).
+    fn predicted_error(&self, solver: &IkSolver<T>, counts: &CountVector) -> T {
+        let mut q = [T::zero(); MAX_COUNTS];
+        for (d, &c) in q.iter_mut().zip(counts.as_slice()) {
+            *d = T::lit(c as f64);
+        }
+        self.corrected(solver, &q[..self.len])
+            .map_or(T::one() / T::zero(), |h| (self.target - h).norm())
+    }
+
+    /// A probe move (module docs): after [`PROBE_AFTER`] moves without a better best,
+    /// the robot moves each channel in turn by [`PROBE_COUNTS`] from the best
+    /// configuration (down where up is not supported), so the learnt offset sees the
+    /// plant's response in every direction there. Once per neighbourhood: not again
+    /// until the best has moved more than twice the probe from where it was probed.
+    fn probe_step(&mut self, solver: &IkSolver<T>, best: &Measured<T>, now: bool) -> Option<CountVector> {
+        let n = self.len;
+        let delta = T::lit(PROBE_COUNTS).max(self.options.min_move_counts);
+        if self.probe_center.is_none() {
+            if (self.since_best < PROBE_AFTER && !now) || self.probed_at == Some(best.counts) {
+                return None;
+            }
+            self.probe_center = Some(best.counts);
+            self.probe_next = 0;
+        }
+        let center = self.probe_center?;
+        while self.probe_next < n {
+            let k = self.probe_next;
+            self.probe_next += 1;
+            for d in [delta, -delta] {
+                let mut q = center;
+                q[k] += d;
+                if solver.is_supported(&q[..n]) {
+                    return Some(to_counts(&q, n));
+                }
+            }
+        }
+        self.probe_center = None;
+        self.probed_at = Some(center);
+        None
+    }
+
+    /// The far step (module docs): the model's inverse kinematics on the corrected
+    /// target x* - c_b (the branch the solver finds best), then, once offsets have been
+    /// measured, the offset fixed point from there; `None` when it does not move.
     fn far_step(
         &mut self,
         solver: &IkSolver<T>,
@@ -443,54 +522,63 @@ impl<T: Real> TipController<T> {
             return Ok(None);
         }
         self.far_from = Some(best.counts);
-        {
-            let goal = IkTarget::position(self.target - offset);
-            let solution = solver.solve(&goal, &best.counts[..n])?;
-            self.last_ik_converged = solution.converged;
-            let mut qc = [T::zero(); MAX_COUNTS];
-            qc[..n].copy_from_slice(solution.counts());
-            // The predicted measured tip at qc: the model there plus the offset at q_b.
-            let jac = self.jacobian(solver, &qc[..n])?;
-            let predicted = solution.tip + offset;
-            let next = self.integer_search(solver, &qc, predicted, &jac, best);
-            if next
-                .as_slice()
-                .iter()
-                .zip(&best.counts[..n])
-                .any(|(&c, &b)| T::lit(c as f64) != b)
-            {
-                self.last_was_far = true;
-                return Ok(Some(next));
-            }
+        let goal = IkTarget::position(self.target - offset);
+        let solution = solver.solve(&goal, &best.counts[..n])?;
+        self.last_ik_converged = solution.converged;
+        let mut qc = [T::zero(); MAX_COUNTS];
+        qc[..n].copy_from_slice(solution.counts());
+        if self.moves > 0 {
+            qc = self.offset_fixed_point(solver, &qc)?;
+        }
+        let next = self.integer_search(solver, &qc, best);
+        if differs(&next, &best.counts) {
+            self.last_was_far = true;
+            return Ok(Some(next));
         }
         Ok(None)
     }
 
-    /// The corrected plant h(q) = f(q) + c_b + D (q - q_b) (module docs).
-    fn corrected(
+    /// The model's inverse kinematics on the target less the learnt offset, iterated
+    /// from q_b: q_{k+1} = IK(x* - c(q_k)), each solve local to the one before (the
+    /// solver's own limits, faces and coverage envelope), a fixed point of
+    /// h(q) = f(q) + c(q) = x*, while |x* - h| decreases. Returns the last solution.
+    fn offset_fixed_point(
         &self,
         solver: &IkSolver<T>,
-        best: &Measured<T>,
-        offset: Vector3<T>,
-        q: &[T],
-    ) -> Result<Vector3<T>, Error> {
-        let mut h = solver.robot().tip(q)? + offset;
-        for i in 0..self.len {
-            h += self.correction.column(i) * (q[i] - best.counts[i]);
+        start: &[T; MAX_COUNTS],
+    ) -> Result<[T; MAX_COUNTS], Error> {
+        let n = self.len;
+        let mut q = *start;
+        let mut h = self.corrected(solver, &q[..n])?;
+        for _ in 0..FIXED_POINT_ITERATIONS {
+            let goal = IkTarget::position(self.target - self.offsets.offset(&q[..n]));
+            let solution = solver.solve_local(&goal, &q[..n])?;
+            let mut t = q;
+            t[..n].copy_from_slice(solution.counts());
+            let ht = self.corrected(solver, &t[..n])?;
+            if (self.target - ht).norm() >= (self.target - h).norm() {
+                break;
+            }
+            q = t;
+            h = ht;
         }
-        Ok(h)
+        Ok(q)
+    }
+
+    /// The corrected plant h(q) = f(q) + c(q), c the learnt offset (module docs).
+    fn corrected(&self, solver: &IkSolver<T>, q: &[T]) -> Result<Vector3<T>, Error> {
+        Ok(solver.robot().tip(q)? + self.offsets.offset(q))
     }
 
     /// Minimises |x* - h(q)| over the trust region around q_b inside the count box and
-    /// on a supported face, by damped Gauss-Newton steps with J = J_f(q) + D, an active
-    /// set for the bounds and halving line searches. Returns the continuous solution, its
-    /// corrected tip h, and whether a bound of the count box cut the step.
+    /// on a supported face, by damped Gauss-Newton steps with J = J_f(q) + dc/dq, an
+    /// active set for the bounds and halving line searches. Returns the continuous
+    /// solution and whether a bound of the count box cut the step.
     fn local_solve(
         &self,
         solver: &IkSolver<T>,
         best: &Measured<T>,
-        offset: Vector3<T>,
-    ) -> Result<([T; MAX_COUNTS], Vector3<T>, bool), Error> {
+    ) -> Result<([T; MAX_COUNTS], bool), Error> {
         let n = self.len;
         let mut lower = [T::zero(); MAX_COUNTS];
         let mut upper = [T::zero(); MAX_COUNTS];
@@ -508,7 +596,7 @@ impl<T: Real> TipController<T> {
         }
         let l2 = self.options.damping_m * self.options.damping_m;
         let mut q = best.counts;
-        let mut h = self.corrected(solver, best, offset, &q[..n])?;
+        let mut h = self.corrected(solver, &q[..n])?;
         let mut cut = false;
         for _restart in 0..4 {
             for _iteration in 0..8 {
@@ -563,7 +651,7 @@ impl<T: Real> TipController<T> {
                     for i in 0..n {
                         t[i] = (q[i] + alpha * dq[i]).max(lower[i]).min(upper[i]);
                     }
-                    if let Ok(ht) = self.corrected(solver, best, offset, &t[..n]) {
+                    if let Ok(ht) = self.corrected(solver, &t[..n]) {
                         if (self.target - ht).norm() < r.norm() {
                             q = t;
                             h = ht;
@@ -603,29 +691,19 @@ impl<T: Real> TipController<T> {
             for i in 0..n {
                 q[i] = q[i].max(lower[i]).min(upper[i]);
             }
-            h = self.corrected(solver, best, offset, &q[..n])?;
+            h = self.corrected(solver, &q[..n])?;
         }
-        Ok((q, h, cut))
+        Ok((q, cut))
     }
 
     /// Whole counts near the continuous `qc` (rounded, then +-1 per channel while the
     /// linear prediction `predicted + jac (q - qc)` of the measured tip gets closer to
     /// the target), inside the supported region; towards q_b where the rounding leaves it.
-    fn integer_search(
-        &self,
-        solver: &IkSolver<T>,
-        qc: &[T; MAX_COUNTS],
-        predicted: Vector3<T>,
-        jac: &SMatrix<T, 3, MAX_COUNTS>,
-        best: &Measured<T>,
-    ) -> CountVector {
+    fn integer_search(&self, solver: &IkSolver<T>, qc: &[T; MAX_COUNTS], best: &Measured<T>) -> CountVector {
         let n = self.len;
-        let predict = |q: &[T; MAX_COUNTS]| {
-            let mut p = predicted;
-            for i in 0..n {
-                p += jac.column(i) * (q[i] - qc[i]);
-            }
-            (self.target - p).norm()
+        let predict = |q: &[T; MAX_COUNTS]| match self.corrected(solver, &q[..n]) {
+            Ok(h) => (self.target - h).norm(),
+            Err(_) => T::one() / T::zero(),
         };
         let mut q = [T::zero(); MAX_COUNTS];
         for i in 0..n {
@@ -682,6 +760,14 @@ impl<T: Real> TipController<T> {
         }
         to_counts(&q, n)
     }
+}
+
+/// Whether whole counts differ from a configuration.
+fn differs<T: Real>(next: &CountVector, q: &[T; MAX_COUNTS]) -> bool {
+    next.as_slice()
+        .iter()
+        .zip(q)
+        .any(|(&c, &b)| T::lit(c as f64) != b)
 }
 
 fn to_counts<T: Real>(q: &[T; MAX_COUNTS], n: usize) -> CountVector {
