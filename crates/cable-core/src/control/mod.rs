@@ -33,21 +33,25 @@
 //!   one that did not), and the offset fixed point q_{k+1} = IK(x* - c(q_k)) from q_b
 //!   ([`IkSolver::solve_local`] each time, so it keeps the solver's limits, faces and
 //!   coverage envelope).
-//! * **Probes**: after [`PROBE_AFTER`] moves without a better best, or when nothing
-//!   better than q_b is predicted, the robot moves each channel in turn by
-//!   [`PROBE_COUNTS`] from q_b and back, so that c learns the plant's response in every
-//!   direction there (where the true plant is steep, as a tendon robot is near slack
-//!   tendons, the model's slopes are wrong by several times). Once per best
-//!   configuration.
+//! * **Restarts**: when a branch stops improving ([`ControlOptions::stall_moves`] moves
+//!   without a better best of the branch) or nothing better than its best is predicted,
+//!   the robot goes to another branch: the model's inverse kinematics on the corrected
+//!   target ([`IkSolver::solve_from`]) from the seed configuration of the solver
+//!   ([`IkSolver::seeds`]) whose model tip is nearest that target among the seeds farther
+//!   than [`RESTART_DISTANCE`] of a count range from every configuration measured so
+//!   far, refined by the offset fixed point. The new branch is then followed from its own
+//!   first measurement. Where the true plant is steep (as a tendon robot is near slack
+//!   tendons, where the model's slopes are wrong by several times), a branch can end in a
+//!   local minimum of the measured error several millimetres from the target that no
+//!   small change of whole counts leaves; another branch usually has none.
 //!
 //! Either continuous proposal becomes whole counts by rounding and then a coordinate
 //! search over +-1 count per channel (and pairs of channels) on h itself, inside the
 //! supported region of the solver (count box, faces, coverage envelope,
 //! [`IkSolver::is_supported`]). The controller stops with [`ControlStep::Reached`] when
 //! the measured error is within [`ControlOptions::tolerance_m`], and with
-//! [`ControlStep::Stop`] (the best configuration and why) when
-//! [`ControlOptions::stall_moves`] moves in a row (probes not counted) did not improve
-//! the best error, or when nothing is left to try.
+//! [`ControlStep::Stop`] (the best configuration of all branches and why) when the
+//! restarts ([`ControlOptions::restarts`]) are used up or no seed is left.
 
 pub mod offset;
 
@@ -64,12 +68,13 @@ use crate::Real;
 /// about the model's own error (the two thesis calibrations differ by 23 mm RMS).
 const FAR_ALWAYS_M: f64 = 0.020;
 
+/// A restart's seed is farther than this fraction of some count range from every
+/// configuration measured so far.
+pub const RESTART_DISTANCE: f64 = 0.2;
+/// Seeds a restart tries before it gives up.
+const RESTART_TRIES: usize = 8;
 /// Inner iterations of [`TipController::offset_fixed_point`].
 const FIXED_POINT_ITERATIONS: usize = 6;
-/// Moves without a better best error after which the plant is probed around it.
-pub const PROBE_AFTER: usize = 2;
-/// The size of a probe move (counts).
-pub const PROBE_COUNTS: f64 = 3.0;
 
 /// Settings of a [`TipController`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -95,8 +100,8 @@ pub struct ControlOptions<T: Real> {
     /// target (the D.9 boards: 3 counts), that tolerance plus one, so that a step is
     /// never one that leaves the robot where it is. Default 1.
     pub min_move_counts: T,
-    /// Moves in a row without a better best error after which the controller stops.
-    /// Default 8.
+    /// Moves in a row without a better best error of the branch after which the
+    /// controller restarts in another branch. Default 4.
     pub stall_moves: usize,
     /// Length scale of the learnt offset ([`offset`](self) module docs) as a fraction of
     /// each channel's count range. Default 0.15.
@@ -104,6 +109,9 @@ pub struct ControlOptions<T: Real> {
     /// Prior standard deviation of the learnt offset about the offset at the best
     /// configuration (m). Default 10 mm.
     pub offset_signal_m: T,
+    /// Restarts in another branch at most, once the current one stops improving
+    /// (module docs). Default 6.
+    pub restarts: usize,
 }
 
 impl<T: Real> Default for ControlOptions<T> {
@@ -116,9 +124,10 @@ impl<T: Real> Default for ControlOptions<T> {
             max_trust_counts: T::lit(30.0),
             noise_m: T::lit(2e-4),
             min_move_counts: T::one(),
-            stall_moves: 8,
+            stall_moves: 4,
             offset_length: T::lit(0.15),
             offset_signal_m: T::lit(0.01),
+            restarts: 6,
         }
     }
 }
@@ -191,6 +200,8 @@ pub struct TipController<T: Real> {
     len: usize,
     /// The offsets measured so far and their regression.
     offsets: OffsetModel<T>,
+    /// Each channel's count range (counts).
+    range: [T; MAX_COUNTS],
     best: Option<Measured<T>>,
     trust: T,
     since_best: usize,
@@ -205,13 +216,12 @@ pub struct TipController<T: Real> {
     /// The stretched single-channel moves tried from the best configuration (bit 2i for
     /// channel i down, 2i + 1 up), so that a failed one is not repeated.
     stretched: u64,
-    /// The configuration the probe moves are made around, while they go on.
-    probe_center: Option<[T; MAX_COUNTS]>,
-    /// The configuration of the last completed probing.
-    probed_at: Option<[T; MAX_COUNTS]>,
-    /// The next channel to probe.
-    probe_next: usize,
-    last_was_probe: bool,
+    /// The best measurement of all branches (`best` is the best of the current one).
+    overall: Option<Measured<T>>,
+    /// Restarts made.
+    restarts: usize,
+    /// The last move was a restart: its measurement starts a new branch.
+    restart_pending: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -247,21 +257,23 @@ impl<T: Real> TipController<T> {
         }
         let len = solver.robot().count_len();
         let mut length = [T::one(); MAX_COUNTS];
-        for (k, l) in length.iter_mut().enumerate().take(len) {
+        let mut range = [T::one(); MAX_COUNTS];
+        for k in 0..len {
             let lim = solver.limits(k / 3).ok_or(Error::SectionCount)?;
-            let range = lim.upper[k % 3] - lim.lower[k % 3];
-            let range = if range.is_finite() && range > T::zero() {
-                range
+            let r = lim.upper[k % 3] - lim.lower[k % 3];
+            range[k] = if r.is_finite() && r > T::zero() {
+                r
             } else {
                 T::lit(100.0)
             };
-            *l = (options.offset_length * range).max(T::one());
+            length[k] = (options.offset_length * range[k]).max(T::one());
         }
         Ok(Self {
             options,
             target,
             len,
             offsets: OffsetModel::new(len, &length, options.offset_signal_m, options.noise_m),
+            range,
             best: None,
             trust: options.trust_counts,
             since_best: 0,
@@ -272,10 +284,9 @@ impl<T: Real> TipController<T> {
             last_ik_converged: true,
             last_limited: false,
             stretched: 0,
-            probe_center: None,
-            probed_at: None,
-            probe_next: 0,
-            last_was_probe: false,
+            overall: None,
+            restarts: 0,
+            restart_pending: false,
         })
     }
 
@@ -291,7 +302,7 @@ impl<T: Real> TipController<T> {
 
     /// The smallest measured error so far (m), if any.
     pub fn best_error(&self) -> Option<T> {
-        self.best.map(|b| b.error)
+        self.overall.map(|b| b.error)
     }
 
     /// The next step from the (filtered) tip `measured` (m, base frame) at the whole
@@ -322,7 +333,19 @@ impl<T: Real> TipController<T> {
             error,
         };
         self.offsets.push(&now.counts, now.tip - now.model);
-        if let Some(best) = self.best {
+        if self.overall.is_none_or(|o| error < o.error) {
+            self.overall = Some(now);
+        }
+        if self.restart_pending {
+            // a new branch starts here
+            self.restart_pending = false;
+            self.best = Some(now);
+            self.since_best = 0;
+            self.stretched = 0;
+            self.trust = self.options.trust_counts;
+            self.far_failed = false;
+            self.far_from = None;
+        } else if let Some(best) = self.best {
             let improved = error < best.error - self.options.noise_m.min(best.error * T::lit(0.05));
             // a far step must cut the error clearly; once one fails, the steps stay local
             if self.last_was_far && !(error < best.error) {
@@ -335,7 +358,7 @@ impl<T: Real> TipController<T> {
                 if !self.last_was_far {
                     self.trust = (self.trust * T::lit(1.5)).min(self.options.max_trust_counts);
                 }
-            } else if !self.last_was_probe {
+            } else {
                 self.since_best += 1;
                 if !self.last_was_far {
                     self.trust = (self.trust * T::lit(0.5)).max(T::one());
@@ -348,20 +371,76 @@ impl<T: Real> TipController<T> {
             return Ok(ControlStep::Reached);
         }
         let best = self.best.unwrap_or(now);
-        if self.since_best >= self.options.stall_moves {
-            return Ok(self.stop(&best));
-        }
-        let proposal = match self.propose(solver, &best)? {
-            Some(p) => self.at_least_one_move(solver, p, &q),
-            None => None,
+        let proposal = if self.since_best >= self.options.stall_moves {
+            None
+        } else {
+            match self.propose(solver, &best)? {
+                Some(p) => self.at_least_one_move(solver, p, &q),
+                None => None,
+            }
+        };
+        let proposal = match proposal {
+            Some(next) if next.as_slice() != counts => Some(next),
+            _ => self.restart(solver, &best)?,
         };
         match proposal {
             Some(next) if next.as_slice() != counts => {
                 self.moves += 1;
                 Ok(ControlStep::Move(next))
             }
-            _ => Ok(self.stop(&best)),
+            _ => Ok(self.stop()),
         }
+    }
+
+    /// A restart (module docs): the branch is exhausted, so the robot goes to another
+    /// one: the model's inverse kinematics on the corrected target from the seed
+    /// configuration ([`IkSolver::seeds`]) whose model tip is nearest to it among those
+    /// farther than [`RESTART_DISTANCE`] of each count range from every configuration
+    /// measured so far, then the offset fixed point from there. `None` when the restarts
+    /// ([`ControlOptions::restarts`]) are used up or no such seed is left.
+    fn restart(&mut self, solver: &IkSolver<T>, best: &Measured<T>) -> Result<Option<CountVector>, Error> {
+        if self.restarts >= self.options.restarts {
+            return Ok(None);
+        }
+        let n = self.len;
+        let offset = best.tip - best.model;
+        let goal = self.target - offset;
+        let seeds = solver.seeds();
+        let distance = T::lit(RESTART_DISTANCE);
+        // the seeds in order of their model tip's distance to the corrected target, skipping
+        // those near a measured configuration; a seed whose solution rounds back to q_b
+        // gives way to the next
+        let mut last = T::zero() - T::one();
+        for _try in 0..RESTART_TRIES {
+            let mut pick: Option<(T, [T; MAX_COUNTS])> = None;
+            for i in 0..seeds.len() {
+                let Some((c, tip)) = seeds.get(i) else { continue };
+                let d = (tip - goal).norm();
+                if d <= last || pick.is_some_and(|(p, _)| d >= p) {
+                    continue;
+                }
+                if self.offsets.near(&c, &self.range, distance) {
+                    continue;
+                }
+                pick = Some((d, c));
+            }
+            let Some((d, seed)) = pick else {
+                return Ok(None);
+            };
+            last = d;
+            let target = IkTarget::position(self.target - self.offsets.offset(&seed[..n]));
+            let solution = solver.solve_from(&target, &seed[..n])?;
+            let mut qc = [T::zero(); MAX_COUNTS];
+            qc[..n].copy_from_slice(solution.counts());
+            let qc = self.offset_fixed_point(solver, &qc)?;
+            let next = self.integer_search(solver, &qc, best);
+            if differs(&next, &best.counts) {
+                self.restarts += 1;
+                self.restart_pending = true;
+                return Ok(Some(next));
+            }
+        }
+        Ok(None)
     }
 
     /// A proposal whose every count is within [`ControlOptions::min_move_counts`] of the
@@ -399,7 +478,12 @@ impl<T: Real> TipController<T> {
         solver.is_supported(&q[..n]).then(|| to_counts(&q, n))
     }
 
-    fn stop(&self, best: &Measured<T>) -> ControlStep {
+    fn stop(&self) -> ControlStep {
+        let best = self
+            .overall
+            .as_ref()
+            .or(self.best.as_ref())
+            .expect("a measurement before any stop");
         let reason = if !self.last_ik_converged {
             StopReason::Unreachable
         } else if self.last_limited {
@@ -427,14 +511,10 @@ impl<T: Real> TipController<T> {
             && (!self.far_failed || best.error > T::lit(FAR_ALWAYS_M));
         self.last_limited = false;
         self.last_was_far = false;
-        self.last_was_probe = false;
         if far {
             if let Some(next) = self.far_step(solver, best, offset)? {
                 return Ok(Some(next));
             }
-        } else if let Some(next) = self.probe_step(solver, best, false) {
-            self.last_was_probe = true;
-            return Ok(Some(next));
         }
         // near: the better (on the corrected plant) of the Gauss-Newton step in the trust
         // region and the offset fixed point from q_b
@@ -455,13 +535,6 @@ impl<T: Real> TipController<T> {
                 return Ok(Some(next));
             }
         }
-        if !moved {
-            // nothing better is predicted here: learn the plant's response around q_b
-            if let Some(next) = self.probe_step(solver, best, true) {
-                self.last_was_probe = true;
-                return Ok(Some(next));
-            }
-        }
         self.last_limited = limited && !moved;
         Ok(moved.then_some(next))
     }
@@ -474,38 +547,6 @@ impl<T: Real> TipController<T> {
         }
         self.corrected(solver, &q[..self.len])
             .map_or(T::one() / T::zero(), |h| (self.target - h).norm())
-    }
-
-    /// A probe move (module docs): after [`PROBE_AFTER`] moves without a better best,
-    /// the robot moves each channel in turn by [`PROBE_COUNTS`] from the best
-    /// configuration (down where up is not supported), so the learnt offset sees the
-    /// plant's response in every direction there. Once per neighbourhood: not again
-    /// until the best has moved more than twice the probe from where it was probed.
-    fn probe_step(&mut self, solver: &IkSolver<T>, best: &Measured<T>, now: bool) -> Option<CountVector> {
-        let n = self.len;
-        let delta = T::lit(PROBE_COUNTS).max(self.options.min_move_counts);
-        if self.probe_center.is_none() {
-            if (self.since_best < PROBE_AFTER && !now) || self.probed_at == Some(best.counts) {
-                return None;
-            }
-            self.probe_center = Some(best.counts);
-            self.probe_next = 0;
-        }
-        let center = self.probe_center?;
-        while self.probe_next < n {
-            let k = self.probe_next;
-            self.probe_next += 1;
-            for d in [delta, -delta] {
-                let mut q = center;
-                q[k] += d;
-                if solver.is_supported(&q[..n]) {
-                    return Some(to_counts(&q, n));
-                }
-            }
-        }
-        self.probe_center = None;
-        self.probed_at = Some(center);
-        None
     }
 
     /// The far step (module docs): the model's inverse kinematics on the corrected

@@ -81,6 +81,14 @@ impl<T: Real> OffsetModel<T> {
         self.len = (self.len + 1).min(OFFSET_POINTS);
     }
 
+    /// Whether a configuration measured so far is within `fraction` of `range` (per
+    /// count) of `q` in every count.
+    pub(super) fn near(&self, q: &[T; MAX_COUNTS], range: &[T; MAX_COUNTS], fraction: T) -> bool {
+        self.counts[..self.len]
+            .iter()
+            .any(|c| (0..self.n).all(|k| (c[k] - q[k]).abs() <= fraction * range[k]))
+    }
+
     fn covariance(&self, a: &[T; MAX_COUNTS], b: &[T; MAX_COUNTS]) -> T {
         let mut d2 = T::zero();
         for k in 0..self.n {

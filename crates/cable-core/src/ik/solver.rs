@@ -269,7 +269,7 @@ impl<T: Real> IkSolver<T> {
     /// [`IkStatus::Unreachable`].
     pub fn solve(&self, target: &IkTarget<T>, current: &[T]) -> Result<IkSolution<T>, Error> {
         let (goal, reference) = self.checked(target, current)?;
-        Ok(self.solve_goal(&goal, &reference, false))
+        Ok(self.solve_goal(&goal, &reference, false, false))
     }
 
     /// Solves for `target` *locally*, as one step of [`IkSolver::path`] does: warm-started
@@ -281,7 +281,17 @@ impl<T: Real> IkSolver<T> {
     /// Fails only on invalid input, as [`IkSolver::solve`] does.
     pub fn solve_local(&self, target: &IkTarget<T>, current: &[T]) -> Result<IkSolution<T>, Error> {
         let (goal, reference) = self.checked(target, current)?;
-        Ok(self.solve_goal(&goal, &reference, true))
+        Ok(self.solve_goal(&goal, &reference, true, true))
+    }
+
+    /// Solves for `target` from `start` only: warm-started from and regularised towards
+    /// it, anywhere in the count box, with no restarts except face switches that release
+    /// a count already at 0: the solution on the branch of `start`, where
+    /// [`IkSolver::solve`] picks among many starts. Fails only on invalid input, as
+    /// [`IkSolver::solve`] does.
+    pub fn solve_from(&self, target: &IkTarget<T>, start: &[T]) -> Result<IkSolution<T>, Error> {
+        let (goal, reference) = self.checked(target, start)?;
+        Ok(self.solve_goal(&goal, &reference, true, false))
     }
 
     /// The goal and the reference configuration of a solve, checked (finite, the right
@@ -371,6 +381,7 @@ impl<T: Real> IkSolver<T> {
                         tangent: None,
                     },
                     &counts,
+                    true,
                     true,
                 );
                 counts[..n].copy_from_slice(sol.counts());
@@ -952,7 +963,13 @@ impl<T: Real> IkSolver<T> {
         (seq, len)
     }
 
-    fn solve_goal(&self, goal: &Goal<T>, reference: &[T; MAX_COUNTS], local: bool) -> IkSolution<T> {
+    fn solve_goal(
+        &self,
+        goal: &Goal<T>,
+        reference: &[T; MAX_COUNTS],
+        local: bool,
+        windowed: bool,
+    ) -> IkSolution<T> {
         let sections = self.robot.len();
         let n = self.robot.count_len();
         let faces_of = |x: &[T; MAX_COUNTS]| {
@@ -1010,7 +1027,7 @@ impl<T: Real> IkSolver<T> {
             };
             tried[starts] = start;
             starts += 1;
-            let bounds = self.bounds(&faces, local.then_some(reference));
+            let bounds = self.bounds(&faces, (local && windowed).then_some(reference));
             let budget = (self.options.max_iterations, self.options.patience);
             let Some(run) = self.run(&start, &bounds, &faces, reference, goal, budget) else {
                 continue;
@@ -1033,7 +1050,7 @@ impl<T: Real> IkSolver<T> {
         // No start converged, and the best one was cut short while still improving: let
         // it finish the iterations it had left (the patience only orders the work).
         if let Some(b) = best.filter(|b| !b.converged && b.cut) {
-            let bounds = self.bounds(&b.faces, local.then_some(reference));
+            let bounds = self.bounds(&b.faces, (local && windowed).then_some(reference));
             let budget = (self.options.max_iterations - b.iterations, usize::MAX);
             if let Some(run) = self.run(&b.x, &bounds, &b.faces, reference, goal, budget) {
                 iterations += run.iterations;
