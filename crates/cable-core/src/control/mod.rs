@@ -82,8 +82,8 @@ pub struct ControlOptions<T: Real> {
     /// Reached when the measured tip is within this distance of the target (m). Default
     /// 1.5 mm.
     pub tolerance_m: T,
-    /// Above this measured error, steps re-solve the model's inverse kinematics on the
-    /// corrected target; below, damped Jacobian steps (m). Default 3 mm.
+    /// Above this measured error, far steps: the model's inverse kinematics on the
+    /// corrected target; below, near steps (module docs) (m). Default 10 mm.
     pub correction_switch_m: T,
     /// The damping lambda of the Jacobian step (m). Default 0.2 mm.
     pub damping_m: T,
@@ -104,7 +104,7 @@ pub struct ControlOptions<T: Real> {
     /// controller restarts in another branch. Default 4.
     pub stall_moves: usize,
     /// Length scale of the learnt offset ([`offset`](self) module docs) as a fraction of
-    /// each channel's count range. Default 0.15.
+    /// each channel's count range. Default 0.25.
     pub offset_length: T,
     /// Prior standard deviation of the learnt offset about the offset at the best
     /// configuration (m). Default 10 mm.
@@ -118,14 +118,14 @@ impl<T: Real> Default for ControlOptions<T> {
     fn default() -> Self {
         Self {
             tolerance_m: T::lit(1.5e-3),
-            correction_switch_m: T::lit(3e-3),
+            correction_switch_m: T::lit(10e-3),
             damping_m: T::lit(2e-4),
             trust_counts: T::lit(6.0),
             max_trust_counts: T::lit(30.0),
             noise_m: T::lit(2e-4),
             min_move_counts: T::one(),
             stall_moves: 4,
-            offset_length: T::lit(0.15),
+            offset_length: T::lit(0.25),
             offset_signal_m: T::lit(0.01),
             restarts: 6,
         }
