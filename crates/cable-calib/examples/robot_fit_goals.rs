@@ -85,6 +85,38 @@ fn run(
         fit.training_rms_m * 1e3,
         fit.iterations
     );
+    if std::env::var("SHAPE").is_ok() {
+        use cable_calib::robot_fit::shape_correction::*;
+        let t0 = std::time::Instant::now();
+        let c = fit_shape_correction(
+            &fit.file,
+            &train,
+            &ShapeCorrectionOptions {
+                centres: std::env::var("SC_C").map(|v| v.parse().unwrap()).unwrap_or(80),
+                sqrt_warp: std::env::var("SC_SQRT").is_ok(),
+                ..ShapeCorrectionOptions::default()
+            },
+        )
+        .expect("sc");
+        let mem = CorrectedRobot::new(&fit.file, Some(&c)).unwrap();
+        let e: Vec<f64> = test
+            .counts
+            .iter()
+            .zip(&test.tips_m)
+            .map(|(q, m)| {
+                let t = mem.tip(q).unwrap();
+                ((t.x - m[0]).powi(2) + (t.y - m[1]).powi(2) + (t.z - m[2]).powi(2)).sqrt()
+            })
+            .collect();
+        let t1 = t0.elapsed();
+        let d = distil(&fit.file, &c, &train).expect("distil");
+        let e2 = rms(&tip_errors(&d, &test).expect("distilled"));
+        println!("   shape correction: in memory {:.2} mm, distilled {:.2} mm ({:?} fit, {:?} total) noise {:.3} ells {:?} sds {:?} families {:?}",
+            rms(&e) * 1e3, e2 * 1e3, t1, t0.elapsed(), c.noise_sd * 1e3,
+            c.sections.iter().map(|s| s.length_scale).collect::<Vec<_>>(),
+            c.sections.iter().map(|s| s.weight_sd_m).collect::<Vec<_>>(),
+            d.sections.iter().map(|s| match &s.model { cable_io::calibration::ModelEntry::Polynomial(e) => e.name.clone(), cable_io::calibration::ModelEntry::Kernel(e) => e.name.clone(), _ => "other".into() }).collect::<Vec<_>>());
+    }
     after
 }
 
@@ -119,7 +151,10 @@ fn main() {
     println!("(1) worst of five plants: {:.2} mm (goal <= 2 mm)", worst * 1e3);
     let selected = thesis::selected_robot().expect("selected robot");
     let priors: Vec<f64> = std::env::args().skip(1).filter_map(|a| a.parse().ok()).collect();
-    for n in [200, 1000] {
+    for n in std::env::var("SC_N")
+        .map(|v| vec![v.parse().unwrap()])
+        .unwrap_or(vec![200, 1000])
+    {
         run(
             "(2) plant thesis_robot_selected, geometry",
             &model,

@@ -5,6 +5,7 @@
 
 use std::path::PathBuf;
 
+use cable_calib::robot_fit::ModelCorrection;
 use cable_calib::selection::Family;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
@@ -394,11 +395,20 @@ pub struct FitRobotArgs {
     /// without it only the geometry is fitted.
     #[arg(long, value_name = "W", allow_negative_numbers = true, value_parser = parse_prior_weight)]
     pub model_prior: Option<f64>,
+    /// After the geometry, correct each section's count model from the tips: `kernel`
+    /// (a Gaussian process in each section's own count space, distilled into the
+    /// format's families; docs/robot-calibration.md) or `none`.
+    #[arg(long, value_name = "KIND", default_value = "none", value_parser = parse_model_correction)]
+    pub model_correction: ModelCorrection,
     /// The refined calibration file to write.
     #[arg(long, value_name = "ROBOT.json")]
     pub out: PathBuf,
     #[command(flatten)]
     pub format: FormatArgs,
+}
+
+fn parse_model_correction(s: &str) -> Result<ModelCorrection, String> {
+    ModelCorrection::parse(s).ok_or_else(|| format!("`{s}` is not a model correction (kernel or none)"))
 }
 
 fn parse_prior_weight(s: &str) -> Result<f64, String> {

@@ -1,7 +1,7 @@
 //! `cable.fit_robot`: a whole robot calibrated from tracked tips
 //! ([`cable_calib::robot_fit::fit_robot`], the code behind `cable-cli fit-robot`).
 
-use cable_calib::robot_fit::{fit_robot, report_json, RobotFitOptions};
+use cable_calib::robot_fit::{fit_robot, report_json, ModelCorrection, RobotFitOptions};
 use cable_io::tip_samples::{positive_definite, TipSamples};
 use cable_io::CalibrationFile;
 use numpy::{PyReadonlyArrayDyn, PyUntypedArrayMethods};
@@ -10,14 +10,14 @@ use pyo3::prelude::*;
 use crate::arrays::{c_order, fmt_shape, rows_of};
 use crate::errors::{calib_error, io_error, DomainError, NonFiniteError, ShapeError};
 
-/// fit_robot_json(calibration, counts, tips, cov=None, folds=5, model_prior=None, seed=1)
+/// fit_robot_json(calibration, counts, tips, cov=None, folds=5, model_prior=None, seed=1, model_correction="none")
 /// --
 ///
 /// Refines the robot of the calibration JSON text from samples: counts (N, 3 x
 /// sections), measured tips (N, 3) m in the base frame, optional covariances (N, 3, 3)
 /// m². Returns (refined calibration JSON, report JSON). Private: use `cable.fit_robot`.
 #[pyfunction]
-#[pyo3(signature = (calibration, counts, tips, cov=None, folds=5, model_prior=None, seed=1))]
+#[pyo3(signature = (calibration, counts, tips, cov=None, folds=5, model_prior=None, seed=1, model_correction="none"))]
 #[allow(clippy::too_many_arguments)]
 pub fn fit_robot_json(
     py: Python<'_>,
@@ -28,7 +28,15 @@ pub fn fit_robot_json(
     folds: usize,
     model_prior: Option<f64>,
     seed: u64,
+    model_correction: &str,
 ) -> PyResult<(String, String)> {
+    let model_correction = ModelCorrection::parse(model_correction).ok_or_else(|| {
+        DomainError::new_err((
+            format!("model_correction: expected \"kernel\" or None, got {model_correction:?}"),
+            None::<usize>,
+            None::<usize>,
+        ))
+    })?;
     let file = CalibrationFile::parse(calibration, "<robot>").map_err(io_error)?;
     let k = 3 * file.sections.len();
     let n = rows_of(&counts, "counts", k)?;
@@ -103,6 +111,7 @@ pub fn fit_robot_json(
         folds,
         seed,
         model_prior,
+        model_correction,
         ..RobotFitOptions::default()
     };
     let fit = py

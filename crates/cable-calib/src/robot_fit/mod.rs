@@ -18,6 +18,7 @@
 
 pub mod params;
 mod report;
+pub mod shape_correction;
 
 use cable_io::tip_samples::TipSamples;
 use cable_io::CalibrationFile;
@@ -27,6 +28,7 @@ use crate::selection::cv::kfold;
 use crate::{Error, Result};
 pub use params::{Corrections, Parameter, ParameterKind};
 pub use report::report_json;
+use shape_correction::ShapeCorrectionOptions;
 
 /// How [`fit_robot`] runs.
 #[derive(Debug, Clone, PartialEq)]
@@ -43,6 +45,39 @@ pub struct RobotFitOptions {
     /// [`params::ParameterKind::Coefficient`]) beside the tip residuals in metres, i.e. a
     /// prior standard deviation of (tip noise / w). `None`: the geometry only.
     pub model_prior: Option<f64>,
+    /// After the geometry, correct each section's shape with a kernel learnt from the
+    /// tips ([`shape_correction`], `--model-correction kernel`).
+    pub model_correction: ModelCorrection,
+}
+
+/// Which count-model correction [`fit_robot`] adds after the geometric fit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ModelCorrection {
+    /// None: the geometry (and, with a prior, the poly27 coefficients) only.
+    #[default]
+    None,
+    /// Each section's shape corrected by a Gaussian process in its own count space, the
+    /// result distilled into the format's families ([`shape_correction`]).
+    Kernel,
+}
+
+impl ModelCorrection {
+    /// The name on the command line and in Python (`none`, `kernel`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelCorrection::None => "none",
+            ModelCorrection::Kernel => "kernel",
+        }
+    }
+
+    /// The correction of a name ([`ModelCorrection::name`]).
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "none" => Some(ModelCorrection::None),
+            "kernel" => Some(ModelCorrection::Kernel),
+            _ => None,
+        }
+    }
 }
 
 impl Default for RobotFitOptions {
@@ -52,6 +87,7 @@ impl Default for RobotFitOptions {
             seed: 1,
             max_iterations: 100,
             model_prior: None,
+            model_correction: ModelCorrection::None,
         }
     }
 }
@@ -114,6 +150,8 @@ pub struct RobotFit {
     pub iterations: usize,
     /// The held-out comparison, when folds were asked for.
     pub held_out: Option<HeldOutTipError>,
+    /// The shape correction, when [`RobotFitOptions::model_correction`] asked for one.
+    pub shape: Option<shape_correction::ShapeReport>,
 }
 
 /// Fits the corrections of [`params`] to `samples`, starting from `start`; see the
@@ -173,8 +211,15 @@ pub fn fit_robot(
             sd: solution.sd[i],
         })
         .collect();
-    let file = solution.corrections.apply(start);
-    let training = tip_errors(&file, samples)?;
+    let geometric_file = solution.corrections.apply(start);
+    let corrected = match options.model_correction {
+        ModelCorrection::None => None,
+        ModelCorrection::Kernel => Some(
+            shape_correction::refine(&geometric_file, samples, &ShapeCorrectionOptions::default())
+                .map_err(&bad)?,
+        ),
+    };
+    let mut held_out_residuals = Vec::new();
     let held_out = if options.folds >= 2 {
         let folds = kfold(samples.len(), options.folds, options.seed);
         let mut refined = Vec::with_capacity(samples.len());
@@ -191,7 +236,15 @@ pub fn fit_robot(
             let s = fold_problem
                 .solve(options.max_iterations)
                 .map_err(|m| bad(format!("a fold: {m}")))?;
-            refined.extend(tip_errors(&s.corrections.apply(start), &samples.select(test))?);
+            let mut fold_file = s.corrections.apply(start);
+            let tested = samples.select(test);
+            if corrected.is_some() {
+                fold_file = shape_correction::refine(&fold_file, &part, &ShapeCorrectionOptions::default())
+                    .map_err(|m| bad(format!("a fold: {m}")))?
+                    .file;
+                held_out_residuals.extend(shape_correction::residuals(&fold_file, &tested)?);
+            }
+            refined.extend(tip_errors(&fold_file, &tested)?);
         }
         Some(HeldOutTipError {
             folds: folds.len(),
@@ -203,6 +256,23 @@ pub fn fit_robot(
     } else {
         None
     };
+    let (file, shape) = match corrected {
+        None => (geometric_file, None),
+        Some(c) => {
+            // the covariance scale from the held-out residuals when there are folds,
+            // else from the training ones (optimistic, and said so in the report)
+            let held = !held_out_residuals.is_empty();
+            let residuals = if held {
+                held_out_residuals
+            } else {
+                shape_correction::residuals(&c.file, samples)?
+            };
+            let scale = shape_correction::covariance_scale(&residuals);
+            let report = c.report(scale, held);
+            (shape_correction::scale_noise(&c.file, scale), Some(report))
+        }
+    };
+    let training = tip_errors(&file, samples)?;
     Ok(RobotFit {
         file,
         corrections: solution.corrections,
@@ -213,6 +283,7 @@ pub fn fit_robot(
         training_rms_m: rms(&training),
         iterations: solution.iterations,
         held_out,
+        shape,
     })
 }
 

@@ -9,8 +9,10 @@ use super::{Estimate, RobotFit};
 /// offset, `parameter` with its unit in the name, `value`, `sd`, `"inf"` when the samples
 /// do not determine it), `fixed` (`section`, `parameter`, `reason`), `start_tip_rms_m`,
 /// `training_tip_rms_m` and `held_out` (`folds`, `start_tip_rms_m`, `refined_tip_rms_m`,
-/// `start_tip_median_m`, `refined_tip_median_m`; null without folds). `names` are the
-/// sections' names, base to tip.
+/// `start_tip_median_m`, `refined_tip_median_m`; null without folds) and
+/// `model_correction` (null, or for `kernel`: `families`, `length_scales`,
+/// `weight_sd_m` per section, `noise_sd`, `covariance_scale`,
+/// `covariance_from_held_out`). `names` are the sections' names, base to tip.
 pub fn report_json(fit: &RobotFit, names: &[String]) -> Value {
     let section = |j: Option<usize>| j.map(|j| names[j].clone());
     let estimate = |e: &Estimate| {
@@ -38,6 +40,14 @@ pub fn report_json(fit: &RobotFit, names: &[String]) -> Value {
             "refined_tip_rms_m": h.refined_rms_m,
             "start_tip_median_m": h.start_median_m,
             "refined_tip_median_m": h.refined_median_m,
+        })),
+        "model_correction": fit.shape.as_ref().map(|c| json!({
+            "families": c.families,
+            "length_scales": c.length_scales,
+            "weight_sd_m": c.weight_sd_m,
+            "noise_sd": c.noise_sd,
+            "covariance_scale": c.covariance_scale,
+            "covariance_from_held_out": c.covariance_from_held_out,
         })),
     })
 }

@@ -25,6 +25,7 @@ pub fn run(args: &FitRobotArgs) -> CliResult {
     let options = RobotFitOptions {
         folds: args.folds as usize,
         model_prior: args.model_prior,
+        model_correction: args.model_correction,
         ..RobotFitOptions::default()
     };
     let fit = fit_robot(&start, &samples, &options)?;
@@ -114,6 +115,15 @@ fn text(fit: &RobotFit, names: &[String], args_prior: Option<f64>) -> String {
         let _ = writeln!(
             s,
             "  the poly27 count models' coefficients refined too (prior weight {w})"
+        );
+    }
+    if let Some(c) = &fit.shape {
+        let _ = writeln!(
+            s,
+            "  shape correction (kernel): sections distilled into {}; covariances scaled by {:.3e} ({} residuals)",
+            c.families.join(", "),
+            c.covariance_scale,
+            if c.covariance_from_held_out { "held-out" } else { "training" }
         );
     }
     for f in &fit.fixed {

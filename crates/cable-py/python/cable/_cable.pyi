@@ -83,6 +83,7 @@ def fit_robot_json(
     folds: int = 5,
     model_prior: float | None = None,
     seed: int = 1,
+    model_correction: str = "none",
 ) -> tuple[str, str]: ...
 
 @final

@@ -3,7 +3,8 @@
 Each section's length, tendon radius, tendon-pattern rotation and encoder gain per channel,
 and the inter-section offset, are fitted jointly to samples of counts and measured tip
 positions, starting from the robot's per-section calibrations (kinematic calibration,
-``docs/robot-calibration.md``); optionally the poly27 count models' coefficients too.
+``docs/robot-calibration.md``); optionally the poly27 count models' coefficients too, and
+each section's shape corrected from the tips (``model_correction="kernel"``).
 """
 
 from __future__ import annotations
@@ -32,7 +33,10 @@ class RobotFit:
             (``section``, ``parameter``, ``reason``), ``samples``, ``iterations``,
             ``start_tip_rms_m``, ``training_tip_rms_m``, ``held_out`` (``folds``,
             ``start_tip_rms_m``, ``refined_tip_rms_m``, ``start_tip_median_m``,
-            ``refined_tip_median_m``; None with ``folds=0``).
+            ``refined_tip_median_m``; None with ``folds=0``), ``model_correction``
+            (None, or with ``model_correction="kernel"``: ``families``,
+            ``length_scales``, ``weight_sd_m``, ``noise_sd``, ``covariance_scale``,
+            ``covariance_from_held_out``).
     """
 
     robot: Robot
@@ -52,7 +56,7 @@ class RobotFit:
         return self.report["held_out"]
 
 
-def fit_robot(robot, counts, tips, cov=None, *, folds=5, model_prior=None, seed=1):
+def fit_robot(robot, counts, tips, cov=None, *, folds=5, model_prior=None, seed=1, model_correction=None):
     """Refines a robot's calibration from tracked tips (``cable-cli fit-robot``).
 
     Args:
@@ -65,6 +69,10 @@ def fit_robot(robot, counts, tips, cov=None, *, folds=5, model_prior=None, seed=
         model_prior: also refine the poly27 count models' coefficients, held near the
             start by a Gaussian prior of this weight; None fits the geometry only.
         seed: seed of the fold assignment.
+        model_correction: ``"kernel"``: after the geometry, correct each section's
+            count model by a Gaussian process in its own count space learnt from the
+            tips, distilled into the calibration format's families (``cable-cli
+            fit-robot --model-correction kernel``); None (or ``"none"``): no correction.
 
     Returns:
         :class:`RobotFit`.
@@ -83,7 +91,20 @@ def fit_robot(robot, counts, tips, cov=None, *, folds=5, model_prior=None, seed=
         raise ShapeError(f"tips: expected {c.shape[0]} rows as counts, got {t.shape[0]}")
     v = None if cov is None else np.ascontiguousarray(as_f64(cov, "cov"))
     prior = None if model_prior is None else float(model_prior)
+    if model_correction is None:
+        model_correction = "none"
+    if not isinstance(model_correction, str):
+        raise ArgumentTypeError(
+            f"model_correction: expected \"kernel\" or None, got {type(model_correction).__name__}"
+        )
     text, report = _cable.fit_robot_json(
-        robot.to_json(), np.ascontiguousarray(c), np.ascontiguousarray(t), v, int(folds), prior, int(seed)
+        robot.to_json(),
+        np.ascontiguousarray(c),
+        np.ascontiguousarray(t),
+        v,
+        int(folds),
+        prior,
+        int(seed),
+        model_correction,
     )
     return RobotFit(Robot.from_json(text, "<fit_robot>"), json.loads(report))

@@ -1,5 +1,5 @@
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 from numpy.typing import ArrayLike
 
@@ -25,4 +25,5 @@ def fit_robot(
     folds: int = 5,
     model_prior: float | None = None,
     seed: int = 1,
+    model_correction: Literal["kernel", "none"] | None = None,
 ) -> RobotFit: ...

@@ -1,0 +1,727 @@
+//! Correcting each section's shape from tracked tips (issue 16, `--model-correction
+//! kernel`): what the geometric corrections of [`super::params`] cannot express, a count
+//! model that is wrong in its shape, learnt section by section.
+//!
+//! Each section j gets a correction delta_j(sigma_j) of its observed length changes
+//! (l1, l2, l3 of eqs. 5.20-5.22, the count model's output) as a function of that
+//! section's own three counts, with a Gaussian-process prior in its own 3-D count space
+//! (far more sample-efficient than a kernel on the 3K counts of the tip). The tip is the
+//! chain of eqs. 5.44-5.46 over the corrected arcs; to first order it is linear in the
+//! corrections through the Jacobian J_ij of the tip with respect to section j's observed
+//! changes at sample i (central differences of the chain), so the tip residuals are a
+//! Gaussian process with the kernel sum_j J_j(q) K_j(q_j, q_j') J_j(q')^T. The prior is
+//! in weight space: delta_j(sigma) = sum_m w_jm k_j(z(sigma), c_jm) with centres c_jm
+//! chosen from the samples ([`super::super::selection::gp::farthest_points`]), a
+//! squared-exponential k_j of length scale ell_j on counts scaled per channel to \[0, 1\],
+//! and w_jm ~ N(0, s_j² I_3). The hyperparameters (ell_j, s_j and the residual noise sd)
+//! maximise the marginal likelihood; the posterior mean is relinearised a few times
+//! (Gauss-Newton on the regularised least squares).
+//!
+//! The corrected robot is then written as an ordinary calibration file: every section's
+//! corrected shape function (its count model plus delta_j) is distilled into a family
+//! the format already has, fitted by [`crate::selection`] to pseudo-observations at the
+//! section's sample counts and its training counts, and the one whose tips match the
+//! pseudo-observations best is kept. Its predictive covariance is rescaled (one factor
+//! on every section's noise covariance) so that the tip residuals have a mean squared
+//! Mahalanobis distance of 3 (the held-out ones when [`super::fit_robot`] runs folds).
+
+use cable_core::nalgebra::Vector3;
+use cable_core::{chain_tip, Arc, Robot};
+use cable_io::calibration::ModelEntry;
+use cable_io::tip_samples::TipSamples;
+use cable_io::CalibrationFile;
+use nalgebra::{DMatrix, DVector};
+
+use crate::family::Warp;
+use crate::selection::gp::farthest_points;
+use crate::selection::{Family, Learner, WarmStart};
+
+/// How the shape correction runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShapeCorrectionOptions {
+    /// Kernel centres per section at most.
+    pub centres: usize,
+    /// Gauss-Newton relinearisations.
+    pub iterations: usize,
+    /// Square-root warp of the counts before scaling (as the `kernel_sqrt` family).
+    pub sqrt_warp: bool,
+}
+
+impl Default for ShapeCorrectionOptions {
+    fn default() -> Self {
+        Self {
+            centres: 80,
+            iterations: 4,
+            sqrt_warp: false,
+        }
+    }
+}
+
+/// One section's fitted correction delta_j (module documentation).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SectionCorrection {
+    /// Per-channel count scale: z = w(sigma) / scale.
+    pub scale: [f64; 3],
+    /// Square-root warp w(sigma) = sign(sigma) sqrt|sigma| (else w(sigma) = sigma).
+    pub sqrt_warp: bool,
+    /// Centres in z units.
+    pub centres: Vec<[f64; 3]>,
+    /// Length scale ell_j (z units).
+    pub length_scale: f64,
+    /// Prior sd s_j of the weights (m).
+    pub weight_sd_m: f64,
+    /// Weights, one 3-vector (m) per centre.
+    pub weights: Vec<[f64; 3]>,
+}
+
+impl SectionCorrection {
+    fn features(&self, counts: [f64; 3], out: &mut [f64]) {
+        let inv = 1.0 / (self.length_scale * self.length_scale);
+        for (o, c) in out.iter_mut().zip(&self.centres) {
+            let d2: f64 = (0..3)
+                .map(|k| (self.z(counts[k]) / self.scale[k] - c[k]).powi(2))
+                .sum();
+            *o = (-0.5 * d2 * inv).exp();
+        }
+    }
+
+    fn z(&self, v: f64) -> f64 {
+        warp(self.sqrt_warp, v)
+    }
+
+    /// The correction of the observed length changes (m) at these counts.
+    pub fn delta(&self, counts: [f64; 3]) -> [f64; 3] {
+        let mut f = vec![0.0; self.centres.len()];
+        self.features(counts, &mut f);
+        let mut d = [0.0; 3];
+        for (fm, w) in f.iter().zip(&self.weights) {
+            for k in 0..3 {
+                d[k] += fm * w[k];
+            }
+        }
+        d
+    }
+}
+
+/// The fitted shape corrections of a robot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShapeCorrection {
+    /// Per section, base to tip.
+    pub sections: Vec<SectionCorrection>,
+    /// Residual noise sd of a tip coordinate (m; in units of the samples' sd when the
+    /// samples give covariances).
+    pub noise_sd: f64,
+    /// Negative log marginal likelihood at the hyperparameters (last linearisation).
+    pub objective: f64,
+}
+
+fn warp(sqrt: bool, v: f64) -> f64 {
+    if sqrt {
+        v.signum() * v.abs().sqrt()
+    } else {
+        v
+    }
+}
+
+fn counts_of(row: &[f64], j: usize) -> [f64; 3] {
+    [row[3 * j], row[3 * j + 1], row[3 * j + 2]]
+}
+
+/// The robot of `file` with corrections on its sections' observed changes, evaluated in
+/// memory (before distillation).
+#[derive(Debug)]
+pub struct CorrectedRobot<'a> {
+    robot: Robot<f64>,
+    correction: Option<&'a ShapeCorrection>,
+}
+
+impl<'a> CorrectedRobot<'a> {
+    /// `file` corrected by `correction` (none: the file's own robot).
+    pub fn new(file: &CalibrationFile, correction: Option<&'a ShapeCorrection>) -> crate::Result<Self> {
+        Ok(Self {
+            robot: file.to_robot("the calibration")?,
+            correction,
+        })
+    }
+
+    /// Each section's corrected observed changes at `row`.
+    fn observed(&self, row: &[f64]) -> Result<Vec<[f64; 3]>, String> {
+        (0..self.robot.len())
+            .map(|j| {
+                let s = self.robot.section(j).expect("section index in range");
+                let q = counts_of(row, j);
+                let mut o = s.prediction(q).map_err(|e| e.to_string())?.observed;
+                if let Some(c) = self.correction {
+                    let d = c.sections[j].delta(q);
+                    for k in 0..3 {
+                        o[k] += d[k];
+                    }
+                }
+                Ok(o)
+            })
+            .collect()
+    }
+
+    fn tip_of_observed(&self, observed: &[[f64; 3]]) -> Result<Vector3<f64>, String> {
+        let mut arcs = Vec::with_capacity(observed.len());
+        for (j, o) in observed.iter().enumerate() {
+            let s = self.robot.section(j).expect("section index in range");
+            arcs.push(s.section.arc_from_observed(*o).map_err(|e| e.to_string())?);
+        }
+        Ok(chain_tip::<f64>(&arcs, self.robot.section_offset()))
+    }
+
+    /// The corrected tip (m).
+    pub fn tip(&self, row: &[f64]) -> Result<Vector3<f64>, String> {
+        self.tip_of_observed(&self.observed(row)?)
+    }
+
+    /// The tip and its Jacobian (3 x 3 per section) with respect to every section's
+    /// observed changes, by central differences (step 1 um).
+    fn tip_and_jacobians(&self, row: &[f64]) -> Result<(Vector3<f64>, Vec<[[f64; 3]; 3]>), String> {
+        const H: f64 = 1e-6;
+        let o = self.observed(row)?;
+        let tip = self.tip_of_observed(&o)?;
+        let mut jac = vec![[[0.0; 3]; 3]; o.len()];
+        for j in 0..o.len() {
+            for k in 0..3 {
+                let mut a = o.clone();
+                let mut b = o.clone();
+                a[j][k] += H;
+                b[j][k] -= H;
+                let d = (self.tip_of_observed(&a)? - self.tip_of_observed(&b)?) / (2.0 * H);
+                for r in 0..3 {
+                    jac[j][r][k] = d[r];
+                }
+            }
+        }
+        Ok((tip, jac))
+    }
+}
+
+/// The linear problem of one linearisation: whitened targets y (3n) and, per section,
+/// the sample counts and the whitened Jacobians.
+struct Linearised {
+    y: DVector<f64>,
+    jac: Vec<Vec<[[f64; 3]; 3]>>,
+    counts: Vec<Vec<[f64; 3]>>,
+}
+
+/// Inverse of the lower Cholesky factor of a 3 x 3 covariance (the whitening of a
+/// sample's residual).
+fn whitener(c: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    let m = nalgebra::Matrix3::from_fn(|i, j| c[i][j]);
+    let l = m
+        .cholesky()
+        .map(|ch| ch.l())
+        .unwrap_or_else(nalgebra::Matrix3::identity);
+    let inv = l.try_inverse().unwrap_or_else(nalgebra::Matrix3::identity);
+    std::array::from_fn(|i| std::array::from_fn(|j| inv[(i, j)]))
+}
+
+fn mul3(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|k| a[i][k] * b[k][j]).sum()))
+}
+
+fn linearise(
+    robot: &CorrectedRobot,
+    samples: &TipSamples,
+    correction: Option<&ShapeCorrection>,
+) -> Result<Linearised, String> {
+    let n = samples.len();
+    let sections = robot.robot.len();
+    let mut y = DVector::zeros(3 * n);
+    let mut jac = vec![Vec::with_capacity(n); sections];
+    let mut counts = vec![Vec::with_capacity(n); sections];
+    for i in 0..n {
+        let row = &samples.counts[i];
+        let (tip, jj) = robot
+            .tip_and_jacobians(row)
+            .map_err(|e| format!("line {}: {e}", samples.lines[i]))?;
+        let m = samples.tips_m[i];
+        let mut r = [m[0] - tip.x, m[1] - tip.y, m[2] - tip.z];
+        // the linear model is for the whole correction: add back the current one
+        if let Some(c) = correction {
+            for (j, jm) in jj.iter().enumerate() {
+                let d = c.sections[j].delta(counts_of(row, j));
+                for a in 0..3 {
+                    r[a] += (0..3).map(|k| jm[a][k] * d[k]).sum::<f64>();
+                }
+            }
+        }
+        let w = samples.covariances_m2.as_ref().map(|c| whitener(&c[i]));
+        if let Some(w) = &w {
+            r = std::array::from_fn(|a| (0..3).map(|k| w[a][k] * r[k]).sum());
+        }
+        for a in 0..3 {
+            y[3 * i + a] = r[a];
+        }
+        for (j, jm) in jj.into_iter().enumerate() {
+            jac[j].push(match &w {
+                Some(w) => mul3(w, &jm),
+                None => jm,
+            });
+            counts[j].push(counts_of(row, j));
+        }
+    }
+    Ok(Linearised { y, jac, counts })
+}
+
+/// Hyperparameters in log form: per section ln ell_j, per section ln s_j, then ln sd.
+struct Hyper {
+    theta: Vec<f64>,
+}
+
+/// The cached pieces of one set of length scales: G = Phi^T Phi, g = Phi^T y.
+struct Gram {
+    g: DMatrix<f64>,
+    b: DVector<f64>,
+    yy: f64,
+    rows: usize,
+    /// Columns per section.
+    columns: Vec<usize>,
+}
+
+fn design(lin: &Linearised, sections: &[SectionCorrection]) -> DMatrix<f64> {
+    let n = lin.y.len() / 3;
+    let p: usize = sections.iter().map(|s| 3 * s.centres.len()).sum();
+    let mut phi = DMatrix::zeros(3 * n, p);
+    let mut off = 0;
+    for (j, s) in sections.iter().enumerate() {
+        let m = s.centres.len();
+        let mut f = vec![0.0; m];
+        for i in 0..n {
+            s.features(lin.counts[j][i], &mut f);
+            let jm = &lin.jac[j][i];
+            for (c, fc) in f.iter().enumerate() {
+                for k in 0..3 {
+                    for a in 0..3 {
+                        phi[(3 * i + a, off + 3 * c + k)] = jm[a][k] * fc;
+                    }
+                }
+            }
+        }
+        off += 3 * m;
+    }
+    phi
+}
+
+fn gram(lin: &Linearised, sections: &[SectionCorrection]) -> Gram {
+    let phi = design(lin, sections);
+    Gram {
+        g: phi.tr_mul(&phi),
+        b: phi.tr_mul(&lin.y),
+        yy: lin.y.norm_squared(),
+        rows: lin.y.len(),
+        columns: sections.iter().map(|s| 3 * s.centres.len()).collect(),
+    }
+}
+
+/// Negative log marginal likelihood and posterior mean of the weights for prior sds
+/// `sd[j]` and noise sd `noise`.
+fn evidence(gr: &Gram, sd: &[f64], noise: f64) -> Option<(f64, DVector<f64>)> {
+    let s2 = noise * noise;
+    let mut a = &gr.g / s2;
+    let mut off = 0;
+    let mut log_prior = 0.0;
+    for (j, &c) in gr.columns.iter().enumerate() {
+        let v = sd[j] * sd[j];
+        for k in off..off + c {
+            a[(k, k)] += 1.0 / v;
+        }
+        log_prior += c as f64 * v.ln();
+        off += c;
+    }
+    let ch = a.cholesky()?;
+    let w = ch.solve(&gr.b) / s2;
+    let fit = gr.yy / s2 - gr.b.dot(&w) / s2;
+    let log_det: f64 = 2.0 * ch.l().diagonal().iter().map(|d| d.ln()).sum::<f64>();
+    let nll = 0.5 * (fit + log_det + log_prior + gr.rows as f64 * s2.ln());
+    nll.is_finite().then_some((nll, w))
+}
+
+fn with_length_scales(sections: &[SectionCorrection], theta: &[f64]) -> Vec<SectionCorrection> {
+    sections
+        .iter()
+        .enumerate()
+        .map(|(j, s)| SectionCorrection {
+            length_scale: theta[j].exp(),
+            ..s.clone()
+        })
+        .collect()
+}
+
+/// Evaluates the hyperparameters; the Gram matrix is rebuilt only when the length
+/// scales change.
+fn score(
+    lin: &Linearised,
+    sections: &[SectionCorrection],
+    h: &Hyper,
+    cache: &mut Option<(Vec<f64>, Gram)>,
+) -> Option<(f64, DVector<f64>)> {
+    let k = sections.len();
+    let ells = h.theta[..k].to_vec();
+    if cache.as_ref().map(|(e, _)| e != &ells).unwrap_or(true) {
+        *cache = Some((ells.clone(), gram(lin, &with_length_scales(sections, &ells))));
+    }
+    let gr = &cache.as_ref().expect("just built").1;
+    let sd: Vec<f64> = h.theta[k..2 * k].iter().map(|t| t.exp()).collect();
+    evidence(gr, &sd, h.theta[2 * k].exp())
+}
+
+/// Coordinate search of the log-hyperparameters, halving the step.
+fn search(lin: &Linearised, sections: &[SectionCorrection], h: &mut Hyper) -> Option<f64> {
+    let mut cache = None;
+    let mut best = score(lin, sections, h, &mut cache)?.0;
+    let ell_bounds = (0.02f64.ln(), 2.0f64.ln());
+    for step in [2.0f64.ln(), 1.41f64.ln(), 1.19f64.ln()] {
+        for _ in 0..4 {
+            let mut moved = false;
+            for p in 0..h.theta.len() {
+                for dir in [1.0, -1.0] {
+                    let old = h.theta[p];
+                    let t = old + dir * step;
+                    if p < sections.len() && !(ell_bounds.0..=ell_bounds.1).contains(&t) {
+                        continue;
+                    }
+                    h.theta[p] = t;
+                    match score(lin, sections, h, &mut cache) {
+                        Some((v, _)) if v < best - 1e-9 => {
+                            best = v;
+                            moved = true;
+                            break;
+                        }
+                        _ => h.theta[p] = old,
+                    }
+                }
+            }
+            if !moved {
+                break;
+            }
+        }
+    }
+    Some(best)
+}
+
+/// Fits the shape corrections of `file`'s sections to `samples` (module documentation).
+/// Errors say which sample the model cannot evaluate or what failed.
+pub fn fit_shape_correction(
+    file: &CalibrationFile,
+    samples: &TipSamples,
+    options: &ShapeCorrectionOptions,
+) -> Result<ShapeCorrection, String> {
+    let robot = CorrectedRobot::new(file, None).map_err(|e| e.to_string())?;
+    let k = robot.robot.len();
+    let mut sections = Vec::with_capacity(k);
+    for j in 0..k {
+        let q: Vec<[f64; 3]> = samples.counts.iter().map(|r| counts_of(r, j)).collect();
+        let mut scale = [0.0f64; 3];
+        for c in &q {
+            for d in 0..3 {
+                scale[d] = scale[d].max(warp(options.sqrt_warp, c[d]).abs());
+            }
+        }
+        let scale = scale.map(|s| if s > 0.0 { s } else { 1.0 });
+        let z: Vec<[f64; 3]> = q
+            .iter()
+            .map(|c| std::array::from_fn(|d| warp(options.sqrt_warp, c[d]) / scale[d]))
+            .collect();
+        let centres: Vec<[f64; 3]> = farthest_points(&z, options.centres)
+            .into_iter()
+            .map(|i| z[i])
+            .collect();
+        sections.push(SectionCorrection {
+            scale,
+            sqrt_warp: options.sqrt_warp,
+            weights: vec![[0.0; 3]; centres.len()],
+            centres,
+            length_scale: 0.2,
+            weight_sd_m: 1e-3,
+        });
+    }
+    let mut hyper = Hyper {
+        theta: [vec![0.2f64.ln(); k], vec![1e-3f64.ln(); k], vec![1e-3f64.ln()]].concat(),
+    };
+    if samples.covariances_m2.is_some() {
+        hyper.theta[2 * k] = 0.0;
+    }
+    let mut current: Option<ShapeCorrection> = None;
+    for it in 0..options.iterations.max(1) {
+        let robot = CorrectedRobot::new(file, current.as_ref()).map_err(|e| e.to_string())?;
+        let lin = linearise(&robot, samples, current.as_ref())?;
+        if it < 1 {
+            search(&lin, &sections, &mut hyper)
+                .ok_or("the shape correction's hyperparameter search failed")?;
+        }
+        let mut cache = None;
+        let (objective, w) = score(&lin, &sections, &hyper, &mut cache)
+            .ok_or("the shape correction's posterior is not positive definite")?;
+        let mut off = 0;
+        let fitted: Vec<SectionCorrection> = with_length_scales(&sections, &hyper.theta)
+            .into_iter()
+            .enumerate()
+            .map(|(j, s)| {
+                let m = s.centres.len();
+                let weights = (0..m)
+                    .map(|c| std::array::from_fn(|d| w[off + 3 * c + d]))
+                    .collect();
+                off += 3 * m;
+                SectionCorrection {
+                    weights,
+                    weight_sd_m: hyper.theta[k + j].exp(),
+                    ..s
+                }
+            })
+            .collect();
+        current = Some(ShapeCorrection {
+            sections: fitted,
+            noise_sd: hyper.theta[2 * k].exp(),
+            objective,
+        });
+    }
+    Ok(current.expect("at least one iteration"))
+}
+
+/// The families a corrected section is distilled into.
+fn distillation_families() -> [Family; 4] {
+    [
+        Family::Kernel(Warp::Identity),
+        Family::Kernel(Warp::Sqrt),
+        Family::PolarPoly(3),
+        Family::Poly(3),
+    ]
+}
+
+/// Writes `file` corrected by `correction` as an ordinary calibration file: every
+/// section's corrected shape distilled into a family of the format (module
+/// documentation), fitted at the section's sample counts and training counts.
+pub fn distil(
+    file: &CalibrationFile,
+    correction: &ShapeCorrection,
+    samples: &TipSamples,
+) -> Result<CalibrationFile, String> {
+    let corrected = CorrectedRobot::new(file, Some(correction)).map_err(|e| e.to_string())?;
+    let mut out = file.clone();
+    for (j, entry) in out.sections.iter_mut().enumerate() {
+        let cs = *corrected.robot.section(j).expect("section index in range");
+        let mut points: Vec<[f64; 3]> = samples.counts.iter().map(|r| counts_of(r, j)).collect();
+        if let Some(t) = entry.training_counts() {
+            points.extend(t.iter().copied());
+        }
+        points.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+        points.dedup();
+        let mut observed = Vec::with_capacity(points.len());
+        for q in &points {
+            let mut o = cs
+                .prediction(*q)
+                .map_err(|e| format!("section {}: {e}", entry.name))?
+                .observed;
+            let d = correction.sections[j].delta(*q);
+            for k in 0..3 {
+                o[k] += d[k];
+            }
+            observed.push(o);
+        }
+        let want: Vec<Option<Vector3<f64>>> = observed
+            .iter()
+            .map(|o| cs.section.arc_from_observed(*o).ok().map(|a: Arc<f64>| a.tip()))
+            .collect();
+        let mut best: Option<(f64, ModelEntry)> = None;
+        for family in distillation_families() {
+            let Ok(fitted) = family.fit(&cs.section, &points, &observed, &WarmStart::new()) else {
+                continue;
+            };
+            let model = cable_core::CountModel::Basis(fitted.model);
+            let sec = cable_core::CalibratedSection {
+                section: cs.section,
+                model,
+            };
+            let mut sum = 0.0;
+            let mut ok = true;
+            for (q, w) in points.iter().zip(&want) {
+                match (sec.arc(*q), w) {
+                    (Ok(a), Some(w)) => sum += (a.tip() - w).norm_squared(),
+                    _ => ok = false,
+                }
+            }
+            if !ok {
+                continue;
+            }
+            let rms = (sum / points.len() as f64).sqrt();
+            if best.as_ref().map(|(b, _)| rms < *b).unwrap_or(true) {
+                let name = Family::name(&family);
+                best = Some((
+                    rms,
+                    ModelEntry::from_basis_model(&fitted.model, Some(&name), None, Some(points.clone())),
+                ));
+            }
+        }
+        let (_, model) =
+            best.ok_or_else(|| format!("section {}: no family fits the corrected shape", entry.name))?;
+        entry.model = model;
+    }
+    Ok(out)
+}
+
+/// A robot refined by [`refine`]: the distilled file (covariances not yet rescaled), the
+/// correction it came from and the family each section was distilled into.
+#[derive(Debug, Clone)]
+pub struct Refined {
+    /// The distilled calibration file.
+    pub file: CalibrationFile,
+    /// The fitted correction.
+    pub correction: ShapeCorrection,
+    /// The family name of each section's distilled model.
+    pub families: Vec<String>,
+}
+
+/// What the shape correction reports.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShapeReport {
+    /// The family name of each section's distilled model.
+    pub families: Vec<String>,
+    /// Each section's kernel length scale (counts scaled to \[0, 1\]).
+    pub length_scales: Vec<f64>,
+    /// Each section's prior sd of the kernel weights (m of observed length change).
+    pub weight_sd_m: Vec<f64>,
+    /// The residual sd of a tip coordinate the correction left (m, or units of the
+    /// samples' sd when they give covariances).
+    pub noise_sd: f64,
+    /// The factor applied to every section's noise covariance.
+    pub covariance_scale: f64,
+    /// Whether that factor comes from held-out residuals (k-fold) or training ones.
+    pub covariance_from_held_out: bool,
+}
+
+impl Refined {
+    /// The report, with the covariance factor chosen by [`covariance_scale`].
+    pub fn report(&self, covariance_scale: f64, held_out: bool) -> ShapeReport {
+        ShapeReport {
+            families: self.families.clone(),
+            length_scales: self.correction.sections.iter().map(|s| s.length_scale).collect(),
+            weight_sd_m: self.correction.sections.iter().map(|s| s.weight_sd_m).collect(),
+            noise_sd: self.correction.noise_sd,
+            covariance_scale,
+            covariance_from_held_out: held_out,
+        }
+    }
+}
+
+/// The shape correction of `file` fitted to `samples` and distilled
+/// ([`fit_shape_correction`], [`distil`]).
+pub fn refine(
+    file: &CalibrationFile,
+    samples: &TipSamples,
+    options: &ShapeCorrectionOptions,
+) -> Result<Refined, String> {
+    let correction = fit_shape_correction(file, samples, options)?;
+    let distilled = distil(file, &correction, samples)?;
+    let families = distilled
+        .sections
+        .iter()
+        .map(|s| match &s.model {
+            ModelEntry::Polynomial(e) => e.name.clone(),
+            ModelEntry::Kernel(e) => e.name.clone(),
+            ModelEntry::Poly27 { .. } => "poly27".into(),
+            ModelEntry::Planar { .. } => "planar".into(),
+        })
+        .collect();
+    Ok(Refined {
+        file: distilled,
+        correction,
+        families,
+    })
+}
+
+/// One tip residual with the covariance the file predicts for it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Residual {
+    /// Measured minus predicted tip (m).
+    pub error_m: [f64; 3],
+    /// The file's predicted covariance of a new tip (m²).
+    pub predicted_m2: [[f64; 3]; 3],
+    /// The sample's own covariance (m²), when the samples give one.
+    pub measured_m2: Option<[[f64; 3]; 3]>,
+}
+
+/// The residuals of `file` at `samples` with its predicted covariances; a sample whose
+/// predicted covariance is unbounded or unavailable is left out.
+pub fn residuals(file: &CalibrationFile, samples: &TipSamples) -> crate::Result<Vec<Residual>> {
+    let robot = file.to_robot("the calibration")?;
+    let mut out = Vec::with_capacity(samples.len());
+    for i in 0..samples.len() {
+        let p = robot
+            .tip_with_covariance(&samples.counts[i])
+            .map_err(|e| crate::Error::RobotFit {
+                context: format!("{}:{}", samples.source, samples.lines[i]),
+                message: format!("the calibration cannot evaluate these counts: {e}"),
+            })?;
+        if p.status != cable_core::UncertaintyStatus::Bounded || p.covariance.iter().any(|v| !v.is_finite()) {
+            continue;
+        }
+        let m = samples.tips_m[i];
+        out.push(Residual {
+            error_m: [m[0] - p.tip.x, m[1] - p.tip.y, m[2] - p.tip.z],
+            predicted_m2: std::array::from_fn(|a| std::array::from_fn(|b| p.covariance[(a, b)])),
+            measured_m2: samples.covariances_m2.as_ref().map(|c| c[i]),
+        });
+    }
+    Ok(out)
+}
+
+fn chi2(r: &Residual, scale: f64) -> f64 {
+    let c = nalgebra::Matrix3::from_fn(|a, b| {
+        scale * r.predicted_m2[a][b] + r.measured_m2.map_or(0.0, |m| m[a][b])
+    });
+    let e = nalgebra::Vector3::from(r.error_m);
+    match c.cholesky() {
+        Some(ch) => e.dot(&ch.solve(&e)),
+        None => f64::INFINITY,
+    }
+}
+
+/// The factor on the predicted covariances that gives the residuals a mean squared
+/// Mahalanobis distance of 3 (the samples' own covariance, when given, added unscaled);
+/// 1 without residuals. Bisection on log scale over 1e-6..1e8.
+pub fn covariance_scale(residuals: &[Residual]) -> f64 {
+    if residuals.is_empty() {
+        return 1.0;
+    }
+    let mean = |s: f64| residuals.iter().map(|r| chi2(r, s)).sum::<f64>() / residuals.len() as f64;
+    let (mut lo, mut hi) = (1e-6f64.ln(), 1e8f64.ln());
+    if mean(hi.exp()) > 3.0 {
+        return hi.exp();
+    }
+    if mean(lo.exp()) < 3.0 {
+        return lo.exp();
+    }
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if mean(mid.exp()) > 3.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    (0.5 * (lo + hi)).exp()
+}
+
+/// `file` with every basis model's noise covariance times `scale` (the predicted
+/// covariances, both a new shape's and the mean's, scale with it: `cable-core`'s
+/// `BasisModel::predict`).
+pub fn scale_noise(file: &CalibrationFile, scale: f64) -> CalibrationFile {
+    let mut out = file.clone();
+    for s in &mut out.sections {
+        let noise = match &mut s.model {
+            ModelEntry::Polynomial(e) => &mut e.noise_covariance,
+            ModelEntry::Kernel(e) => &mut e.noise_covariance,
+            _ => continue,
+        };
+        for row in noise.iter_mut() {
+            for v in row.iter_mut() {
+                *v *= scale;
+            }
+        }
+    }
+    out
+}
