@@ -5,11 +5,13 @@
 //!
 //! (1) plant = the model (`thesis_robot.json`) with its geometry perturbed (gains +-10%,
 //!     rotations and offset +-5 deg, lengths +-5 mm, radius +-5%), five random plants;
-//! (2) plant = `thesis_robot_selected.json`, model = `thesis_robot.json`.
+//! (2) plant = `thesis_robot_selected.json`, model = `thesis_robot.json`: the geometry
+//!     alone, with the poly27 coefficients (one run per prior weight given as an
+//!     argument), and with the kernel shape correction (`--model-correction kernel`).
 //!
-//! `cargo run --profile test -p cable-calib --example robot_fit_goals`
+//! `cargo run --profile test -p cable-calib --example robot_fit_goals [W ...] [--skip-1]`
 
-use cable_calib::robot_fit::{fit_robot, tip_errors, Corrections, RobotFitOptions};
+use cable_calib::robot_fit::{fit_robot, tip_errors, Corrections, ModelCorrection, RobotFitOptions};
 use cable_calib::selection::cv::SplitMix;
 use cable_io::thesis;
 use cable_io::tip_samples::TipSamples;
@@ -66,6 +68,7 @@ fn run(
     plant: &CalibrationFile,
     n: usize,
     model_prior: Option<f64>,
+    model_correction: ModelCorrection,
     rng: &mut SplitMix,
 ) -> f64 {
     let train = samples(plant, configurations(model, n, rng), 0.5e-3, rng);
@@ -73,50 +76,25 @@ fn run(
     let options = RobotFitOptions {
         folds: 0,
         model_prior,
+        model_correction,
         ..RobotFitOptions::default()
     };
+    let started = std::time::Instant::now();
     let fit = fit_robot(model, &train, &options).expect("fit");
+    let seconds = started.elapsed().as_secs_f64();
     let before = rms(&tip_errors(model, &test).expect("start"));
     let after = rms(&tip_errors(&fit.file, &test).expect("refined"));
     println!(
-        "{name}, {n} samples: held-out tip RMS start {:.2} mm, refined {:.2} mm (training {:.2} mm, {} iterations)",
+        "{name}, {n} samples: held-out tip RMS start {:.2} mm, refined {:.2} mm (training {:.2} mm, {} iterations, {seconds:.0} s){}",
         before * 1e3,
         after * 1e3,
         fit.training_rms_m * 1e3,
-        fit.iterations
+        fit.iterations,
+        match &fit.shape {
+            Some(s) => format!(", distilled into {}", s.families.join(", ")),
+            None => String::new(),
+        }
     );
-    if std::env::var("SHAPE").is_ok() {
-        use cable_calib::robot_fit::shape_correction::*;
-        let t0 = std::time::Instant::now();
-        let c = fit_shape_correction(
-            &fit.file,
-            &train,
-            &ShapeCorrectionOptions {
-                centres: std::env::var("SC_C").map(|v| v.parse().unwrap()).unwrap_or(80),
-                sqrt_warp: std::env::var("SC_SQRT").is_ok(),
-                ..ShapeCorrectionOptions::default()
-            },
-        )
-        .expect("sc");
-        let mem = CorrectedRobot::new(&fit.file, Some(&c)).unwrap();
-        let e: Vec<f64> = test
-            .counts
-            .iter()
-            .zip(&test.tips_m)
-            .map(|(q, m)| {
-                let t = mem.tip(q).unwrap();
-                ((t.x - m[0]).powi(2) + (t.y - m[1]).powi(2) + (t.z - m[2]).powi(2)).sqrt()
-            })
-            .collect();
-        let t1 = t0.elapsed();
-        let d = distil(&fit.file, &c, &train).expect("distil");
-        let e2 = rms(&tip_errors(&d, &test).expect("distilled"));
-        println!("   shape correction: in memory {:.2} mm, distilled {:.2} mm ({:?} fit, {:?} total) noise {:.3} ells {:?} sds {:?} families {:?}",
-            rms(&e) * 1e3, e2 * 1e3, t1, t0.elapsed(), c.noise_sd * 1e3,
-            c.sections.iter().map(|s| s.length_scale).collect::<Vec<_>>(),
-            c.sections.iter().map(|s| s.weight_sd_m).collect::<Vec<_>>(),
-            d.sections.iter().map(|s| match &s.model { cable_io::calibration::ModelEntry::Polynomial(e) => e.name.clone(), cable_io::calibration::ModelEntry::Kernel(e) => e.name.clone(), _ => "other".into() }).collect::<Vec<_>>());
-    }
     after
 }
 
@@ -145,6 +123,7 @@ fn main() {
             &plant,
             200,
             None,
+            ModelCorrection::None,
             &mut rng,
         ));
     }
@@ -161,6 +140,7 @@ fn main() {
             &selected,
             n,
             None,
+            ModelCorrection::None,
             &mut rng,
         );
         for &w in &priors {
@@ -172,9 +152,19 @@ fn main() {
                 &selected,
                 n,
                 Some(w),
+                ModelCorrection::None,
                 &mut rng,
             );
         }
+        run(
+            "(2) plant thesis_robot_selected, geometry and kernel shape correction",
+            &model,
+            &selected,
+            n,
+            None,
+            ModelCorrection::Kernel,
+            &mut rng,
+        );
     }
     println!("(2) goals: <= 12 mm from 200 samples, <= 6 mm from 1,000");
 }

@@ -3,12 +3,14 @@ from the calibration JSON by hand), recovered from tracked tips."""
 
 import json
 import math
+import os
 
 import numpy as np
 import pytest
 
 import cable
 from cable import thesis
+from conftest import REPO
 
 
 def _plant():
@@ -98,3 +100,37 @@ def test_fit_robot_refuses_bad_input():
     cov[4, 0, 1] = 0.0
     fit = cable.fit_robot(model, counts, tips, cov, folds=0)
     assert fit.held_out is None and fit.report["training_tip_rms_m"] < 1e-6
+
+
+def test_fit_robot_model_correction_kernel():
+    """model_correction="kernel" (``--model-correction kernel``): the plant's count models
+    differ in shape from the model's (thesis_robot_selected.json against the 27-term
+    thesis_robot.json); from 200 tracked tips the corrected robot, an ordinary Robot,
+    misses other configurations by about half the start's error, the geometry alone not
+    at all."""
+    path = os.path.join(REPO, "data", "calibration", "thesis_robot_selected.json")
+    if not os.path.exists(path):
+        pytest.skip("data/calibration/thesis_robot_selected.json not shipped")
+    model, plant = thesis.robot(), cable.Robot.load(path)
+    rng = np.random.default_rng(7)
+    counts = _configurations(model, 200, rng)
+    tips = plant.tip(counts) + rng.normal(0, 0.5e-3, (200, 3))
+    test = _configurations(model, 300, rng)
+
+    def rms(robot):
+        return float(np.sqrt(np.mean(np.sum((robot.tip(test) - plant.tip(test)) ** 2, axis=1))))
+
+    geometry = cable.fit_robot(model, counts, tips, folds=0)
+    fit = cable.fit_robot(model, counts, tips, folds=0, model_correction="kernel")
+    assert geometry.report["model_correction"] is None
+    c = fit.report["model_correction"]
+    assert len(c["families"]) == 2 and c["covariance_scale"] > 0, c
+    start, g, k = rms(model), rms(geometry.robot), rms(fit.robot)
+    print(f"start {start * 1e3:.2f} mm, geometry {g * 1e3:.2f} mm, kernel {k * 1e3:.2f} mm")
+    assert start > 0.018 and g > 0.018, (start, g)
+    assert k < 0.7 * start, (start, g, k)
+    # the refined robot carries a predictive covariance (every section a basis family)
+    _, cov = fit.robot.tip(test[:5], return_cov=True)
+    assert np.all(np.isfinite(cov)) and np.all(np.linalg.eigvalsh(cov) > 0)
+    with pytest.raises(cable.DomainError):
+        cable.fit_robot(model, counts, tips, folds=0, model_correction="gp")

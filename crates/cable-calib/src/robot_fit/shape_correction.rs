@@ -33,8 +33,8 @@ use cable_io::CalibrationFile;
 use nalgebra::{DMatrix, DVector};
 
 use crate::family::Warp;
-use crate::selection::gp::farthest_points;
-use crate::selection::{Family, Learner, WarmStart};
+use crate::selection::gp::{farthest_points, SEARCH_CENTRES};
+use crate::selection::{fit_kernel_with, Family, Learner, Search, SplitMix, WarmStart};
 
 /// How the shape correction runs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -50,7 +50,7 @@ pub struct ShapeCorrectionOptions {
 impl Default for ShapeCorrectionOptions {
     fn default() -> Self {
         Self {
-            centres: 80,
+            centres: 200,
             iterations: 4,
             sqrt_warp: false,
         }
@@ -178,7 +178,7 @@ impl<'a> CorrectedRobot<'a> {
 
     /// The tip and its Jacobian (3 x 3 per section) with respect to every section's
     /// observed changes, by central differences (step 1 um).
-    fn tip_and_jacobians(&self, row: &[f64]) -> Result<(Vector3<f64>, Vec<[[f64; 3]; 3]>), String> {
+    fn tip_and_jacobians(&self, row: &[f64]) -> Result<(Vector3<f64>, Vec<Matrix3>), String> {
         const H: f64 = 1e-6;
         let o = self.observed(row)?;
         let tip = self.tip_of_observed(&o)?;
@@ -198,6 +198,9 @@ impl<'a> CorrectedRobot<'a> {
         Ok((tip, jac))
     }
 }
+
+/// A 3 x 3 matrix, row-major.
+type Matrix3 = [[f64; 3]; 3];
 
 /// The linear problem of one linearisation: whitened targets y (3n) and, per section,
 /// the sample counts and the whitened Jacobians.
@@ -309,7 +312,11 @@ fn design(lin: &Linearised, sections: &[SectionCorrection]) -> DMatrix<f64> {
 fn gram(lin: &Linearised, sections: &[SectionCorrection]) -> Gram {
     let phi = design(lin, sections);
     Gram {
-        g: phi.tr_mul(&phi),
+        // through the transposed copy: the product goes to the blocked gemm
+        g: {
+            let t = phi.transpose();
+            &t * &phi
+        },
         b: phi.tr_mul(&lin.y),
         yy: lin.y.norm_squared(),
         rows: lin.y.len(),
@@ -482,6 +489,12 @@ pub fn fit_shape_correction(
     Ok(current.expect("at least one iteration"))
 }
 
+/// The noise (m, per observed length change) added to the pseudo-observations of a
+/// distillation: far below what a measured shape leaves (the thesis fits: 70 to 300 um)
+/// and enough that no family's fit believes the data exact (a near-singular precision
+/// factor, which the format refuses).
+pub const PSEUDO_NOISE_M: f64 = 1e-5;
+
 /// The families a corrected section is distilled into.
 fn distillation_families() -> [Family; 4] {
     [
@@ -511,6 +524,7 @@ pub fn distil(
         points.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
         points.dedup();
         let mut observed = Vec::with_capacity(points.len());
+        let mut rng = SplitMix(0x5eed + j as u64);
         for q in &points {
             let mut o = cs
                 .prediction(*q)
@@ -518,7 +532,7 @@ pub fn distil(
                 .observed;
             let d = correction.sections[j].delta(*q);
             for k in 0..3 {
-                o[k] += d[k];
+                o[k] += d[k] + PSEUDO_NOISE_M * rng.normal();
             }
             observed.push(o);
         }
@@ -528,9 +542,32 @@ pub fn distil(
             .collect();
         let mut best: Option<(f64, ModelEntry)> = None;
         for family in distillation_families() {
-            let Ok(fitted) = family.fit(&cs.section, &points, &observed, &WarmStart::new()) else {
+            let t0 = std::time::Instant::now();
+            let fitted = match family {
+                // the approximate search: O(n m²) on the many pseudo-observations
+                Family::Kernel(w) => fit_kernel_with(
+                    &Family::name(&family),
+                    &cs.section,
+                    &points,
+                    &observed,
+                    w,
+                    None,
+                    true,
+                    Search::Inducing(SEARCH_CENTRES),
+                ),
+                _ => family.fit(&cs.section, &points, &observed, &WarmStart::new()),
+            };
+            let Ok(fitted) = fitted else {
                 continue;
             };
+            if std::env::var("SC_TIME").is_ok() {
+                eprintln!(
+                    "distil {} {} points: {:?}",
+                    Family::name(&family),
+                    points.len(),
+                    t0.elapsed()
+                );
+            }
             let model = cable_core::CountModel::Basis(fitted.model);
             let sec = cable_core::CalibratedSection {
                 section: cs.section,
@@ -550,10 +587,16 @@ pub fn distil(
             let rms = (sum / points.len() as f64).sqrt();
             if best.as_ref().map(|(b, _)| rms < *b).unwrap_or(true) {
                 let name = Family::name(&family);
-                best = Some((
-                    rms,
-                    ModelEntry::from_basis_model(&fitted.model, Some(&name), None, Some(points.clone())),
-                ));
+                let model =
+                    ModelEntry::from_basis_model(&fitted.model, Some(&name), None, Some(points.clone()));
+                // only a model the format reads back is kept (the reader's plausibility
+                // checks refuse, e.g., a near-singular precision factor)
+                let mut candidate = entry.clone();
+                candidate.model = model.clone();
+                let one = CalibrationFile::single(candidate);
+                if CalibrationFile::parse(&one.to_json(), "distilled").is_ok() {
+                    best = Some((rms, model));
+                }
             }
         }
         let (_, model) =

@@ -199,3 +199,188 @@ fn model_prior_refines_the_count_models() {
         .to_string()
         .contains("prior weight"));
 }
+
+/// A smooth change of a section's shape: `bumps` Gaussian bumps (width 0.35 of the
+/// scaled counts) on its observed length changes, of a quarter of the given weights (m).
+fn smooth_change(
+    file: &CalibrationFile,
+    j: usize,
+    bumps: &[([f64; 3], [f64; 3])],
+) -> shape_correction::SectionCorrection {
+    let rows = file.sections[j].training_counts().unwrap();
+    let mut scale = [1.0f64; 3];
+    for r in rows {
+        for d in 0..3 {
+            scale[d] = scale[d].max(r[d].abs());
+        }
+    }
+    shape_correction::SectionCorrection {
+        scale,
+        sqrt_warp: false,
+        centres: bumps.iter().map(|b| b.0).collect(),
+        length_scale: 0.35,
+        weight_sd_m: 1e-3,
+        weights: bumps.iter().map(|b| b.1.map(|w| 0.25 * w)).collect(),
+    }
+}
+
+/// The plant of the shape-correction tests: the thesis robot with both sections' shapes
+/// changed smoothly (up to about 0.4 mm of tendon length), sampled in memory.
+fn shape_plant(model: &CalibrationFile) -> shape_correction::ShapeCorrection {
+    shape_correction::ShapeCorrection {
+        sections: vec![
+            smooth_change(
+                model,
+                0,
+                &[
+                    ([0.6, 0.1, 0.2], [1.2e-3, -0.8e-3, 0.3e-3]),
+                    ([0.1, 0.7, 0.3], [-0.6e-3, 1.0e-3, -0.5e-3]),
+                ],
+            ),
+            smooth_change(
+                model,
+                1,
+                &[
+                    ([0.5, 0.5, 0.0], [-1.0e-3, 0.6e-3, 0.9e-3]),
+                    ([0.2, 0.1, 0.7], [0.7e-3, -0.9e-3, 1.1e-3]),
+                ],
+            ),
+        ],
+        noise_sd: 0.0,
+        objective: 0.0,
+    }
+}
+
+fn shape_samples(
+    model: &CalibrationFile,
+    plant: &shape_correction::ShapeCorrection,
+    n: usize,
+    noise_m: f64,
+    rng: &mut SplitMix,
+) -> TipSamples {
+    let robot = shape_correction::CorrectedRobot::new(model, Some(plant)).unwrap();
+    let counts = configurations(model, n, rng);
+    let tips_m = counts
+        .iter()
+        .map(|c| {
+            let t = robot.tip(c).unwrap();
+            [t.x, t.y, t.z].map(|v| v + noise_m * rng.normal())
+        })
+        .collect();
+    TipSamples {
+        source: "simulated".into(),
+        lines: (2..n + 2).collect(),
+        counts,
+        tips_m,
+        covariances_m2: None,
+    }
+}
+
+/// Issue 16, `--model-correction kernel`: a plant whose sections differ from the model by
+/// a smooth shape change (which no geometric correction expresses), 150 samples with
+/// 0.5 mm tracker noise: the corrected robot, written as an ordinary file, misses other
+/// configurations by far less than the start and than the geometry alone. The file is
+/// what cable-core evaluates: it survives JSON unchanged.
+#[test]
+fn kernel_model_correction_learns_a_smooth_shape_change() {
+    let model = thesis::robot().unwrap();
+    let plant = shape_plant(&model);
+    let mut rng = SplitMix(61);
+    let train = shape_samples(&model, &plant, 150, 0.5e-3, &mut rng);
+    let test = shape_samples(&model, &plant, 200, 0.0, &mut rng);
+    let geometry = RobotFitOptions {
+        folds: 0,
+        ..RobotFitOptions::default()
+    };
+    let kernel = RobotFitOptions {
+        model_correction: ModelCorrection::Kernel,
+        ..geometry.clone()
+    };
+    let start = rms(&tip_errors(&model, &test).unwrap());
+    let geometric = fit_robot(&model, &train, &geometry).unwrap();
+    let g = rms(&tip_errors(&geometric.file, &test).unwrap());
+    let fit = fit_robot(&model, &train, &kernel).unwrap();
+    let k = rms(&tip_errors(&fit.file, &test).unwrap());
+    // measured: start 25.4 mm, geometry 19.1 mm, corrected 3.5 mm
+    assert!(start > 0.02 && g > 0.015, "start {start}, geometry {g}");
+    assert!(k < 5e-3, "start {start}, geometry {g}, corrected {k}");
+    let shape = fit.shape.as_ref().unwrap();
+    assert_eq!(shape.families.len(), 2);
+    assert!(!shape.covariance_from_held_out);
+    // the written file evaluates to the same tips and covariances after a JSON round trip
+    let text = fit.file.to_json();
+    let back = CalibrationFile::parse(&text, "refined").unwrap();
+    let (a, b) = (fit.file.to_robot("a").unwrap(), back.to_robot("b").unwrap());
+    for c in &test.counts {
+        let (pa, pb) = (
+            a.tip_with_covariance(c).unwrap(),
+            b.tip_with_covariance(c).unwrap(),
+        );
+        assert!((pa.tip - pb.tip).norm() < 1e-12);
+        assert!((pa.covariance - pb.covariance).norm() <= 1e-9 * pa.covariance.norm());
+    }
+}
+
+/// The distilled file is the in-memory correction it came from, in the format's
+/// families: on other configurations both are far better than the start, the in-memory
+/// correction more so (the distillation into 48 kernel centres or a cubic costs a few
+/// mm here).
+#[test]
+fn distilled_file_matches_the_in_memory_correction() {
+    let model = thesis::robot().unwrap();
+    let plant = shape_plant(&model);
+    let mut rng = SplitMix(62);
+    let train = shape_samples(&model, &plant, 150, 0.5e-3, &mut rng);
+    let test = shape_samples(&model, &plant, 200, 0.0, &mut rng);
+    let start = rms(&tip_errors(&model, &test).unwrap());
+    let refined = shape_correction::refine(&model, &train, &Default::default()).unwrap();
+    let memory = shape_correction::CorrectedRobot::new(&model, Some(&refined.correction)).unwrap();
+    let file = refined.file.to_robot("distilled").unwrap();
+    let mut to_plant = Vec::new();
+    let mut between = Vec::new();
+    for (q, t) in test.counts.iter().zip(&test.tips_m) {
+        let m = memory.tip(q).unwrap();
+        to_plant.push((m - cable_core::nalgebra::Vector3::from(*t)).norm());
+        between.push((m - file.tip(q).unwrap()).norm());
+    }
+    let (m, d) = (rms(&to_plant), rms(&between));
+    let f = rms(&tip_errors(&refined.file, &test).unwrap());
+    // measured: start 22.2 mm, in memory 0.51 mm, file 3.9 mm, the two 3.9 mm apart
+    assert!(start > 0.02, "start {start}");
+    assert!(m < 1e-3 && f < 6e-3, "start {start}, in memory {m}, file {f}");
+    assert!(d < 6e-3, "distilled vs in memory {d} (start {start})");
+}
+
+/// The covariance scale makes the residuals' mean squared Mahalanobis distance 3, with the
+/// samples' own covariance added unscaled.
+#[test]
+fn covariance_scale_calibrates_the_mean_squared_mahalanobis_distance() {
+    let mut rng = SplitMix(9);
+    let residuals: Vec<shape_correction::Residual> = (0..50)
+        .map(|i| {
+            let p = [
+                [4e-6, 1e-6, 0.0],
+                [1e-6, 3e-6, 0.0],
+                [0.0, 0.0, 2e-6 + 1e-7 * i as f64],
+            ];
+            shape_correction::Residual {
+                error_m: [1e-3 * rng.normal(), 2e-3 * rng.normal(), 1e-3 * rng.normal()],
+                predicted_m2: p,
+                measured_m2: Some([[2.5e-7, 0.0, 0.0], [0.0, 2.5e-7, 0.0], [0.0, 0.0, 2.5e-7]]),
+            }
+        })
+        .collect();
+    let s = shape_correction::covariance_scale(&residuals);
+    let mean: f64 = residuals
+        .iter()
+        .map(|r| {
+            let c =
+                nalgebra::Matrix3::from_fn(|a, b| s * r.predicted_m2[a][b] + r.measured_m2.unwrap()[a][b]);
+            let e = nalgebra::Vector3::from(r.error_m);
+            e.dot(&(c.try_inverse().unwrap() * e))
+        })
+        .sum::<f64>()
+        / 50.0;
+    assert!((mean - 3.0).abs() < 1e-6, "{s}: {mean}");
+    assert!(s > 0.1 && s < 10.0, "{s}");
+}
