@@ -169,6 +169,7 @@ fn fit_robot_refuses_bad_samples_naming_the_line() {
         ("--folds", "1"),
         ("--model-prior", "-1"),
         ("--model-prior", "nan"),
+        ("--model-correction", "gp"),
     ] {
         let args = ["fit-robot", "--calib", &calib, &three, "--out", &out, flag, value];
         let o = run(&args);
@@ -176,5 +177,78 @@ fn fit_robot_refuses_bad_samples_naming_the_line() {
         assert!(stderr(&o).contains(flag), "{}", stderr(&o));
     }
     assert!(!Path::new(&out).exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--model-correction kernel`: a plant whose count models differ in shape from the
+/// model's (`thesis_robot_selected.json` against `thesis_robot.json`), 200 tracked tips:
+/// the written file, read by `fk`, misses new configurations of the plant by well under
+/// the starting model's error, and the report says what the sections became.
+#[test]
+fn fit_robot_model_correction_kernel_writes_a_file_fk_reads() {
+    let dir = scratch("fit_robot_kernel");
+    let calib = data("calibration/thesis_robot.json");
+    let model = CalibrationFile::load(&calib).unwrap();
+    let plant = CalibrationFile::load(&data("calibration/thesis_robot_selected.json")).unwrap();
+    let mut rng = SplitMix(11);
+    let samples = write_samples(&dir, &plant, configurations(&model, 200, &mut rng), &mut rng);
+    let out = dir.join("refined.json").display().to_string();
+    let calib_s = calib.display().to_string();
+    let args = [
+        "fit-robot",
+        "--calib",
+        &calib_s,
+        &samples,
+        "--out",
+        &out,
+        "--folds",
+        "0",
+        "--model-correction",
+        "kernel",
+        "--format",
+        "json",
+    ];
+    let report: serde_json::Value = serde_json::from_str(&ok(&args)).unwrap();
+    let c = &report["model_correction"];
+    assert_eq!(c["families"].as_array().unwrap().len(), 2, "{report}");
+    assert_eq!(c["covariance_from_held_out"], false, "{report}");
+    assert!(c["covariance_scale"].as_f64().unwrap() > 0.0, "{report}");
+
+    let counts = configurations(&model, 100, &mut rng);
+    let mut csv = String::from("sigma1,sigma2,sigma3,sigma4,sigma5,sigma6\n");
+    for c in &counts {
+        csv.push_str(&c.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(","));
+        csv.push('\n');
+    }
+    let counts_path = write(&dir, "counts.csv", &csv).display().to_string();
+    let fk: serde_json::Value =
+        serde_json::from_str(&ok(&["fk", "--calib", &out, &counts_path, "--format", "json"])).unwrap();
+    let rows = fk
+        .as_array()
+        .or_else(|| fk["rows"].as_array())
+        .expect("fk JSON rows");
+    assert_eq!(rows.len(), counts.len());
+    let (truth, start) = (plant.to_robot("plant").unwrap(), model.to_robot("model").unwrap());
+    let (mut refined, mut before) = (0.0, 0.0);
+    for (row, c) in rows.iter().zip(&counts) {
+        let t = truth.tip(c).unwrap();
+        let p = &row["tip_m"];
+        let p = cable_core::nalgebra::Vector3::new(
+            p[0].as_f64().unwrap(),
+            p[1].as_f64().unwrap(),
+            p[2].as_f64().unwrap(),
+        );
+        refined += (t - p).norm_squared();
+        before += (t - start.tip(c).unwrap()).norm_squared();
+    }
+    let (refined, before) = (
+        (refined / counts.len() as f64).sqrt(),
+        (before / counts.len() as f64).sqrt(),
+    );
+    // measured: start 24.2 mm, refined 10.4 mm
+    assert!(
+        before > 0.018 && refined < 0.7 * before,
+        "start {before}, refined {refined}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -26,7 +26,7 @@
 //! Mahalanobis distance of 3 (the held-out ones when [`super::fit_robot`] runs folds).
 
 use cable_core::nalgebra::Vector3;
-use cable_core::{chain_tip, Arc, Robot};
+use cable_core::{chain_tip, CalibratedSection, Robot};
 use cable_io::calibration::ModelEntry;
 use cable_io::tip_samples::TipSamples;
 use cable_io::CalibrationFile;
@@ -174,6 +174,21 @@ impl<'a> CorrectedRobot<'a> {
     /// The corrected tip (m).
     pub fn tip(&self, row: &[f64]) -> Result<Vector3<f64>, String> {
         self.tip_of_observed(&self.observed(row)?)
+    }
+
+    /// The tip (m) with section `j` evaluated by `section` instead.
+    fn tip_with(
+        &self,
+        row: &[f64],
+        j: usize,
+        section: &CalibratedSection<f64>,
+    ) -> Result<Vector3<f64>, String> {
+        let mut o = self.observed(row)?;
+        o[j] = section
+            .prediction(counts_of(row, j))
+            .map_err(|e| e.to_string())?
+            .observed;
+        self.tip_of_observed(&o)
     }
 
     /// The tip and its Jacobian (3 x 3 per section) with respect to every section's
@@ -536,13 +551,8 @@ pub fn distil(
             }
             observed.push(o);
         }
-        let want: Vec<Option<Vector3<f64>>> = observed
-            .iter()
-            .map(|o| cs.section.arc_from_observed(*o).ok().map(|a: Arc<f64>| a.tip()))
-            .collect();
         let mut best: Option<(f64, ModelEntry)> = None;
         for family in distillation_families() {
-            let t0 = std::time::Instant::now();
             let fitted = match family {
                 // the approximate search: O(n m²) on the many pseudo-observations
                 Family::Kernel(w) => fit_kernel_with(
@@ -560,31 +570,23 @@ pub fn distil(
             let Ok(fitted) = fitted else {
                 continue;
             };
-            if std::env::var("SC_TIME").is_ok() {
-                eprintln!(
-                    "distil {} {} points: {:?}",
-                    Family::name(&family),
-                    points.len(),
-                    t0.elapsed()
-                );
-            }
-            let model = cable_core::CountModel::Basis(fitted.model);
-            let sec = cable_core::CalibratedSection {
+            let sec = CalibratedSection {
                 section: cs.section,
-                model,
+                model: cable_core::CountModel::Basis(fitted.model),
             };
+            // judged by the measured tips, the other sections corrected in memory
             let mut sum = 0.0;
             let mut ok = true;
-            for (q, w) in points.iter().zip(&want) {
-                match (sec.arc(*q), w) {
-                    (Ok(a), Some(w)) => sum += (a.tip() - w).norm_squared(),
-                    _ => ok = false,
+            for (row, m) in samples.counts.iter().zip(&samples.tips_m) {
+                match corrected.tip_with(row, j, &sec) {
+                    Ok(t) => sum += (t - Vector3::from(*m)).norm_squared(),
+                    Err(_) => ok = false,
                 }
             }
             if !ok {
                 continue;
             }
-            let rms = (sum / points.len() as f64).sqrt();
+            let rms = (sum / samples.len() as f64).sqrt();
             if best.as_ref().map(|(b, _)| rms < *b).unwrap_or(true) {
                 let name = Family::name(&family);
                 let model =
