@@ -16,7 +16,9 @@
 //! * [`robot_fit`]: a whole robot calibrated from tracked tips (each section's length,
 //!   tendon radius, pattern rotation and encoder gains, the inter-section offset), with
 //!   uncertainties and the held-out tip error beside the starting robot's
-//!   (`cable-cli fit-robot`).
+//!   (`cable-cli fit-robot`); optionally each section's shape corrected by a Gaussian
+//!   process in its own count space, distilled into the format's families
+//!   ([`robot_fit::shape_correction`], `--model-correction kernel`).
 //! * [`reproduce`]: the thesis' results recomputed from its data.
 //! * [`thesis_fits`]: the shipped thesis calibrations (`data/calibration/`) recomputed.
 //!

@@ -12,6 +12,10 @@
 //! tip error of the refined and of the starting robot is reported side by side (k-fold,
 //! every fold refitted).
 //!
+//! With [`ModelCorrection::Kernel`] the count models are then corrected in shape, section
+//! by section, and distilled back into the format's families ([`shape_correction`]); the
+//! held-out folds correct and distil on their own training samples too.
+//!
 //! What the tip cannot tell apart is kept fixed and said so: the tip section's pattern
 //! rotation (it turns the tip exactly as the offset before it does), gains of models that
 //! cannot take them exactly, gains of channels that never move in the samples.
