@@ -130,10 +130,7 @@ fn main() {
     println!("(1) worst of five plants: {:.2} mm (goal <= 2 mm)", worst * 1e3);
     let selected = thesis::selected_robot().expect("selected robot");
     let priors: Vec<f64> = std::env::args().skip(1).filter_map(|a| a.parse().ok()).collect();
-    for n in std::env::var("SC_N")
-        .map(|v| vec![v.parse().unwrap()])
-        .unwrap_or(vec![200, 1000])
-    {
+    for n in [200, 1000] {
         run(
             "(2) plant thesis_robot_selected, geometry",
             &model,
