@@ -3,9 +3,11 @@
 //! standard input, in the line schema of [`sample`]), the registration of a tracker's
 //! frame to the robot's base frame ([`registration`]), the simulated tracker that
 //! `cable-cli sim --plant` serves ([`sim_tracker`]), and the closed-loop move to a tip
-//! target ([`closed_loop`]) around the no_std controller step of `cable_core::control`.
+//! target ([`closed_loop`]) around the no_std controller step of `cable_core::control`,
+//! with the simulated rig its benchmark and goal test run on ([`bench_rig`]).
 //! The schema and the registration are documented in `docs/tip-tracking.md`.
 
+pub mod bench_rig;
 pub mod closed_loop;
 mod error;
 pub mod registration;
