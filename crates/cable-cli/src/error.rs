@@ -81,6 +81,7 @@ impl CliError {
             CliError::Track(e) => match e {
                 cable_track::TrackError::Line { .. }
                 | cable_track::TrackError::Source { .. }
+                | cable_track::TrackError::File(_)
                 | cable_track::TrackError::Registration { .. }
                 | cable_track::TrackError::Input(_) => EXIT_BAD_INPUT,
                 _ => EXIT_FAILURE,

@@ -1,12 +1,12 @@
 //! The closed loop: measure the tip, let the controller of `cable_core::control` choose
 //! whole counts, move there, repeat, until the filtered measured error is within the
-//! tolerance, the controller gives up, or the moves run out.
+//! tolerance, the controller gives up, the moves run out, or the tracker falls silent.
 
 use cable_core::nalgebra::Vector3;
 use cable_core::{ControlOptions, ControlStep, IkSolver, StopReason, TipController};
 
 use crate::error::{Result, TrackError};
-use crate::tip_source::{FilterOptions, Measurement, TipStream};
+use crate::tip_source::{FilterOptions, MeasuredTip, Measurement, TipStream};
 
 /// What moves the robot: to whole counts, 3 per section, base to tip.
 pub trait Actuator {
@@ -21,6 +21,15 @@ pub trait Actuator {
 pub trait TipMeter {
     /// One filtered measurement of the robot at rest.
     fn measure(&mut self) -> Result<Measurement>;
+
+    /// The measurement with its covariance (m^2) when the meter knows it; by default
+    /// [`TipMeter::measure`] with none.
+    fn measure_tip(&mut self) -> Result<MeasuredTip> {
+        Ok(MeasuredTip {
+            measurement: self.measure()?,
+            cov_m2: None,
+        })
+    }
 }
 
 /// A [`TipStream`] with its filter.
@@ -35,6 +44,10 @@ pub struct StreamMeter<'a> {
 impl TipMeter for StreamMeter<'_> {
     fn measure(&mut self) -> Result<Measurement> {
         self.stream.measure(&self.filter)
+    }
+
+    fn measure_tip(&mut self) -> Result<MeasuredTip> {
+        self.stream.measure_tip(&self.filter)
     }
 }
 
@@ -66,6 +79,10 @@ pub enum LoopOutcome {
     Stopped(StopReason),
     /// The moves ran out (the robot ends at the best configuration).
     MoveLimit,
+    /// The tracker fell silent after the loop's first measurement (no sample within the
+    /// filter's `silence_s`): the robot stays where it is, unmeasured, and the report
+    /// keeps the last measurement.
+    TrackerSilent,
 }
 
 impl LoopOutcome {
@@ -75,10 +92,15 @@ impl LoopOutcome {
             LoopOutcome::Reached => "reached".into(),
             LoopOutcome::Stopped(r) => r.describe().into(),
             LoopOutcome::MoveLimit => "move limit: the moves ran out before the tolerance was met".into(),
+            LoopOutcome::TrackerSilent => "tracker silent: no tip sample after a move; the loop stopped \
+                                           there, not moving unmeasured (is the tracker running, the \
+                                           marker in view?)"
+                .into(),
         }
     }
 
-    /// A one-word name (`reached`, `unreachable`, `limits`, `stalled`, `move_limit`).
+    /// A one-word name (`reached`, `unreachable`, `limits`, `stalled`, `move_limit`,
+    /// `tracker_silent`).
     pub fn name(&self) -> &'static str {
         match self {
             LoopOutcome::Reached => "reached",
@@ -86,6 +108,7 @@ impl LoopOutcome {
             LoopOutcome::Stopped(StopReason::Limits) => "limits",
             LoopOutcome::Stopped(StopReason::Stalled) => "stalled",
             LoopOutcome::MoveLimit => "move_limit",
+            LoopOutcome::TrackerSilent => "tracker_silent",
         }
     }
 }
@@ -99,6 +122,8 @@ pub struct Iteration {
     pub tip_measured_m: [f64; 3],
     /// Its distance from the target (m).
     pub error_m: f64,
+    /// Its covariance (m^2), when the meter knows it.
+    pub cov_m2: Option<[[f64; 3]; 3]>,
 }
 
 /// The result of a closed-loop move.
@@ -110,9 +135,11 @@ pub struct LoopReport {
     pub reached: bool,
     /// Moves made.
     pub iterations: usize,
-    /// The final counts.
+    /// The final counts (after [`LoopOutcome::TrackerSilent`]: where the robot is, which
+    /// the last move may have left unmeasured).
     pub counts: Vec<i64>,
-    /// The final filtered measured tip (m).
+    /// The final filtered measured tip (m): the last measurement, at the counts of the
+    /// last entry of `history`.
     pub tip_measured_m: [f64; 3],
     /// Its distance from the target (m).
     pub error_m: f64,
@@ -124,7 +151,10 @@ pub struct LoopReport {
 
 /// Moves the robot until the tip measured by `meter` is within the tolerance of `target`
 /// (m, base frame), by the controller of `cable_core::control` on the model of `solver`
-/// (its limits and coverage envelope). `on_iteration` hears every measurement.
+/// (its limits and coverage envelope). `on_iteration` hears every measurement as it is
+/// made (a recorder keeps them even when the loop then fails). A tracker silent at the
+/// first measurement is an error ([`TrackError::Silent`]: nothing was measured); silent
+/// later, it ends the loop with [`LoopOutcome::TrackerSilent`].
 pub fn close_loop(
     solver: &IkSolver<f64>,
     target: [f64; 3],
@@ -139,10 +169,12 @@ pub fn close_loop(
     let mut iterations = 0;
     let mut measure = |actuator: &mut dyn Actuator, history: &mut Vec<Iteration>| -> Result<Iteration> {
         let counts = actuator.counts()?;
-        let m = meter.measure()?;
+        let m = meter.measure_tip()?;
+        let tip = m.measurement.tip_m;
         let it = Iteration {
-            error_m: distance(m.tip_m, target),
-            tip_measured_m: m.tip_m,
+            error_m: distance(tip, target),
+            tip_measured_m: tip,
+            cov_m2: m.cov_m2,
             counts,
         };
         on_iteration(&it);
@@ -171,7 +203,11 @@ pub fn close_loop(
         if target_counts != now.counts {
             actuator.move_to(&target_counts)?;
             iterations += 1;
-            now = measure(actuator, &mut history)?;
+            now = match measure(actuator, &mut history) {
+                Ok(it) => it,
+                Err(TrackError::Silent { .. }) => break LoopOutcome::TrackerSilent,
+                Err(e) => return Err(e),
+            };
         }
         if let Some(s) = stop {
             break if now.error_m <= options.control.tolerance_m {
@@ -188,11 +224,16 @@ pub fn close_loop(
             };
         }
     };
+    let counts = if outcome == LoopOutcome::TrackerSilent {
+        actuator.counts()?
+    } else {
+        now.counts.clone()
+    };
     Ok(LoopReport {
         reached: outcome == LoopOutcome::Reached,
         outcome,
         iterations,
-        counts: now.counts.clone(),
+        counts,
         tip_measured_m: now.tip_measured_m,
         error_m: now.error_m,
         tolerance_m: options.control.tolerance_m,

@@ -62,6 +62,10 @@ pub enum TrackError {
         /// What is wrong.
         message: String,
     },
+    /// A CSV file (a path of waypoints, the point pairs of a registration) is unreadable
+    /// or malformed: cable-io's table reader names the file, the line and the column.
+    #[error(transparent)]
+    File(#[from] cable_io::Error),
     /// A value of the closed loop is invalid (a target, an option).
     #[error("{0}")]
     Input(String),

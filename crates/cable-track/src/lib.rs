@@ -19,4 +19,4 @@ pub use error::{Result, TrackError};
 pub use registration::Registration;
 pub use sample::TipSample;
 pub use sim_tracker::{SimTrackerSettings, TrackerServer};
-pub use tip_source::{FilterOptions, Measurement, SourceSpec, TipStream};
+pub use tip_source::{FilterOptions, MeasuredTip, Measurement, SourceSpec, TipStream};

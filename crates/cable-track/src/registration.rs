@@ -9,6 +9,7 @@
 
 use std::path::Path;
 
+use cable_io::table::Table;
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -122,14 +123,11 @@ impl Registration {
         Ok(reg)
     }
 
-    /// Writes the file whole (a temporary file renamed over the target).
+    /// Writes the file whole (cable-io's [`cable_io::output_file`]: a temporary file
+    /// beside the target, renamed over it).
     pub fn save(&self, path: &Path) -> Result<()> {
-        let origin = path.display().to_string();
         let text = serde_json::to_string_pretty(self).expect("a registration serialises") + "\n";
-        let tmp = path.with_extension("json.tmp");
-        std::fs::write(&tmp, text)
-            .and_then(|()| std::fs::rename(&tmp, path))
-            .map_err(TrackError::io(origin))
+        Ok(cable_io::output_file::write_whole(path, text.as_bytes())?)
     }
 }
 
@@ -230,48 +228,31 @@ pub const PAIR_COLUMNS: [&str; 6] = [
     "base_z_m",
 ];
 
-/// Reads point pairs from CSV text with the header [`PAIR_COLUMNS`] (in any order; other
-/// columns are ignored). Errors name `origin`, the line and the column.
+/// Reads point pairs from CSV text with the header [`PAIR_COLUMNS`] (in any order, names
+/// case-insensitive; other columns are ignored) with cable-io's table reader: errors name
+/// `origin`, the line and the column.
 pub fn parse_pairs(origin: &str, text: &str) -> Result<Vec<PointPair>> {
-    let bad = |line: usize, message: String| TrackError::Registration {
-        origin: format!("{origin}: line {line}"),
-        message,
-    };
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-    let Some((h, header)) = lines.next() else {
-        return Err(bad(
-            1,
-            "empty: expected a header with the columns tracker_x_m..base_z_m".into(),
-        ));
-    };
-    let names: Vec<&str> = header.split(',').map(str::trim).collect();
-    let mut index = [0usize; 6];
-    for (k, col) in PAIR_COLUMNS.iter().enumerate() {
-        index[k] = names
-            .iter()
-            .position(|n| n == col)
-            .ok_or_else(|| bad(h + 1, format!("missing column `{col}`")))?;
-    }
-    let mut out = Vec::new();
-    for (i, line) in lines {
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
-        let mut v = [0.0; 6];
-        for (k, col) in PAIR_COLUMNS.iter().enumerate() {
-            let cell = cells
-                .get(index[k])
-                .ok_or_else(|| bad(i + 1, format!("column `{col}` is missing")))?;
-            v[k] = cell
-                .parse::<f64>()
-                .ok()
-                .filter(|x| x.is_finite())
-                .ok_or_else(|| bad(i + 1, format!("column `{col}`: `{cell}` is not a finite number")))?;
-        }
-        out.push(PointPair {
-            tracker_m: [v[0], v[1], v[2]],
-            base_m: [v[3], v[4], v[5]],
-        });
-    }
-    Ok(out)
+    let table = Table::parse(text, origin)?;
+    let v = PAIR_COLUMNS
+        .iter()
+        .map(|c| table.require_numbers(c))
+        .collect::<cable_io::Result<Vec<_>>>()?;
+    Ok((0..table.len())
+        .map(|i| PointPair {
+            tracker_m: [v[0][i], v[1][i], v[2][i]],
+            base_m: [v[3][i], v[4][i], v[5][i]],
+        })
+        .collect())
+}
+
+/// Reads a point-pair file ([`parse_pairs`]).
+pub fn read_pairs(path: &Path) -> Result<Vec<PointPair>> {
+    let origin = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| cable_io::Error::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_pairs(&origin, &text)
 }
 
 #[cfg(test)]
@@ -329,7 +310,11 @@ mod tests {
         let text =
             "tracker_x_m,tracker_y_m,tracker_z_m,base_x_m,base_y_m,base_z_m\n1,2,3,4,5,6\n1,2,x,4,5,6\n";
         let e = parse_pairs("p.csv", text).unwrap_err().to_string();
-        assert!(e.contains("p.csv: line 3") && e.contains("tracker_z_m"), "{e}");
+        assert_eq!(e, "p.csv:3: column `tracker_z_m`: `x` is not a number");
+        let e = parse_pairs("p.csv", "tracker_x_m,tracker_y_m\n1,2\n")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "p.csv:1: missing column `tracker_z_m`");
         let ok = parse_pairs("p.csv", &text.replace(",x,", ",3,")).unwrap();
         assert_eq!(ok.len(), 2);
     }

@@ -1,6 +1,7 @@
 //! One tip measurement and its line schema (docs/tip-tracking.md):
 //! `{"t_s": 12.5, "tip_m": [x, y, z]}` with optional `"cov_m2"` (3x3, m^2) and `"frame"`.
 
+use cable_io::tip_samples::positive_definite;
 use serde_json::{Map, Value};
 
 use crate::error::{Result, TrackError};
@@ -16,7 +17,7 @@ pub struct TipSample {
     pub t_s: f64,
     /// The measured tip position (m), in `frame`.
     pub tip_m: [f64; 3],
-    /// The covariance of the measurement (m^2), symmetric positive semi-definite.
+    /// The covariance of the measurement (m^2), symmetric positive definite.
     pub cov_m2: Option<[[f64; 3]; 3]>,
     /// The frame the position is in (`None`: the base frame, or the tracker's frame when
     /// a registration is applied).
@@ -105,21 +106,20 @@ pub fn parse_line(origin: &str, line: usize, text: &str) -> Result<Option<TipSam
                 *r = triple("cov_m2", row)?;
             }
             for i in 0..3 {
-                if c[i][i] < 0.0 {
-                    return Err(err(
-                        "cov_m2",
-                        format!("negative variance {} on the diagonal", c[i][i]),
-                    ));
-                }
                 for j in 0..i {
-                    let scale = c[i][i].max(c[j][j]).max(f64::MIN_POSITIVE);
+                    let scale = c[i][i].abs().max(c[j][j].abs()).max(f64::MIN_POSITIVE);
                     if (c[i][j] - c[j][i]).abs() > 1e-9 * scale {
                         return Err(err("cov_m2", format!("not symmetric ([{i}][{j}] != [{j}][{i}])")));
                     }
-                    if c[i][j] * c[i][j] > c[i][i] * c[j][j] * (1.0 + 1e-9) {
-                        return Err(err("cov_m2", "not positive semi-definite".into()));
-                    }
                 }
+            }
+            if !positive_definite(&c) {
+                return Err(err(
+                    "cov_m2",
+                    "not positive definite (a covariance the filter can weight by its inverse; \
+                     leave cov_m2 out when the tracker does not know it)"
+                        .into(),
+                ));
             }
             Some(c)
         }
@@ -166,6 +166,14 @@ mod tests {
             ),
             (
                 "{\"t_s\": 1, \"tip_m\": [1, 2, 3], \"cov_m2\": [[1,2,0],[0,1,0],[0,0,1]]}",
+                "cov_m2",
+            ),
+            (
+                "{\"t_s\": 1, \"tip_m\": [1, 2, 3], \"cov_m2\": [[1,0,0],[0,0,0],[0,0,1]]}",
+                "cov_m2",
+            ),
+            (
+                "{\"t_s\": 1, \"tip_m\": [1, 2, 3], \"cov_m2\": [[1,1,0],[1,1,0],[0,0,1]]}",
                 "cov_m2",
             ),
             ("{\"t_s\": 1, \"tip_m\": [1, 2, 3], \"frame\": 3}", "frame"),

@@ -153,7 +153,8 @@ pub(crate) fn run(
                     TipSample {
                         t_s: now.duration_since(epoch).as_secs_f64(),
                         tip_m,
-                        cov_m2: Some(noise.covariance()),
+                        // an exact tracker (no noise) knows no covariance to weight by
+                        cov_m2: (settings.noise_mm > 0.0).then(|| noise.covariance()),
                         frame: None,
                     },
                 ));

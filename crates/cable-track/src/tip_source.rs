@@ -13,6 +13,12 @@
 //! tracker's latency, so that the samples show the robot at rest), then averages the
 //! next [`FilterOptions::samples`]. **Replayed** sources (a file, standard input) are
 //! measured in order: each measurement averages the next samples of the stream.
+//!
+//! The average is the inverse-covariance weighted mean when every sample carries its
+//! `cov_m2` C_i: x = (sum C_i^-1)^-1 sum C_i^-1 x_i, the minimum-variance unbiased
+//! combination of independent measurements, with covariance (sum C_i^-1)^-1. Otherwise
+//! it is the plain mean, with the covariance s^2 I of the standard error s from the
+//! samples' scatter (unknown for one sample, or samples without scatter).
 
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, ErrorKind, Read};
@@ -22,6 +28,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+
+use cable_io::tip_samples::positive_definite;
+use nalgebra::{Matrix3, Vector3};
 
 use crate::error::{Result, TrackError};
 use crate::registration::Registration;
@@ -114,13 +123,24 @@ impl Default for FilterOptions {
 /// A filtered tip measurement.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Measurement {
-    /// The mean of the samples (m, base frame).
+    /// The mean of the samples (m, base frame): weighted by their inverse covariances
+    /// when every sample has one (module docs).
     pub tip_m: [f64; 3],
     /// Samples averaged.
     pub samples: usize,
-    /// The standard error of the mean per axis from the samples' scatter (m, RMS over
-    /// the axes); 0 for one sample.
+    /// The standard error of the mean per axis (m, RMS over the axes): from the samples'
+    /// covariances when weighted, else from their scatter; 0 for one sample.
     pub standard_error_m: f64,
+}
+
+/// A filtered measurement with its covariance (m^2, base frame), when known: the
+/// weighted mean's (sum C_i^-1)^-1, or the plain mean's s^2 I (module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeasuredTip {
+    /// The measurement.
+    pub measurement: Measurement,
+    /// Its covariance (m^2), symmetric positive definite; `None` when unknown.
+    pub cov_m2: Option<[[f64; 3]; 3]>,
 }
 
 #[derive(Debug, Default)]
@@ -265,10 +285,15 @@ impl TipStream {
     /// A filtered measurement (module docs): fails on a bad line, a silent tracker or a
     /// replay that ended.
     pub fn measure(&self, filter: &FilterOptions) -> Result<Measurement> {
+        self.measure_tip(filter).map(|m| m.measurement)
+    }
+
+    /// A filtered measurement with its covariance ([`TipStream::measure`]).
+    pub fn measure_tip(&self, filter: &FilterOptions) -> Result<MeasuredTip> {
         let wanted = filter.samples.max(1);
         let start = Instant::now() + Duration::from_secs_f64(filter.settle_s.max(0.0));
         let silence = Duration::from_secs_f64(filter.silence_s.max(0.01));
-        let mut got: Vec<[f64; 3]> = Vec::with_capacity(wanted);
+        let mut got: Vec<TipSample> = Vec::with_capacity(wanted);
         let mut inbox = self.shared.inbox();
         let mut last_arrival = Instant::now().max(start);
         loop {
@@ -276,10 +301,10 @@ impl TipStream {
                 if self.live && at < start {
                     continue;
                 }
-                got.push(s.tip_m);
+                got.push(s);
                 last_arrival = Instant::now();
                 if got.len() == wanted {
-                    return Ok(mean(&got));
+                    return Ok(filter_samples(&got));
                 }
             }
             if let Some(e) = inbox.error.take() {
@@ -322,27 +347,73 @@ impl Drop for TipStream {
     }
 }
 
-fn mean(points: &[[f64; 3]]) -> Measurement {
-    let n = points.len() as f64;
+/// The filtered measurement of `samples` (module docs): the inverse-covariance weighted
+/// mean when every sample has a covariance, else the plain mean.
+pub fn filter_samples(samples: &[TipSample]) -> MeasuredTip {
+    let weighted = samples
+        .iter()
+        .map(|s| s.cov_m2.map(|c| (s.tip_m, c)))
+        .collect::<Option<Vec<_>>>()
+        .and_then(|w| weighted_mean(&w));
+    weighted.unwrap_or_else(|| plain_mean(samples))
+}
+
+/// sum C_i^-1, its inverse and the weighted mean; `None` if a covariance or the sum
+/// cannot be inverted (the parser admits only positive definite ones, so only when a
+/// matrix is too close to singular in floating point).
+fn weighted_mean(samples: &[([f64; 3], [[f64; 3]; 3])]) -> Option<MeasuredTip> {
+    if samples.is_empty() {
+        return None;
+    }
+    let mut information = Matrix3::zeros();
+    let mut weighted_sum = Vector3::zeros();
+    for (x, c) in samples {
+        let w = Matrix3::from_fn(|i, j| c[i][j]).try_inverse()?;
+        information += w;
+        weighted_sum += w * Vector3::from(*x);
+    }
+    let cov = information.try_inverse()?;
+    let cov = (cov + cov.transpose()) * 0.5;
+    let tip = cov * weighted_sum;
+    let cov_m2: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| cov[(i, j)]));
+    if !(tip.iter().all(|v| v.is_finite()) && positive_definite(&cov_m2)) {
+        return None;
+    }
+    Some(MeasuredTip {
+        measurement: Measurement {
+            tip_m: [tip.x, tip.y, tip.z],
+            samples: samples.len(),
+            standard_error_m: (cov.trace() / 3.0).sqrt(),
+        },
+        cov_m2: Some(cov_m2),
+    })
+}
+
+fn plain_mean(samples: &[TipSample]) -> MeasuredTip {
+    let n = samples.len() as f64;
     let mut m = [0.0; 3];
-    for p in points {
+    for s in samples {
         for k in 0..3 {
-            m[k] += p[k] / n;
+            m[k] += s.tip_m[k] / n;
         }
     }
     let mut var = 0.0;
-    if points.len() > 1 {
-        for p in points {
+    if samples.len() > 1 {
+        for s in samples {
             for k in 0..3 {
-                var += (p[k] - m[k]).powi(2);
+                var += (s.tip_m[k] - m[k]).powi(2);
             }
         }
         var /= 3.0 * (n - 1.0);
     }
-    Measurement {
-        tip_m: m,
-        samples: points.len(),
-        standard_error_m: (var / n).sqrt(),
+    let se2 = var / n;
+    MeasuredTip {
+        measurement: Measurement {
+            tip_m: m,
+            samples: samples.len(),
+            standard_error_m: se2.sqrt(),
+        },
+        cov_m2: (se2 > 0.0 && se2.is_finite()).then(|| [[se2, 0.0, 0.0], [0.0, se2, 0.0], [0.0, 0.0, se2]]),
     }
 }
 
@@ -515,6 +586,91 @@ mod tests {
         assert_eq!(s.measure(&f).unwrap().tip_m, [2.5, 0.0, 1.0]);
         let e = s.measure(&f).unwrap_err().to_string();
         assert!(e.contains("line 6") && e.contains("`tip_m`"), "{e}");
+    }
+
+    fn replay(name: &str, text: &str) -> TipStream {
+        let dir = std::env::temp_dir().join(format!("cable-track-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("feed.jsonl");
+        std::fs::write(&path, text).unwrap();
+        TipStream::open(path.to_str().unwrap(), None, &SimTrackerSettings::default(), None).unwrap()
+    }
+
+    #[test]
+    fn covariances_weight_the_mean_by_their_inverses() {
+        // Two samples 3 mm apart in x; the second's variance is 4 times the first's on
+        // every axis. Weights 1 and 1/4: x = (0 + 3 / 4) / (5 / 4) = 0.6 mm, where the
+        // plain mean is 1.5 mm (0.9 mm further); the variance of the mean is
+        // (1 + 1/4)^-1 = 0.8 of the first's.
+        let v = 1e-6;
+        let text = format!(
+            "{{\"t_s\": 0, \"tip_m\": [0, 0, 0.7], \"cov_m2\": [[{v},0,0],[0,{v},0],[0,0,{v}]]}}\n\
+             {{\"t_s\": 1, \"tip_m\": [0.003, 0, 0.7], \"cov_m2\": [[{w},0,0],[0,{w},0],[0,0,{w}]]}}\n\
+             {{\"t_s\": 2, \"tip_m\": [0, 0, 0.7], \"cov_m2\": [[{v},0,0],[0,{v},0],[0,0,{v}]]}}\n\
+             {{\"t_s\": 3, \"tip_m\": [0.003, 0, 0.7]}}\n",
+            w = 4.0 * v
+        );
+        let s = replay("weighted", &text);
+        let f = FilterOptions {
+            samples: 2,
+            ..FilterOptions::default()
+        };
+        let m = s.measure_tip(&f).unwrap();
+        assert!((m.measurement.tip_m[0] - 0.6e-3).abs() < 1e-12, "{m:?}");
+        assert!((m.measurement.tip_m[2] - 0.7).abs() < 1e-12, "{m:?}");
+        let c = m.cov_m2.unwrap();
+        for (i, row) in c.iter().enumerate() {
+            for (j, x) in row.iter().enumerate() {
+                let want = if i == j { 0.8 * v } else { 0.0 };
+                assert!((x - want).abs() < 1e-18, "cov[{i}][{j}] = {x}");
+            }
+        }
+        assert!((m.measurement.standard_error_m - (0.8 * v).sqrt()).abs() < 1e-12);
+        // one sample without a covariance: the plain mean, with the scatter's covariance
+        // (pooled variance over the axes: (2 x 1.5^2 mm^2) / (3 x 1), over n = 2)
+        let m = s.measure_tip(&f).unwrap();
+        assert!((m.measurement.tip_m[0] - 1.5e-3).abs() < 1e-12, "{m:?}");
+        let se2 = 2.0 * 1.5e-3f64.powi(2) / 3.0 / 2.0;
+        assert!((m.cov_m2.unwrap()[1][1] - se2).abs() < 1e-15, "{m:?}");
+        assert_eq!(m.cov_m2.unwrap()[0][1], 0.0);
+    }
+
+    #[test]
+    fn a_correlated_covariance_moves_the_mean_along_its_long_axis() {
+        // Sample A at the origin with an isotropic variance v; sample B at (3, 0, 0) mm
+        // whose covariance has variances 2v on x and y and covariance 1.5v between them.
+        // By hand: B^-1 on the xy block is [[2, -1.5], [-1.5, 2]] / (1.75 v); with A^-1 =
+        // I / v the information is [[3.75, -1.5], [-1.5, 3.75]] / (1.75 v) and the
+        // weighted sum B^-1 (3, 0) mm = (6, -4.5) mm / (1.75 v).
+        let v = 1e-6;
+        let text = format!(
+            "{{\"t_s\": 0, \"tip_m\": [0, 0, 0.7], \"cov_m2\": [[{v},0,0],[0,{v},0],[0,0,{v}]]}}\n\
+             {{\"t_s\": 1, \"tip_m\": [0.003, 0, 0.7], \"cov_m2\": [[{a},{b},0],[{b},{a},0],[0,0,{v}]]}}\n",
+            a = 2.0 * v,
+            b = 1.5 * v
+        );
+        let s = replay("correlated", &text);
+        let f = FilterOptions {
+            samples: 2,
+            ..FilterOptions::default()
+        };
+        let m = s.measure_tip(&f).unwrap().measurement;
+        // [[3.75, -1.5], [-1.5, 3.75]] (x, y) = (6, -4.5) mm: det = 11.8125,
+        // x = (3.75 x 6 - 1.5 x 4.5) / det = 15.75 / 11.8125 = 1.3333 mm,
+        // y = (-3.75 x 4.5 + 1.5 x 6) / det = -7.875 / 11.8125 = -0.6667 mm
+        assert!((m.tip_m[0] - 4e-3 / 3.0).abs() < 1e-12, "{m:?}");
+        assert!((m.tip_m[1] + 2e-3 / 3.0).abs() < 1e-12, "{m:?}");
+        // (the plain mean would be (1.5, 0) mm)
+        assert!((m.tip_m[2] - 0.7).abs() < 1e-12, "{m:?}");
+    }
+
+    #[test]
+    fn a_covariance_that_is_not_positive_definite_names_the_line() {
+        let text = "{\"t_s\": 0, \"tip_m\": [0, 0, 0.7], \"cov_m2\": [[1e-6,0,0],[0,1e-6,0],[0,0,1e-6]]}\n\
+                    {\"t_s\": 1, \"tip_m\": [0, 0, 0.7], \"cov_m2\": [[1e-6,0,0],[0,1e-6,0],[0,0,0]]}\n";
+        let s = replay("not-pd", text);
+        let e = s.measure_tip(&FilterOptions::default()).unwrap_err().to_string();
+        assert!(e.contains("line 2: `cov_m2`: not positive definite"), "{e}");
     }
 
     #[test]

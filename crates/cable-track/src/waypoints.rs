@@ -1,7 +1,11 @@
 //! The path file of `cable-cli trace`: CSV with the columns `t_s,x_m,y_m,z_m` (base
 //! frame), and the rows it writes.
 
-use crate::error::{Result, TrackError};
+use std::path::Path;
+
+use cable_io::table::Table;
+
+use crate::error::Result;
 
 /// One waypoint.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -19,56 +23,50 @@ pub const PATH_COLUMNS: [&str; 4] = ["t_s", "x_m", "y_m", "z_m"];
 pub const TRACE_HEADER: &str =
     "t_s,x_m,y_m,z_m,reached,iterations,error_m,tip_measured_x_m,tip_measured_y_m,tip_measured_z_m";
 
-/// Parses a path file (the columns in any order, others ignored; times non-decreasing).
-/// Errors name `origin`, the line and the column.
+/// Parses a path file (the columns in any order, names case-insensitive, others
+/// ignored; times non-decreasing) with cable-io's table reader, so its errors name
+/// `origin`, the line and the column as every CSV reader of the workspace does.
 pub fn parse_path(origin: &str, text: &str) -> Result<Vec<Waypoint>> {
-    let bad = |line: usize, message: String| TrackError::Input(format!("{origin}: line {line}: {message}"));
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-    let Some((h, header)) = lines.next() else {
-        return Err(bad(1, "empty: expected the header t_s,x_m,y_m,z_m".into()));
-    };
-    let names: Vec<&str> = header.split(',').map(str::trim).collect();
-    let mut index = [0usize; 4];
-    for (k, col) in PATH_COLUMNS.iter().enumerate() {
-        index[k] = names
-            .iter()
-            .position(|n| n == col)
-            .ok_or_else(|| bad(h + 1, format!("missing column `{col}`")))?;
+    let table = Table::parse(text, origin)?;
+    let columns = PATH_COLUMNS
+        .iter()
+        .map(|c| table.require_numbers(c))
+        .collect::<cable_io::Result<Vec<_>>>()?;
+    if table.is_empty() {
+        return Err(table
+            .error_at(usize::MAX, None, "no waypoints after the header")
+            .into());
     }
-    let mut out: Vec<Waypoint> = Vec::new();
-    for (i, line) in lines {
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
-        let mut v = [0.0; 4];
-        for (k, col) in PATH_COLUMNS.iter().enumerate() {
-            let cell = cells
-                .get(index[k])
-                .ok_or_else(|| bad(i + 1, format!("column `{col}` is missing")))?;
-            v[k] = cell
-                .parse::<f64>()
-                .ok()
-                .filter(|x| x.is_finite())
-                .ok_or_else(|| bad(i + 1, format!("column `{col}`: `{cell}` is not a finite number")))?;
-        }
+    let mut out: Vec<Waypoint> = Vec::with_capacity(table.len());
+    for i in 0..table.len() {
+        let t_s = columns[0][i];
         if let Some(prev) = out.last() {
-            if v[0] < prev.t_s {
-                return Err(bad(
-                    i + 1,
-                    format!(
-                        "column `t_s`: {} is before the previous waypoint's {}",
-                        v[0], prev.t_s
-                    ),
-                ));
+            if t_s < prev.t_s {
+                return Err(table
+                    .error_at(
+                        i,
+                        Some("t_s"),
+                        format!("{t_s} is before the previous waypoint's {}", prev.t_s),
+                    )
+                    .into());
             }
         }
         out.push(Waypoint {
-            t_s: v[0],
-            tip_m: [v[1], v[2], v[3]],
+            t_s,
+            tip_m: [columns[1][i], columns[2][i], columns[3][i]],
         });
     }
-    if out.is_empty() {
-        return Err(bad(h + 1, "no waypoints after the header".into()));
-    }
     Ok(out)
+}
+
+/// Reads a path file ([`parse_path`]).
+pub fn read_path(path: &Path) -> Result<Vec<Waypoint>> {
+    let origin = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| cable_io::Error::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_path(&origin, &text)
 }
 
 #[cfg(test)]
@@ -81,10 +79,32 @@ mod tests {
         assert_eq!(ok.len(), 2);
         assert_eq!(ok[1].tip_m, [0.02, 0.0, 0.7]);
         let e = parse_path("p.csv", "t_s,x_m,y_m,z_m\n0,0.01,0,0.7\n1,0.02,nan,0.7\n").unwrap_err();
-        assert!(e.to_string().contains("p.csv: line 3: column `y_m`"), "{e}");
-        let e = parse_path("p.csv", "t_s,x_m,y_m\n").unwrap_err();
-        assert!(e.to_string().contains("`z_m`"), "{e}");
+        assert_eq!(
+            e.to_string(),
+            "p.csv:3: column `y_m`: `nan` is not a finite number"
+        );
+        let e = parse_path("p.csv", "t_s,x_m,y_m\n0,0,0\n").unwrap_err();
+        assert_eq!(e.to_string(), "p.csv:1: missing column `z_m`");
         let e = parse_path("p.csv", "t_s,x_m,y_m,z_m\n1,0,0,0.7\n0,0,0,0.7\n").unwrap_err();
-        assert!(e.to_string().contains("before"), "{e}");
+        assert_eq!(
+            e.to_string(),
+            "p.csv:3: column `t_s`: 0 is before the previous waypoint's 1"
+        );
+        let e = parse_path("p.csv", "t_s,x_m,y_m,z_m\n1,0,0\n").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "p.csv:2: expected 4 fields as in the header, found 3"
+        );
+        let e = parse_path("p.csv", "t_s,x_m,y_m,z_m\n").unwrap_err();
+        assert!(e.to_string().contains("no waypoints"), "{e}");
+        // the columns in any order, names in any case, other columns ignored
+        let ok = parse_path("p.csv", "note,Z_M,y_m,x_m,t_s\na,0.7,0.01,0.02,3\n").unwrap();
+        assert_eq!(
+            ok,
+            vec![Waypoint {
+                t_s: 3.0,
+                tip_m: [0.02, 0.01, 0.7]
+            }]
+        );
     }
 }

@@ -8,10 +8,7 @@ use crate::error::{CliError, CliResult};
 
 /// Fits, prints the transform and its residual, and writes `--out`.
 pub fn run(args: &RegisterArgs) -> CliResult {
-    let origin = args.points.display().to_string();
-    let text = std::fs::read_to_string(&args.points)
-        .map_err(|e| CliError::Input(format!("{origin}: cannot read: {e}")))?;
-    let pairs = registration::parse_pairs(&origin, &text)?;
+    let pairs = registration::read_pairs(&args.points)?;
     let reg = registration::fit(&pairs, &args.from_frame)?;
     if let Some(out) = &args.out {
         reg.save(out)?;

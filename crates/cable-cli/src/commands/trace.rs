@@ -4,7 +4,7 @@
 use std::io::Write;
 
 use cable_serial::driver::GotoOptions;
-use cable_track::waypoints::{parse_path, TRACE_HEADER};
+use cable_track::waypoints::{read_path, TRACE_HEADER};
 
 use crate::cli::TraceArgs;
 use crate::commands::feedback;
@@ -13,10 +13,7 @@ use crate::live;
 
 /// Runs the path; the rows go to `--out` or standard output, flushed one by one.
 pub fn run(args: &TraceArgs) -> CliResult {
-    let origin = args.path.display().to_string();
-    let text = std::fs::read_to_string(&args.path)
-        .map_err(|e| CliError::Input(format!("{origin}: cannot read: {e}")))?;
-    let path = parse_path(&origin, &text)?;
+    let path = read_path(&args.path)?;
     let tolerance_m = args.tolerance_mm * 1e-3;
     if !(tolerance_m > 0.0) {
         return Err(CliError::Input(
