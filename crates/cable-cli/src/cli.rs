@@ -643,9 +643,18 @@ pub struct FeedbackArgs {
     /// longer than the tracker's latency.
     #[arg(long, value_name = "S", default_value_t = 0.1, value_parser = parse_non_negative)]
     pub settle: f64,
-    /// The tracker is silent (an error) after this long without a sample (s).
+    /// The tracker is silent after this long without a sample (s): the loop stops
+    /// (outcome tracker_silent, exit status 1).
     #[arg(long, value_name = "S", default_value_t = 1.0, value_parser = parse_seconds)]
     pub tracker_timeout: f64,
+    /// Keep every measurement of the loop as tip samples for fit-robot: one row per
+    /// measurement, the counts at rest (sigma1..sigmaK) and the filtered measured tip
+    /// (x_m, y_m, z_m, metres, base frame) with its covariance (cov_*_m2, m^2) when every
+    /// row has one. An existing tip-samples file of the same robot keeps its rows and gets
+    /// this run's appended; the file is rewritten whole at the end of the run (also after a
+    /// failure or Ctrl-C), never half-written.
+    #[arg(long, value_name = "FILE.csv")]
+    pub samples_out: Option<PathBuf>,
     #[command(flatten)]
     pub plant: PlantArgs,
 }
@@ -676,7 +685,8 @@ pub struct RegisterArgs {
 #[command(after_help = "\
 The path: a CSV with the columns t_s,x_m,y_m,z_m (base frame). Output, one row per \
 waypoint: t_s,x_m,y_m,z_m,reached,iterations,error_m,tip_measured_x_m,tip_measured_y_m,\
-tip_measured_z_m. Exit status 1 when a waypoint was not reached.")]
+tip_measured_z_m (m). Exit status 1 when a waypoint was not reached or the tracker fell silent \
+(the trace stops there), 2 for a bad path file (naming its line and column).")]
 pub struct TraceArgs {
     #[command(flatten)]
     pub ports: PortArgs,
@@ -782,7 +792,11 @@ reached means tip_error_m <= tip_tolerance_m and every tendon within its toleran
 position_error_counts is target minus position per tendon (counts; per board with --xyz, null \
 for a board not moved): how far the move size left a D.9 board. firmware is \"D.9\" or \
 \"cable-fw\" (per board with --xyz). On cable-fw the board moves by count: the tolerance is 0 \
-and reached means every tendon exactly on its target (--tolerance does not apply).")]
+and reached means every tendon exactly on its target (--tolerance does not apply). With \
+--feedback (docs/tip-tracking.md) the JSON has the keys of --xyz and error_m, tip_measured_m, \
+iterations, outcome (reached, unreachable, limits, stalled, move_limit, tracker_silent) and \
+message; exit status 1 when not reached (a tracker that falls silent during the loop ends it \
+with outcome tracker_silent), 2 for a bad tracker line or source.")]
 pub struct GotoArgs {
     #[command(flatten)]
     pub ports: PortArgs,

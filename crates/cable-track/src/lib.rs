@@ -3,13 +3,15 @@
 //! standard input, in the line schema of [`sample`]), the registration of a tracker's
 //! frame to the robot's base frame ([`registration`]), the simulated tracker that
 //! `cable-cli sim --plant` serves ([`sim_tracker`]), and the closed-loop move to a tip
-//! target ([`closed_loop`]) around the no_std controller step of `cable_core::control`.
+//! target ([`closed_loop`]) around the no_std controller step of `cable_core::control`,
+//! whose measurements [`sample_log`] keeps as tip samples for `fit-robot`.
 //! The schema and the registration are documented in `docs/tip-tracking.md`.
 
 pub mod closed_loop;
 mod error;
 pub mod registration;
 pub mod sample;
+pub mod sample_log;
 pub mod sim_tracker;
 pub mod tip_source;
 pub mod waypoints;

@@ -413,7 +413,7 @@ fn plain_mean(samples: &[TipSample]) -> MeasuredTip {
             samples: samples.len(),
             standard_error_m: se2.sqrt(),
         },
-        cov_m2: (se2 > 0.0 && se2.is_finite()).then(|| [[se2, 0.0, 0.0], [0.0, se2, 0.0], [0.0, 0.0, se2]]),
+        cov_m2: (se2 > 0.0 && se2.is_finite()).then_some([[se2, 0.0, 0.0], [0.0, se2, 0.0], [0.0, 0.0, se2]]),
     }
 }
 

@@ -8,6 +8,7 @@ use std::sync::Arc;
 use cable_core::IkSolver;
 use cable_serial::driver::{GotoOptions, Robot, Update};
 use cable_track::closed_loop::{Actuator, LoopOptions, StreamMeter};
+use cable_track::sample_log::SampleLog;
 use cable_track::{FilterOptions, LoopReport, Registration, SimTrackerSettings, TipStream, TrackError};
 
 use crate::cli::{FeedbackArgs, GotoArgs, LiveCalibrationArgs, PlantArgs, PortArgs, ReportFormat};
@@ -94,6 +95,55 @@ pub fn open(
     })
 }
 
+/// The `--samples-out` log of `fb`'s robot, if asked for: refused before anything moves
+/// when the file names one of the command's inputs, or holds something else.
+pub fn sample_log(
+    fb: &Feedback,
+    args: &FeedbackArgs,
+    calib: &LiveCalibrationArgs,
+    spec: &str,
+    other_inputs: &[&std::path::Path],
+) -> CliResult<Option<SampleLog>> {
+    let Some(path) = &args.samples_out else {
+        return Ok(None);
+    };
+    let mut inputs: Vec<&std::path::Path> = other_inputs.to_vec();
+    inputs.extend(calib.calib.as_deref());
+    inputs.extend(args.plant.plant.as_deref());
+    inputs.extend(args.registration.as_deref());
+    if !spec.contains("://") && spec != "-" && spec != "sim" {
+        inputs.push(std::path::Path::new(spec));
+    }
+    cable_io::output_file::refuse_output_naming_input(path, &inputs)?;
+    let channels = 3 * fb.live.robot.positions().len();
+    Ok(Some(SampleLog::open(path, channels)?))
+}
+
+/// Writes the log of a run that ended with `result` (rows are kept whatever ended the
+/// run: a failure, Ctrl-C); the run's own error comes first.
+pub fn commit_log<T>(log: Option<SampleLog>, result: CliResult<T>) -> CliResult<T> {
+    let Some(log) = log else {
+        return result;
+    };
+    let written = log.commit();
+    match &written {
+        Ok(n) if *n > 0 => eprintln!(
+            "{n} tip sample(s) appended to {} ({} rows now)",
+            log.path().display(),
+            log.existing() + n
+        ),
+        Ok(_) => eprintln!("no tip samples measured: {} not written", log.path().display()),
+        Err(_) => {}
+    }
+    let value = result?;
+    written.map_err(|e| match e {
+        // the file was checked when the log opened: a failure now is a failed write
+        TrackError::File(e) => CliError::from_write(e),
+        other => CliError::from(other),
+    })?;
+    Ok(value)
+}
+
 /// The boards as the closed loop's actuator: a move is a goto of every board.
 pub struct BoardActuator<'a> {
     robot: &'a mut Robot,
@@ -153,13 +203,15 @@ impl Actuator for BoardActuator<'_> {
     }
 }
 
-/// One closed-loop move of `fb`'s robot to `target` (m).
+/// One closed-loop move of `fb`'s robot to `target` (m); every measurement goes to `log`
+/// as it is made, so the log has it even when the loop then fails.
 pub fn close(
     fb: &mut Feedback,
     target: [f64; 3],
     tolerance_m: f64,
     max_moves: usize,
     goto: GotoOptions,
+    mut log: Option<&mut SampleLog>,
 ) -> CliResult<(LoopReport, u32, f64, Option<Vec<i64>>)> {
     let mut options = LoopOptions {
         max_moves,
@@ -187,6 +239,9 @@ pub fn close(
                 it.error_m * 1e3,
                 it.counts
             );
+            if let Some(log) = log.as_deref_mut() {
+                log.push(it);
+            }
         },
     )?;
     Ok((report, actuator.moves, actuator.elapsed_s, actuator.commanded))
@@ -222,7 +277,9 @@ pub fn goto(args: &GotoArgs, xyz: [f64; 3], spec: &str) -> CliResult {
         ..GotoOptions::default()
     };
     let max_moves = args.max_moves.unwrap_or(30) as usize;
-    let (r, moves, elapsed_s, commanded) = close(&mut fb, xyz, tolerance_m, max_moves, goto_options)?;
+    let mut log = sample_log(&fb, &args.feedback_args, &args.calibration, spec, &[])?;
+    let closed = close(&mut fb, xyz, tolerance_m, max_moves, goto_options, log.as_mut());
+    let (r, moves, elapsed_s, commanded) = commit_log(log, closed)?;
     let positions = fb.live.robot.positions();
     let tip = fb.live.robot.tip().and_then(Result::ok).map(|v| [v.x, v.y, v.z]);
     let model_error = tip.map(|t| cable_track::closed_loop::distance(t, xyz));
@@ -259,6 +316,8 @@ pub fn goto(args: &GotoArgs, xyz: [f64; 3], spec: &str) -> CliResult {
                 "error_m": r.error_m,
                 "tip_measured_m": r.tip_measured_m,
                 "iterations": r.iterations,
+                "outcome": r.outcome.name(),
+                "message": r.outcome.describe(),
             });
             println!("{v}");
         }

@@ -14,6 +14,12 @@ pub fn run(args: &GotoArgs) -> CliResult {
     if let (Some(xyz), Some(spec)) = (args.xyz, &args.feedback) {
         return crate::commands::feedback::goto(args, xyz, spec);
     }
+    if args.feedback_args.samples_out.is_some() {
+        return Err(CliError::Input(
+            "--samples-out keeps the measurements of a closed loop: give --xyz X,Y,Z --feedback SOURCE"
+                .into(),
+        ));
+    }
     if args.feedback_args.plant.plant.is_some() {
         return Err(CliError::Input(
             "--plant (the simulated boards' truth) is for closed-loop moves: give --feedback SOURCE".into(),

@@ -4,7 +4,7 @@
 use cable_track::registration;
 
 use crate::cli::{RegisterArgs, ReportFormat};
-use crate::error::{CliError, CliResult};
+use crate::error::CliResult;
 
 /// Fits, prints the transform and its residual, and writes `--out`.
 pub fn run(args: &RegisterArgs) -> CliResult {

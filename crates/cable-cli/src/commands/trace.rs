@@ -2,9 +2,12 @@
 //! move per waypoint, recording the measured error at each.
 
 use std::io::Write;
+use std::sync::atomic::AtomicBool;
 
 use cable_serial::driver::GotoOptions;
-use cable_track::waypoints::{read_path, TRACE_HEADER};
+use cable_track::sample_log::SampleLog;
+use cable_track::waypoints::{read_path, Waypoint, TRACE_HEADER};
+use cable_track::LoopOutcome;
 
 use crate::cli::TraceArgs;
 use crate::commands::feedback;
@@ -39,17 +42,64 @@ pub fn run(args: &TraceArgs) -> CliResult {
         &args.feedback_args,
         cancel.clone(),
     )?;
-    writeln!(out, "{TRACE_HEADER}").map_err(CliError::output(target.clone()))?;
+    let mut log = feedback::sample_log(
+        &fb,
+        &args.feedback_args,
+        &args.calibration,
+        &args.feedback,
+        &[args.path.as_path()],
+    )?;
+    let result = follow(args, &path, &mut fb, &mut out, &target, log.as_mut(), &cancel);
+    let (missed, silent) = feedback::commit_log(log, result)?;
+    drop(fb.stream);
+    fb.live.robot.close()?;
+    if let Some(k) = silent {
+        Err(CliError::Failed(format!(
+            "trace: the tracker fell silent at waypoint {k} of {} (outcome tracker_silent); the trace \
+             stopped there",
+            path.len()
+        )))
+    } else if missed == 0 {
+        Ok(())
+    } else {
+        Err(CliError::Failed(format!(
+            "trace: {missed} of {} waypoint(s) not reached within {} mm",
+            path.len(),
+            args.tolerance_mm
+        )))
+    }
+}
+
+/// The waypoints in turn, a row each: the waypoints missed, and the waypoint (from 1) at
+/// which the tracker fell silent, which ends the trace.
+fn follow(
+    args: &TraceArgs,
+    path: &[Waypoint],
+    fb: &mut feedback::Feedback,
+    out: &mut dyn Write,
+    target: &str,
+    mut log: Option<&mut SampleLog>,
+    cancel: &AtomicBool,
+) -> CliResult<(usize, Option<usize>)> {
+    let tolerance_m = args.tolerance_mm * 1e-3;
+    writeln!(out, "{TRACE_HEADER}").map_err(CliError::output(target))?;
     let goto = GotoOptions {
         timeout_s: args.timeout,
         ..GotoOptions::default()
     };
     let mut missed = 0;
-    for w in &path {
-        if live::cancelled(&cancel) {
+    for (k, w) in path.iter().enumerate() {
+        if live::cancelled(cancel) {
             break;
         }
-        let (r, _, _, _) = feedback::close(&mut fb, w.tip_m, tolerance_m, args.max_moves as usize, goto)?;
+        let (r, _, _, _) = feedback::close(
+            fb,
+            w.tip_m,
+            tolerance_m,
+            args.max_moves as usize,
+            goto,
+            log.as_deref_mut(),
+        )?;
         missed += usize::from(!r.reached);
         writeln!(
             out,
@@ -66,17 +116,10 @@ pub fn run(args: &TraceArgs) -> CliResult {
             r.tip_measured_m[2]
         )
         .and_then(|()| out.flush())
-        .map_err(CliError::output(target.clone()))?;
+        .map_err(CliError::output(target))?;
+        if r.outcome == LoopOutcome::TrackerSilent {
+            return Ok((missed, Some(k + 1)));
+        }
     }
-    drop(fb.stream);
-    fb.live.robot.close()?;
-    if missed == 0 {
-        Ok(())
-    } else {
-        Err(CliError::Failed(format!(
-            "trace: {missed} of {} waypoint(s) not reached within {} mm",
-            path.len(),
-            args.tolerance_mm
-        )))
-    }
+    Ok((missed, None))
 }
