@@ -255,7 +255,8 @@ fn ctrl_c_during_the_loop_keeps_the_measurements_made_whole() {
     std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
     let status = child.wait().unwrap();
     let all = seen + &rest;
-    assert!(!status.success(), "{all}");
+    // the goto was cancelled: it did not reach its target (status 1, as an open-loop goto)
+    assert_eq!(status.code(), Some(1), "{all}");
     assert!(!all.contains("panicked"), "{all}");
     // every measurement reported before the interrupt is in the file, which is whole
     let reported = all.lines().filter(|l| l.starts_with("measured")).count();

@@ -252,3 +252,89 @@ fn best_iteration(history: &[Iteration]) -> &Iteration {
 pub fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Moves exactly to the counts asked.
+    struct Exact(Vec<i64>);
+
+    impl Actuator for Exact {
+        fn counts(&mut self) -> Result<Vec<i64>> {
+            Ok(self.0.clone())
+        }
+        fn move_to(&mut self, counts: &[i64]) -> Result<()> {
+            self.0 = counts.to_vec();
+            Ok(())
+        }
+    }
+
+    /// Measures `answers` in turn: a tip, or silence.
+    struct Scripted(Vec<Option<[f64; 3]>>);
+
+    impl TipMeter for Scripted {
+        fn measure(&mut self) -> Result<Measurement> {
+            match self.0.remove(0) {
+                Some(tip_m) => Ok(Measurement {
+                    tip_m,
+                    samples: 1,
+                    standard_error_m: 0.0,
+                }),
+                None => Err(TrackError::Silent {
+                    origin: "scripted".into(),
+                    seconds: 1.0,
+                }),
+            }
+        }
+    }
+
+    fn solver() -> Box<IkSolver<f64>> {
+        let file = cable_io::thesis::robot().unwrap();
+        let robot = Box::new(file.to_robot("thesis_robot").unwrap());
+        Box::new(IkSolver::new(&robot))
+    }
+
+    #[test]
+    fn a_tracker_silent_after_a_move_ends_the_loop_where_the_robot_is() {
+        let solver = solver();
+        let start = solver.robot().tip(&[0.0; 6]).unwrap();
+        let target = solver.robot().tip(&[0.0, 0.0, 0.0, 20.0, 20.0, 0.0]).unwrap();
+        let mut actuator = Exact(vec![0; 6]);
+        let mut meter = Scripted(vec![Some([start.x, start.y, start.z]), None]);
+        let mut heard = 0;
+        let r = close_loop(
+            &solver,
+            [target.x, target.y, target.z],
+            &mut actuator,
+            &mut meter,
+            &LoopOptions::default(),
+            &mut |_| heard += 1,
+        )
+        .unwrap();
+        assert_eq!(r.outcome, LoopOutcome::TrackerSilent);
+        assert_eq!(r.outcome.name(), "tracker_silent");
+        assert!(!r.reached);
+        assert_eq!((r.iterations, r.history.len(), heard), (1, 1, 1));
+        // the report keeps the last measurement, at zero counts; the robot moved since
+        assert_eq!(r.history[0].counts, vec![0; 6]);
+        assert_eq!(r.tip_measured_m, [start.x, start.y, start.z]);
+        assert_eq!(r.counts, actuator.0);
+        assert_ne!(r.counts, vec![0; 6]);
+    }
+
+    #[test]
+    fn a_tracker_silent_from_the_start_is_an_error() {
+        let solver = solver();
+        let e = close_loop(
+            &solver,
+            [0.05, 0.02, 0.75],
+            &mut Exact(vec![0; 6]),
+            &mut Scripted(vec![None]),
+            &LoopOptions::default(),
+            &mut |_| {},
+        )
+        .unwrap_err();
+        assert!(matches!(e, TrackError::Silent { .. }), "{e}");
+    }
+}
