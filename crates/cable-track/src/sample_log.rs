@@ -34,8 +34,11 @@ pub struct SampleLog {
 
 impl SampleLog {
     /// Starts a log of a robot of `channels` counts (3 per section) into `path`, reading
-    /// the rows it already has.
+    /// the rows it already has; a file that could not be written (no such directory, no
+    /// permission) is refused now, before the run, not after it.
     pub fn open(path: &Path, channels: usize) -> Result<Self> {
+        // a trial output: a temporary file beside the target, removed when dropped
+        drop(cable_io::output_file::OutputFile::create(path)?);
         let mut log = Self {
             path: path.to_path_buf(),
             channels,
@@ -188,6 +191,15 @@ mod tests {
             "{e}"
         );
         assert_eq!(std::fs::read_to_string(&other).unwrap(), "a,b\n1,2\n");
+        let nowhere = dir.join("no-such-dir").join("s.csv");
+        let e = SampleLog::open(&nowhere, 3).unwrap_err().to_string();
+        assert!(e.contains("no-such-dir"), "{e}");
+        let mut names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert_eq!(names, ["notes.csv", "s.csv"], "no temporary file is left");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
