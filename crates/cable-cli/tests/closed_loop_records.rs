@@ -129,6 +129,17 @@ fn goto_feedback_samples_out_appends_every_measurement_and_fit_robot_reads_them(
             assert_eq!(s.counts[..prev.len()], prev.counts[..]);
             assert_eq!(s.tips_m[..prev.len()], prev.tips_m[..]);
         }
+        // the new rows are the loop's history, as it reported each measurement on stderr
+        // (`measured ... at [c1, ..., c6]`)
+        let history: Vec<Vec<f64>> = stderr
+            .lines()
+            .filter(|l| l.starts_with("measured"))
+            .map(|l| {
+                let list = l.rsplit_once(" at [").unwrap().1.trim_end_matches(']');
+                list.split(", ").map(|c| c.parse().unwrap()).collect()
+            })
+            .collect();
+        assert_eq!(s.counts[rows..], history[..], "{stderr}");
         // the last row is where the robot ended, its tip the final measurement
         assert_eq!(s.counts.last().unwrap(), &flat_positions(&v), "{stdout}");
         let measured: Vec<f64> = (0..3).map(|k| v["tip_measured_m"][k].as_f64().unwrap()).collect();
@@ -170,18 +181,13 @@ fn goto_feedback_samples_out_appends_every_measurement_and_fit_robot_reads_them(
         ])
         .output()
         .unwrap();
+    // (each run starts at zero counts far from its target and makes up to 9 rows, about
+    // 8 in practice: more than the fit of the geometry needs, at most 5 for 2 sections)
     let stderr = String::from_utf8_lossy(&o.stderr);
-    if o.status.success() {
-        let v = json(String::from_utf8_lossy(&o.stdout).trim());
-        assert_eq!(v["samples"].as_u64(), Some(rows as u64), "{v}");
-        assert!(out.exists());
-    } else {
-        // too few rows for the fit: the message counts exactly the rows of the file
-        assert!(
-            stderr.contains(&format!("{rows} samples are too few")),
-            "{stderr}"
-        );
-    }
+    assert!(o.status.success(), "{stderr}");
+    let v = json(String::from_utf8_lossy(&o.stdout).trim());
+    assert_eq!(v["samples"].as_u64(), Some(rows as u64), "{v}");
+    assert!(out.exists());
 }
 
 #[test]
