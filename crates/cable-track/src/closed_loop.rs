@@ -197,6 +197,10 @@ pub fn close_loop(
         } else {
             next.as_slice().to_vec()
         };
+        // A quantised board can end a move beyond a limit (a D.9 tendon sent to 0 stops at
+        // -2): going back to such a best configuration goes to its nearest counts inside
+        // the limits, which the boards accept.
+        let target_counts = within_limits(solver, &target_counts);
         if iterations >= options.max_moves {
             break stop.unwrap_or(LoopOutcome::MoveLimit);
         }
@@ -239,6 +243,28 @@ pub fn close_loop(
         tolerance_m: options.control.tolerance_m,
         history,
     })
+}
+
+/// `counts` with every channel clamped into the whole counts of its section's box
+/// (`IkSolver::limits`).
+pub fn within_limits(solver: &IkSolver<f64>, counts: &[i64]) -> Vec<i64> {
+    counts
+        .iter()
+        .enumerate()
+        .map(|(k, &c)| match solver.limits(k / 3) {
+            Some(l) => {
+                let (lo, hi) = (l.lower[k % 3].ceil(), l.upper[k % 3].floor());
+                if (c as f64) < lo {
+                    lo as i64
+                } else if (c as f64) > hi {
+                    hi as i64
+                } else {
+                    c
+                }
+            }
+            None => c,
+        })
+        .collect()
 }
 
 fn best_iteration(history: &[Iteration]) -> &Iteration {
@@ -321,6 +347,51 @@ mod tests {
         assert_eq!(r.tip_measured_m, [start.x, start.y, start.z]);
         assert_eq!(r.counts, actuator.0);
         assert_ne!(r.counts, vec![0; 6]);
+    }
+
+    /// Refuses counts beyond the solver's limits, as the driver does without --force.
+    struct Checked<'a>(Exact, &'a IkSolver<f64>);
+
+    impl Actuator for Checked<'_> {
+        fn counts(&mut self) -> Result<Vec<i64>> {
+            self.0.counts()
+        }
+        fn move_to(&mut self, counts: &[i64]) -> Result<()> {
+            if within_limits(self.1, counts) != counts {
+                return Err(TrackError::Actuator(format!("{counts:?} is beyond the limits")));
+            }
+            self.0.move_to(counts)
+        }
+    }
+
+    #[test]
+    fn the_way_back_to_a_best_configuration_beyond_a_limit_stays_inside() {
+        let solver = solver();
+        let l = solver.limits(1).unwrap();
+        assert_eq!(l.lower[2], 0.0);
+        // a quantised board left the robot at -2 on a channel whose limit is 0: that is
+        // the best (and only) configuration measured, and the one move left goes back
+        let start = [0, 0, 0, 10, 10, -2];
+        let tip = solver.robot().tip(&[0.0, 0.0, 0.0, 10.0, 10.0, -2.0]).unwrap();
+        let target = solver.robot().tip(&[0.0, 0.0, 0.0, 30.0, 10.0, 0.0]).unwrap();
+        let mut actuator = Checked(Exact(start.to_vec()), &solver);
+        let mut meter = Scripted(vec![Some([tip.x, tip.y, tip.z]); 2]);
+        let options = LoopOptions {
+            max_moves: 1,
+            ..LoopOptions::default()
+        };
+        let r = close_loop(
+            &solver,
+            [target.x, target.y, target.z],
+            &mut actuator,
+            &mut meter,
+            &options,
+            &mut |_| {},
+        )
+        .unwrap();
+        assert_eq!(r.iterations, 1);
+        assert_eq!(r.counts, vec![0, 0, 0, 10, 10, 0]);
+        assert_eq!(within_limits(&solver, &[-3, 5, 1_000_000, 0, 0, 0])[..2], [0, 5]);
     }
 
     #[test]

@@ -199,6 +199,10 @@ impl Actuator for BoardActuator<'_> {
         if r.outcome == cable_serial::driver::GotoOutcome::Cancelled {
             return Err(TrackError::Actuator("cancelled (Ctrl-C)".into()));
         }
+        // A D.9 board's tendon coasts on after its last move ends: wait until no counter
+        // changes, so that the counts the loop reads (and --samples-out keeps) are the
+        // ones the tip is measured at.
+        self.robot.settle(&mut report);
         Ok(())
     }
 }
