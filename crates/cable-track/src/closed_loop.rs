@@ -1,12 +1,12 @@
 //! The closed loop: measure the tip, let the controller of `cable_core::control` choose
 //! whole counts, move there, repeat, until the filtered measured error is within the
-//! tolerance, the controller gives up, or the moves run out.
+//! tolerance, the controller gives up, the moves run out, or the tracker falls silent.
 
 use cable_core::nalgebra::Vector3;
 use cable_core::{ControlOptions, ControlStep, IkSolver, StopReason, TipController};
 
 use crate::error::{Result, TrackError};
-use crate::tip_source::{FilterOptions, Measurement, TipStream};
+use crate::tip_source::{FilterOptions, MeasuredTip, Measurement, TipStream};
 
 /// What moves the robot: to whole counts, 3 per section, base to tip.
 pub trait Actuator {
@@ -21,6 +21,15 @@ pub trait Actuator {
 pub trait TipMeter {
     /// One filtered measurement of the robot at rest.
     fn measure(&mut self) -> Result<Measurement>;
+
+    /// The measurement with its covariance (m^2) when the meter knows it; by default
+    /// [`TipMeter::measure`] with none.
+    fn measure_tip(&mut self) -> Result<MeasuredTip> {
+        Ok(MeasuredTip {
+            measurement: self.measure()?,
+            cov_m2: None,
+        })
+    }
 }
 
 /// A [`TipStream`] with its filter.
@@ -35,6 +44,10 @@ pub struct StreamMeter<'a> {
 impl TipMeter for StreamMeter<'_> {
     fn measure(&mut self) -> Result<Measurement> {
         self.stream.measure(&self.filter)
+    }
+
+    fn measure_tip(&mut self) -> Result<MeasuredTip> {
+        self.stream.measure_tip(&self.filter)
     }
 }
 
@@ -66,6 +79,10 @@ pub enum LoopOutcome {
     Stopped(StopReason),
     /// The moves ran out (the robot ends at the best configuration).
     MoveLimit,
+    /// The tracker fell silent after the loop's first measurement (no sample within the
+    /// filter's `silence_s`): the robot stays where it is, unmeasured, and the report
+    /// keeps the last measurement.
+    TrackerSilent,
 }
 
 impl LoopOutcome {
@@ -75,10 +92,15 @@ impl LoopOutcome {
             LoopOutcome::Reached => "reached".into(),
             LoopOutcome::Stopped(r) => r.describe().into(),
             LoopOutcome::MoveLimit => "move limit: the moves ran out before the tolerance was met".into(),
+            LoopOutcome::TrackerSilent => "tracker silent: no tip sample after a move; the loop stopped \
+                                           there, not moving unmeasured (is the tracker running, the \
+                                           marker in view?)"
+                .into(),
         }
     }
 
-    /// A one-word name (`reached`, `unreachable`, `limits`, `stalled`, `move_limit`).
+    /// A one-word name (`reached`, `unreachable`, `limits`, `stalled`, `move_limit`,
+    /// `tracker_silent`).
     pub fn name(&self) -> &'static str {
         match self {
             LoopOutcome::Reached => "reached",
@@ -86,6 +108,7 @@ impl LoopOutcome {
             LoopOutcome::Stopped(StopReason::Limits) => "limits",
             LoopOutcome::Stopped(StopReason::Stalled) => "stalled",
             LoopOutcome::MoveLimit => "move_limit",
+            LoopOutcome::TrackerSilent => "tracker_silent",
         }
     }
 }
@@ -99,6 +122,8 @@ pub struct Iteration {
     pub tip_measured_m: [f64; 3],
     /// Its distance from the target (m).
     pub error_m: f64,
+    /// Its covariance (m^2), when the meter knows it.
+    pub cov_m2: Option<[[f64; 3]; 3]>,
 }
 
 /// The result of a closed-loop move.
@@ -110,9 +135,11 @@ pub struct LoopReport {
     pub reached: bool,
     /// Moves made.
     pub iterations: usize,
-    /// The final counts.
+    /// The final counts (after [`LoopOutcome::TrackerSilent`]: where the robot is, which
+    /// the last move may have left unmeasured).
     pub counts: Vec<i64>,
-    /// The final filtered measured tip (m).
+    /// The final filtered measured tip (m): the last measurement, at the counts of the
+    /// last entry of `history`.
     pub tip_measured_m: [f64; 3],
     /// Its distance from the target (m).
     pub error_m: f64,
@@ -124,7 +151,10 @@ pub struct LoopReport {
 
 /// Moves the robot until the tip measured by `meter` is within the tolerance of `target`
 /// (m, base frame), by the controller of `cable_core::control` on the model of `solver`
-/// (its limits and coverage envelope). `on_iteration` hears every measurement.
+/// (its limits and coverage envelope). `on_iteration` hears every measurement as it is
+/// made (a recorder keeps them even when the loop then fails). A tracker silent at the
+/// first measurement is an error ([`TrackError::Silent`]: nothing was measured); silent
+/// later, it ends the loop with [`LoopOutcome::TrackerSilent`].
 pub fn close_loop(
     solver: &IkSolver<f64>,
     target: [f64; 3],
@@ -139,10 +169,12 @@ pub fn close_loop(
     let mut iterations = 0;
     let mut measure = |actuator: &mut dyn Actuator, history: &mut Vec<Iteration>| -> Result<Iteration> {
         let counts = actuator.counts()?;
-        let m = meter.measure()?;
+        let m = meter.measure_tip()?;
+        let tip = m.measurement.tip_m;
         let it = Iteration {
-            error_m: distance(m.tip_m, target),
-            tip_measured_m: m.tip_m,
+            error_m: distance(tip, target),
+            tip_measured_m: tip,
+            cov_m2: m.cov_m2,
             counts,
         };
         on_iteration(&it);
@@ -165,13 +197,21 @@ pub fn close_loop(
         } else {
             next.as_slice().to_vec()
         };
+        // A quantised board can end a move beyond a limit (a D.9 tendon sent to 0 stops at
+        // -2): going back to such a best configuration goes to its nearest counts inside
+        // the limits, which the boards accept.
+        let target_counts = within_limits(solver, &target_counts);
         if iterations >= options.max_moves {
             break stop.unwrap_or(LoopOutcome::MoveLimit);
         }
         if target_counts != now.counts {
             actuator.move_to(&target_counts)?;
             iterations += 1;
-            now = measure(actuator, &mut history)?;
+            now = match measure(actuator, &mut history) {
+                Ok(it) => it,
+                Err(TrackError::Silent { .. }) => break LoopOutcome::TrackerSilent,
+                Err(e) => return Err(e),
+            };
         }
         if let Some(s) = stop {
             break if now.error_m <= options.control.tolerance_m {
@@ -188,16 +228,43 @@ pub fn close_loop(
             };
         }
     };
+    let counts = if outcome == LoopOutcome::TrackerSilent {
+        actuator.counts()?
+    } else {
+        now.counts.clone()
+    };
     Ok(LoopReport {
         reached: outcome == LoopOutcome::Reached,
         outcome,
         iterations,
-        counts: now.counts.clone(),
+        counts,
         tip_measured_m: now.tip_measured_m,
         error_m: now.error_m,
         tolerance_m: options.control.tolerance_m,
         history,
     })
+}
+
+/// `counts` with every channel clamped into the whole counts of its section's box
+/// (`IkSolver::limits`).
+pub fn within_limits(solver: &IkSolver<f64>, counts: &[i64]) -> Vec<i64> {
+    counts
+        .iter()
+        .enumerate()
+        .map(|(k, &c)| match solver.limits(k / 3) {
+            Some(l) => {
+                let (lo, hi) = (l.lower[k % 3].ceil(), l.upper[k % 3].floor());
+                if (c as f64) < lo {
+                    lo as i64
+                } else if (c as f64) > hi {
+                    hi as i64
+                } else {
+                    c
+                }
+            }
+            None => c,
+        })
+        .collect()
 }
 
 fn best_iteration(history: &[Iteration]) -> &Iteration {
@@ -210,4 +277,135 @@ fn best_iteration(history: &[Iteration]) -> &Iteration {
 /// Euclidean distance (m).
 pub fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Moves exactly to the counts asked.
+    struct Exact(Vec<i64>);
+
+    impl Actuator for Exact {
+        fn counts(&mut self) -> Result<Vec<i64>> {
+            Ok(self.0.clone())
+        }
+        fn move_to(&mut self, counts: &[i64]) -> Result<()> {
+            self.0 = counts.to_vec();
+            Ok(())
+        }
+    }
+
+    /// Measures `answers` in turn: a tip, or silence.
+    struct Scripted(Vec<Option<[f64; 3]>>);
+
+    impl TipMeter for Scripted {
+        fn measure(&mut self) -> Result<Measurement> {
+            match self.0.remove(0) {
+                Some(tip_m) => Ok(Measurement {
+                    tip_m,
+                    samples: 1,
+                    standard_error_m: 0.0,
+                }),
+                None => Err(TrackError::Silent {
+                    origin: "scripted".into(),
+                    seconds: 1.0,
+                }),
+            }
+        }
+    }
+
+    fn solver() -> Box<IkSolver<f64>> {
+        let file = cable_io::thesis::robot().unwrap();
+        let robot = Box::new(file.to_robot("thesis_robot").unwrap());
+        Box::new(IkSolver::new(&robot))
+    }
+
+    #[test]
+    fn a_tracker_silent_after_a_move_ends_the_loop_where_the_robot_is() {
+        let solver = solver();
+        let start = solver.robot().tip(&[0.0; 6]).unwrap();
+        let target = solver.robot().tip(&[0.0, 0.0, 0.0, 20.0, 20.0, 0.0]).unwrap();
+        let mut actuator = Exact(vec![0; 6]);
+        let mut meter = Scripted(vec![Some([start.x, start.y, start.z]), None]);
+        let mut heard = 0;
+        let r = close_loop(
+            &solver,
+            [target.x, target.y, target.z],
+            &mut actuator,
+            &mut meter,
+            &LoopOptions::default(),
+            &mut |_| heard += 1,
+        )
+        .unwrap();
+        assert_eq!(r.outcome, LoopOutcome::TrackerSilent);
+        assert_eq!(r.outcome.name(), "tracker_silent");
+        assert!(!r.reached);
+        assert_eq!((r.iterations, r.history.len(), heard), (1, 1, 1));
+        // the report keeps the last measurement, at zero counts; the robot moved since
+        assert_eq!(r.history[0].counts, vec![0; 6]);
+        assert_eq!(r.tip_measured_m, [start.x, start.y, start.z]);
+        assert_eq!(r.counts, actuator.0);
+        assert_ne!(r.counts, vec![0; 6]);
+    }
+
+    /// Refuses counts beyond the solver's limits, as the driver does without --force.
+    struct Checked<'a>(Exact, &'a IkSolver<f64>);
+
+    impl Actuator for Checked<'_> {
+        fn counts(&mut self) -> Result<Vec<i64>> {
+            self.0.counts()
+        }
+        fn move_to(&mut self, counts: &[i64]) -> Result<()> {
+            if within_limits(self.1, counts) != counts {
+                return Err(TrackError::Actuator(format!("{counts:?} is beyond the limits")));
+            }
+            self.0.move_to(counts)
+        }
+    }
+
+    #[test]
+    fn the_way_back_to_a_best_configuration_beyond_a_limit_stays_inside() {
+        let solver = solver();
+        let l = solver.limits(1).unwrap();
+        assert_eq!(l.lower[2], 0.0);
+        // a quantised board left the robot at -2 on a channel whose limit is 0: that is
+        // the best (and only) configuration measured, and the one move left goes back
+        let start = [0, 0, 0, 10, 10, -2];
+        let tip = solver.robot().tip(&[0.0, 0.0, 0.0, 10.0, 10.0, -2.0]).unwrap();
+        let target = solver.robot().tip(&[0.0, 0.0, 0.0, 30.0, 10.0, 0.0]).unwrap();
+        let mut actuator = Checked(Exact(start.to_vec()), &solver);
+        let mut meter = Scripted(vec![Some([tip.x, tip.y, tip.z]); 2]);
+        let options = LoopOptions {
+            max_moves: 1,
+            ..LoopOptions::default()
+        };
+        let r = close_loop(
+            &solver,
+            [target.x, target.y, target.z],
+            &mut actuator,
+            &mut meter,
+            &options,
+            &mut |_| {},
+        )
+        .unwrap();
+        assert_eq!(r.iterations, 1);
+        assert_eq!(r.counts, vec![0, 0, 0, 10, 10, 0]);
+        assert_eq!(within_limits(&solver, &[-3, 5, 1_000_000, 0, 0, 0])[..2], [0, 5]);
+    }
+
+    #[test]
+    fn a_tracker_silent_from_the_start_is_an_error() {
+        let solver = solver();
+        let e = close_loop(
+            &solver,
+            [0.05, 0.02, 0.75],
+            &mut Exact(vec![0; 6]),
+            &mut Scripted(vec![None]),
+            &LoopOptions::default(),
+            &mut |_| {},
+        )
+        .unwrap_err();
+        assert!(matches!(e, TrackError::Silent { .. }), "{e}");
+    }
 }

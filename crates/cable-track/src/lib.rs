@@ -4,7 +4,8 @@
 //! frame to the robot's base frame ([`registration`]), the simulated tracker that
 //! `cable-cli sim --plant` serves ([`sim_tracker`]), and the closed-loop move to a tip
 //! target ([`closed_loop`]) around the no_std controller step of `cable_core::control`,
-//! with the simulated rig its benchmark and goal test run on ([`bench_rig`]).
+//! whose measurements [`sample_log`] keeps as tip samples for `fit-robot`, with the
+//! simulated rig its benchmark and goal test run on ([`bench_rig`]).
 //! The schema and the registration are documented in `docs/tip-tracking.md`.
 
 pub mod bench_rig;
@@ -12,6 +13,7 @@ pub mod closed_loop;
 mod error;
 pub mod registration;
 pub mod sample;
+pub mod sample_log;
 pub mod sim_tracker;
 pub mod tip_source;
 pub mod waypoints;
@@ -21,4 +23,4 @@ pub use error::{Result, TrackError};
 pub use registration::Registration;
 pub use sample::TipSample;
 pub use sim_tracker::{SimTrackerSettings, TrackerServer};
-pub use tip_source::{FilterOptions, Measurement, SourceSpec, TipStream};
+pub use tip_source::{FilterOptions, MeasuredTip, Measurement, SourceSpec, TipStream};
