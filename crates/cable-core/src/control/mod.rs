@@ -34,7 +34,8 @@
 //!   ([`IkSolver::solve_local`] each time, so it keeps the solver's limits, faces and
 //!   coverage envelope).
 //! * **Restarts**: when a branch stops improving ([`ControlOptions::stall_moves`] moves
-//!   without a better best of the branch) or nothing better than its best is predicted,
+//!   without a better best of the branch), nothing better than its best is predicted, or
+//!   the proposal is a configuration measured already (it would tell nothing new),
 //!   the robot goes to another branch: the model's inverse kinematics on the corrected
 //!   target ([`IkSolver::solve_from`]) from the seed configuration of the solver
 //!   ([`IkSolver::seeds`]) whose model tip is nearest that target among the seeds farther
@@ -380,7 +381,8 @@ impl<T: Real> TipController<T> {
             }
         };
         let proposal = match proposal {
-            Some(next) if next.as_slice() != counts => Some(next),
+            // a configuration measured already would tell nothing new
+            Some(next) if next.as_slice() != counts && !self.offsets.measured(next.as_slice()) => Some(next),
             _ => self.restart(solver, &best)?,
         };
         match proposal {

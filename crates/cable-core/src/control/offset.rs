@@ -89,6 +89,13 @@ impl<T: Real> OffsetModel<T> {
             .any(|c| (0..self.n).all(|k| (c[k] - q[k]).abs() <= fraction * range[k]))
     }
 
+    /// Whether the robot has been measured at these whole counts.
+    pub(super) fn measured(&self, counts: &[i64]) -> bool {
+        self.counts[..self.len]
+            .iter()
+            .any(|c| (0..self.n).all(|k| c[k] == T::lit(counts[k] as f64)))
+    }
+
     fn covariance(&self, a: &[T; MAX_COUNTS], b: &[T; MAX_COUNTS]) -> T {
         let mut d2 = T::zero();
         for k in 0..self.n {
