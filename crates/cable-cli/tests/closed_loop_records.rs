@@ -307,10 +307,13 @@ fn trace_records_each_waypoint_and_a_reached_one_is_within_tolerance_of_the_trut
     }
     let path = write(&d, "path.csv", &csv);
     let samples = d.join("samples.csv");
-    let tolerance_mm = 12.0;
+    // on boards running cable-fw (count-exact moves), as the closed loop is meant to run
+    let tolerance_mm = 4.0;
     let o = Command::new(BIN)
         .args([
             "trace",
+            "--sim-firmware",
+            "cable-fw",
             "--calib",
             p(&model),
             "--plant",
@@ -320,9 +323,9 @@ fn trace_records_each_waypoint_and_a_reached_one_is_within_tolerance_of_the_trut
             "--path",
             p(&path),
             "--tolerance-mm",
-            "12",
+            "4",
             "--max-moves",
-            "10",
+            "12",
             "--samples-out",
             p(&samples),
         ])

@@ -7,6 +7,7 @@ use std::sync::Arc;
 
 use cable_core::IkSolver;
 use cable_serial::driver::{GotoOptions, Robot, Update};
+use cable_serial::protocol::Firmware;
 use cable_track::closed_loop::{Actuator, LoopOptions, StreamMeter};
 use cable_track::sample_log::SampleLog;
 use cable_track::{FilterOptions, LoopReport, Registration, SimTrackerSettings, TipStream, TrackError};
@@ -223,8 +224,15 @@ pub fn close(
     };
     options.control.tolerance_m = tolerance_m;
     options.control.correction_switch_m = options.control.correction_switch_m.max(2.0 * tolerance_m);
-    // a goto stops anywhere within its count tolerance: a smaller step would not move
-    options.control.min_move_counts = (goto.tolerance.unwrap_or(DEFAULT_GOTO_TOLERANCE_COUNTS) + 1) as f64;
+    // a D.9 goto stops anywhere within its count tolerance: a smaller step would not move;
+    // boards running cable-fw end exactly on the commanded counts
+    let robot = &fb.live.robot;
+    let count_exact = (0..robot.len()).all(|b| robot.firmware(b) == Some(Firmware::CableFw));
+    options.control.min_move_counts = if count_exact {
+        1.0
+    } else {
+        (goto.tolerance.unwrap_or(DEFAULT_GOTO_TOLERANCE_COUNTS) + 1) as f64
+    };
     let mut actuator = BoardActuator::new(&mut fb.live.robot, goto);
     let mut meter = StreamMeter {
         stream: &fb.stream,
