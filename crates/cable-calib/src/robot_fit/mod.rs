@@ -385,6 +385,11 @@ struct Solution {
     iterations: usize,
 }
 
+/// The encoder gains and tendon-radius scales a fit may reach: beyond them a sample set
+/// does not calibrate the robot, it fails to determine it (and a gain through 0 would
+/// reverse a channel's count range).
+const SCALE_DOMAIN: (f64, f64) = (0.5, 2.0);
+
 /// Central-difference steps: 1 um for lengths, 1e-6 for scales and radians.
 const STEP: f64 = 1e-6;
 
@@ -399,7 +404,24 @@ impl Problem<'_> {
 
     /// Whitened residuals (metres, or units of the sample's standard deviation).
     fn residuals(&self, x: &DVector<f64>) -> std::result::Result<DVector<f64>, String> {
-        let file = self.corrections(x).apply(self.start);
+        let corrections = self.corrections(x);
+        let layout = Corrections::layout(self.start.sections.len());
+        for (p, kind) in layout.iter().map(|l| l.kind).enumerate() {
+            let v = Corrections::reported(kind, corrections.values[p]);
+            let scale = matches!(kind, ParameterKind::Gain(_) | ParameterKind::RadiusScale);
+            if scale && !(SCALE_DOMAIN.0..=SCALE_DOMAIN.1).contains(&v) {
+                return Err(format!(
+                    "{} of {}: {v} is outside [{}, {}]",
+                    kind.name(),
+                    layout[p]
+                        .section
+                        .map_or("the robot".into(), |j| format!("section {}", j + 1)),
+                    SCALE_DOMAIN.0,
+                    SCALE_DOMAIN.1
+                ));
+            }
+        }
+        let file = corrections.apply(self.start);
         let robot = file
             .to_robot("the corrected calibration")
             .map_err(|e| e.to_string())?;
@@ -425,14 +447,22 @@ impl Problem<'_> {
         Ok(r)
     }
 
-    fn jacobian(&self, x: &DVector<f64>) -> std::result::Result<DMatrix<f64>, String> {
+    /// The Jacobian of the residuals `r` at `x`: central differences, or one-sided where
+    /// a step on one side leaves the domain of the corrected calibration (a gain or a
+    /// radius scale at the edge of what a calibration file can hold).
+    fn jacobian(&self, x: &DVector<f64>, r: &DVector<f64>) -> std::result::Result<DMatrix<f64>, String> {
         let mut j = DMatrix::zeros(3 * self.samples.len() + x.len() - self.first_coefficient, x.len());
         for k in 0..x.len() {
             let mut a = x.clone();
             let mut b = x.clone();
             a[k] += STEP;
             b[k] -= STEP;
-            let d = (self.residuals(&a)? - self.residuals(&b)?) / (2.0 * STEP);
+            let d = match (self.residuals(&a), self.residuals(&b)) {
+                (Ok(ra), Ok(rb)) => (ra - rb) / (2.0 * STEP),
+                (Ok(ra), Err(_)) => (ra - r) / STEP,
+                (Err(_), Ok(rb)) => (r - rb) / STEP,
+                (Err(e), Err(_)) => return Err(e),
+            };
             j.set_column(k, &d);
         }
         Ok(j)
@@ -447,7 +477,7 @@ impl Problem<'_> {
         let mut iterations = 0;
         while iterations < max_iterations {
             iterations += 1;
-            let j = self.jacobian(&x)?;
+            let j = self.jacobian(&x, &r)?;
             let a = j.transpose() * &j;
             let g = j.transpose() * &r;
             let mut improved = false;
@@ -483,7 +513,7 @@ impl Problem<'_> {
         if x.iter().any(|v| !v.is_finite()) {
             return Err("the fit diverged".into());
         }
-        let j = self.jacobian(&x)?;
+        let j = self.jacobian(&x, &r)?;
         // the residual variance from the tip rows and the geometric parameters (the
         // coefficient corrections are held by their prior)
         let m = 3 * self.samples.len();
