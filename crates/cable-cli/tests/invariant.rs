@@ -10,7 +10,10 @@
 //! and without the reset when a host opens the port. The thesis-firmware tests need the
 //! harness and firmware built (`bash scripts/build-firmware.sh`); without them they say
 //! so and pass, unless `CABLE_TEST_THESIS=1` (as `.ci/run` sets), which makes a missing
-//! build a failure. They run one at a time (each emulator wants a core).
+//! build a failure. Each test runs a built-in session beside a thesis-firmware one (the
+//! boards run in real time, so a session mostly waits on its board); the two emulated
+//! sessions run one at a time (each emulator wants half a core or more, and two at once on
+//! a loaded 2-core machine fell behind real time far enough to lose pulses).
 // The boards run on pseudo-terminals and are interrupted with kill -INT: Unix only.
 #![cfg(unix)]
 
@@ -28,7 +31,8 @@ use common::{p, scratch, BIN};
 /// Invocations per session (the issue asks for at least 50).
 const INVOCATIONS: usize = 52;
 
-static THESIS: Mutex<()> = Mutex::new(());
+/// Held by a thesis-firmware session: one emulator at a time.
+static EMULATOR: Mutex<()> = Mutex::new(());
 
 /// A small reproducible generator (xorshift64*).
 struct Rng(u64);
@@ -199,6 +203,7 @@ fn script(rng: &mut Rng, port: &str, dir: &Path, n: usize) -> (Vec<String>, Opti
 /// Runs the session and returns the largest and the final drift (counts, summed over
 /// the three tendons) of the saved positions against the truth.
 fn session(name: &str, firmware: &str, reset: bool, seed: u64) -> (i64, i64) {
+    let _one = (firmware == "thesis").then(|| EMULATOR.lock().unwrap_or_else(|e| e.into_inner()));
     let dir = scratch(name);
     let sim = start_sim(&dir, firmware, reset);
     let store = SessionStore::new(dir.join("state"));
@@ -282,28 +287,51 @@ fn thesis_built() -> bool {
     built
 }
 
-#[test]
-fn builtin_board_that_resets_on_open_keeps_exact_positions() {
-    assert_eq!(session("builtin-reset", "builtin", true, 11), (0, 0));
+/// One session of [`session`]: its name, board kind, reset on open, and seed.
+type Config = (&'static str, &'static str, bool, u64);
+
+/// Runs the sessions at the same time (emulated ones still one at a time), each against
+/// its own board, and expects no drift in any of them. A failing session's panic names
+/// it and its invocation.
+fn exact_at_once(configs: &[Config]) {
+    std::thread::scope(|scope| {
+        let runs: Vec<_> = configs
+            .iter()
+            .map(|&(name, firmware, reset, seed)| {
+                let run = scope.spawn(move || session(name, firmware, reset, seed));
+                (name, run)
+            })
+            .collect();
+        for (name, run) in runs {
+            match run.join() {
+                Ok(drift) => assert_eq!(drift, (0, 0), "{name}: (largest, final) drift"),
+                Err(panic) => std::panic::resume_unwind(panic),
+            }
+        }
+    });
 }
 
-#[test]
-fn builtin_board_without_reset_keeps_exact_positions() {
-    assert_eq!(session("builtin-noreset", "builtin", false, 12), (0, 0));
-}
-
-#[test]
-fn thesis_firmware_that_resets_on_open_keeps_exact_positions() {
+/// The thesis-firmware session beside the built-in one, when the firmware is built.
+fn with_thesis(builtin: Config, thesis: Config) -> Vec<Config> {
     if thesis_built() {
-        let _one = THESIS.lock().unwrap_or_else(|e| e.into_inner());
-        assert_eq!(session("thesis-reset", "thesis", true, 13), (0, 0));
+        vec![builtin, thesis]
+    } else {
+        vec![builtin]
     }
 }
 
 #[test]
-fn thesis_firmware_without_reset_keeps_exact_positions() {
-    if thesis_built() {
-        let _one = THESIS.lock().unwrap_or_else(|e| e.into_inner());
-        assert_eq!(session("thesis-noreset", "thesis", false, 14), (0, 0));
-    }
+fn boards_that_reset_on_open_keep_exact_positions() {
+    exact_at_once(&with_thesis(
+        ("builtin-reset", "builtin", true, 11),
+        ("thesis-reset", "thesis", true, 13),
+    ));
+}
+
+#[test]
+fn boards_without_reset_keep_exact_positions() {
+    exact_at_once(&with_thesis(
+        ("builtin-noreset", "builtin", false, 12),
+        ("thesis-noreset", "thesis", false, 14),
+    ));
 }
