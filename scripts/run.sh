@@ -3,14 +3,21 @@
 # shipped data, then calibration beyond the thesis (every model family cross-validated
 # on Appendices A and B, the best written). No hardware needed.
 # Usage: bash scripts/run.sh
+#   CABLE_CLI  a cable-cli binary already built to run instead (CI gives the one
+#              scripts/test.sh built: the test profile, optimised as well); without it
+#              the release build.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release --locked -p cable-cli
-./target/release/cable-cli demo
-./target/release/cable-cli reproduce
+cli=${CABLE_CLI:-}
+if [ -z "$cli" ]; then
+    cargo build --release --locked -p cable-cli
+    cli=./target/release/cable-cli
+fi
+"$cli" demo
+"$cli" reproduce
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
-./target/release/cable-cli fit data/appendix_a_distal.csv --length 0.34 --tendon-radius 0.00213 \
+"$cli" fit data/appendix_a_distal.csv --length 0.34 --tendon-radius 0.00213 \
     --name distal --model auto --no-loo --out "$out/distal.json"
-./target/release/cable-cli fit data/appendix_b_middle.csv --length 0.45 --tendon-radius 0.00213 \
+"$cli" fit data/appendix_b_middle.csv --length 0.45 --tendon-radius 0.00213 \
     --name middle --thesis-rows --model auto --no-loo --out "$out/middle.json"

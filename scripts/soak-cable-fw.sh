@@ -20,8 +20,9 @@ D9_N=${2:-20}
 LIMIT=${3:-100}
 
 bash scripts/build-firmware.sh >/dev/null
-cargo build -q --example cable_fw_soak
-cargo build -q -p cable-cli
+# The test profile (optimised, debug assertions on) of the whole workspace, as
+# scripts/test.sh builds it: after that nothing is compiled again.
+cargo build -q --locked --workspace --profile test --example cable_fw_soak --bin cable-cli
 SOAK=target/debug/examples/cable_fw_soak
 CLI=target/debug/cable-cli
 WORK=$(mktemp -d)
