@@ -39,12 +39,17 @@ fn json_kind(v: &serde_json::Value) -> &'static str {
     }
 }
 
-/// Every number of `value` outside the `fit` summaries is finite and at most
-/// [`MAX_CALIBRATION_VALUE`] in magnitude; the error names the field (`path`, as
-/// `sections[0].model.coefficients_m[3][1]`).
-fn check_values(value: &serde_json::Value, path: &mut String) -> std::result::Result<(), String> {
+/// No null anywhere in `value`, and, where `bounded`, every number finite and at most
+/// [`MAX_CALIBRATION_VALUE`] in magnitude. The `fit` summaries are reports only (their
+/// condition numbers may be large): below a `fit` key the bound is off, the nulls still
+/// checked. The error names the field (`path`, as `sections[0].model.coefficients_m[3][1]`).
+fn check_values(
+    value: &serde_json::Value,
+    path: &mut String,
+    bounded: bool,
+) -> std::result::Result<(), String> {
     match value {
-        serde_json::Value::Number(n) => match n.as_f64() {
+        serde_json::Value::Number(n) if bounded => match n.as_f64() {
             Some(x) if x.is_finite() && x.abs() <= MAX_CALIBRATION_VALUE => Ok(()),
             _ => Err(format!(
                 "{path}: {n} is beyond the plausible +-{MAX_CALIBRATION_VALUE:e} of a calibration value"
@@ -59,7 +64,7 @@ fn check_values(value: &serde_json::Value, path: &mut String) -> std::result::Re
             for (i, item) in items.iter().enumerate() {
                 let len = path.len();
                 path.push_str(&format!("[{i}]"));
-                check_values(item, path)?;
+                check_values(item, path, bounded)?;
                 path.truncate(len);
             }
             Ok(())
@@ -71,41 +76,7 @@ fn check_values(value: &serde_json::Value, path: &mut String) -> std::result::Re
                     path.push('.');
                 }
                 path.push_str(k);
-                if k == "fit" {
-                    // reports only (condition numbers may be large): no bound, but no null
-                    check_nulls(item, path)?;
-                } else {
-                    check_values(item, path)?;
-                }
-                path.truncate(len);
-            }
-            Ok(())
-        }
-        _ => Ok(()),
-    }
-}
-
-/// Like [`check_values`] without the bound: no null anywhere in `value`.
-fn check_nulls(value: &serde_json::Value, path: &mut String) -> std::result::Result<(), String> {
-    match value {
-        serde_json::Value::Null => Err(format!(
-            "{path}: null is not a value (a non-finite number? omit an optional key instead)"
-        )),
-        serde_json::Value::Array(items) => {
-            for (i, item) in items.iter().enumerate() {
-                let len = path.len();
-                path.push_str(&format!("[{i}]"));
-                check_nulls(item, path)?;
-                path.truncate(len);
-            }
-            Ok(())
-        }
-        serde_json::Value::Object(map) => {
-            for (k, item) in map {
-                let len = path.len();
-                path.push('.');
-                path.push_str(k);
-                check_nulls(item, path)?;
+                check_values(item, path, bounded && k != "fit")?;
                 path.truncate(len);
             }
             Ok(())
@@ -495,7 +466,7 @@ impl CalibrationFile {
                 }
             },
         }
-        check_values(&value, &mut String::new()).map_err(|m| Error::calibration(file, m))?;
+        check_values(&value, &mut String::new(), true).map_err(|m| Error::calibration(file, m))?;
         // typed, from the text again, so that an error names the field and the line
         let mut de = serde_json::Deserializer::from_str(text);
         let parsed: Self = serde_path_to_error::deserialize(&mut de).map_err(|e| {
@@ -723,6 +694,9 @@ mod tests {
         }
         let robot = crate::thesis::robot().unwrap();
         let mut v: serde_json::Value = serde_json::from_str(&robot.to_json()).unwrap();
+        // A fit summary beyond the bound is a report, read as it is.
+        v["sections"][0]["model"]["fit"]["condition_number"] = serde_json::json!(1e300);
+        CalibrationFile::parse(&v.to_string(), "r.json").unwrap();
         v["sections"][0]["model"]["coefficients_m"][3][1] = serde_json::json!(1e308);
         let e = CalibrationFile::parse(&v.to_string(), "r.json")
             .unwrap_err()
