@@ -19,14 +19,14 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Stdio;
 use std::sync::Mutex;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use cable_serial::session::SessionStore;
-use common::{p, scratch, BIN};
+use common::sim_board::{interrupt, live_command, SimBoard};
+use common::{p, scratch};
 
 /// Invocations per session (the issue asks for at least 50).
 const INVOCATIONS: usize = 52;
@@ -47,107 +47,6 @@ impl Rng {
 
     fn below(&mut self, n: u64) -> u64 {
         self.next() % n
-    }
-}
-
-/// The truth line of `sim --truth`.
-#[derive(Debug, Clone, Copy)]
-struct Truth {
-    position: [i64; 3],
-    moving: bool,
-    at_zero: [i64; 3],
-    counters: [i16; 3],
-}
-
-fn read_truth(file: &Path) -> Truth {
-    let deadline = Instant::now() + Duration::from_secs(5);
-    loop {
-        if let Ok(text) = std::fs::read_to_string(file) {
-            let v: Vec<i64> = text.split_whitespace().filter_map(|f| f.parse().ok()).collect();
-            if v.len() == 10 {
-                return Truth {
-                    position: [v[0], v[1], v[2]],
-                    moving: v[3] != 0,
-                    at_zero: [v[4], v[5], v[6]],
-                    counters: [v[7] as i16, v[8] as i16, v[9] as i16],
-                };
-            }
-        }
-        assert!(Instant::now() < deadline, "no truth in {}", file.display());
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
-
-/// The truth once the plant is at rest (the commands leave it at rest; this only waits
-/// out the truth file's 20 ms period).
-fn truth_at_rest(file: &Path) -> Truth {
-    let deadline = Instant::now() + Duration::from_secs(5);
-    loop {
-        let t = read_truth(file);
-        if !t.moving {
-            std::thread::sleep(Duration::from_millis(60));
-            let again = read_truth(file);
-            if !again.moving && again.position == t.position {
-                return again;
-            }
-        }
-        assert!(Instant::now() < deadline, "the plant never came to rest");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-struct Sim {
-    child: Child,
-    port: String,
-    truth: PathBuf,
-}
-
-impl Drop for Sim {
-    fn drop(&mut self) {
-        interrupt(&self.child);
-        let deadline = Instant::now() + Duration::from_secs(5);
-        while matches!(self.child.try_wait(), Ok(None)) && Instant::now() < deadline {
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn interrupt(child: &Child) {
-    let _ = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status();
-}
-
-/// `--silence-timeout` of the commands under test (s).
-const SILENCE_TIMEOUT_S: &str = "5";
-
-fn start_sim(dir: &Path, firmware: &str, reset: bool) -> Sim {
-    let truth_dir = dir.join("truth");
-    let mut args = vec!["sim", "--firmware", firmware, "--truth", p(&truth_dir)];
-    if !reset {
-        args.push("--no-reset-on-open");
-    }
-    let mut child = Command::new(BIN)
-        .args(&args)
-        .env("CABLE_STATE_DIR", dir.join("state"))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("start cable-cli sim");
-    let out = child.stdout.take().unwrap();
-    let mut line = String::new();
-    BufReader::new(out).read_line(&mut line).unwrap();
-    let port = line
-        .strip_prefix("board 0 ")
-        .unwrap_or_else(|| panic!("sim printed {line:?}"))
-        .trim()
-        .to_string();
-    Sim {
-        child,
-        port,
-        truth: truth_dir.join("board0.txt"),
     }
 }
 
@@ -205,7 +104,7 @@ fn script(rng: &mut Rng, port: &str, dir: &Path, n: usize) -> (Vec<String>, Opti
 fn session(name: &str, firmware: &str, reset: bool, seed: u64) -> (i64, i64) {
     let _one = (firmware == "thesis").then(|| EMULATOR.lock().unwrap_or_else(|e| e.into_inner()));
     let dir = scratch(name);
-    let sim = start_sim(&dir, firmware, reset);
+    let sim = SimBoard::start(&dir, firmware, if reset { &[] } else { &["--no-reset-on-open"] });
     let store = SessionStore::new(dir.join("state"));
     let mut rng = Rng(seed | 1);
     let (mut worst, mut last) = (0i64, 0i64);
@@ -214,13 +113,8 @@ fn session(name: &str, firmware: &str, reset: bool, seed: u64) -> (i64, i64) {
     for n in 0..INVOCATIONS {
         let (args, cut) = script(&mut rng, &sim.port, &dir, n);
         sevens += usize::from(args[0] == "send" && args[3].contains('7'));
-        let child = Command::new(BIN)
-            .args(&args)
-            .env("CABLE_STATE_DIR", dir.join("state"))
-            // An emulated Uno runs slower than real time on a loaded machine: what is
-            // tested here is the positions, not the silence watchdog (cable-serial's
-            // tests cover that).
-            .env("CABLE_SILENCE_TIMEOUT_S", SILENCE_TIMEOUT_S)
+        let args_str: Vec<&str> = args.iter().map(String::as_str).collect();
+        let child = live_command(&dir, &args_str)
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
@@ -241,12 +135,12 @@ fn session(name: &str, firmware: &str, reset: bool, seed: u64) -> (i64, i64) {
             !err.contains("with no move in flight"),
             "{name} #{n} {args:?}: {err}"
         );
-        let truth = truth_at_rest(&sim.truth);
+        let truth = sim.truth_at_rest();
         let saved = store
             .load(&sim.port)
             .unwrap()
             .unwrap_or_else(|| panic!("{name} #{n} {args:?}: no session saved: {err}"));
-        let expected: Vec<i64> = (0..3).map(|i| truth.position[i] - truth.at_zero[i]).collect();
+        let expected = truth.since_zero();
         let drift: i64 = (0..3).map(|i| (saved.position[i] - expected[i]).abs()).sum();
         worst = worst.max(drift);
         last = drift;

@@ -12,26 +12,15 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Child, Command, Output, Stdio};
+use std::process::Command;
 
 use cable_serial::session::SessionStore;
+use common::sim_board::{live, SimBoard};
 use common::{json, p, scratch, BIN};
 
-fn cli(dir: &Path, args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .env("CABLE_STATE_DIR", dir.join("state"))
-        // An emulated Uno runs slower than real time on a loaded machine; the silence
-        // watchdog has its own tests in cable-serial.
-        .env("CABLE_SILENCE_TIMEOUT_S", "5")
-        .output()
-        .expect("run cable-cli")
-}
-
 fn ok(dir: &Path, args: &[&str]) -> String {
-    let o = cli(dir, args);
+    let o = live(dir, args);
     let err = String::from_utf8_lossy(&o.stderr);
     eprintln!("{args:?}: {err}");
     assert!(o.status.success(), "{args:?}: {err}");
@@ -40,28 +29,17 @@ fn ok(dir: &Path, args: &[&str]) -> String {
 }
 
 /// The saved positions equal the plant's net pulses since the last '7', exactly.
-fn check(d: &Path, port: &str, step: &str) {
-    std::thread::sleep(std::time::Duration::from_millis(100));
-    let truth: Vec<i64> = std::fs::read_to_string(d.join("truth/board0.txt"))
+fn check(d: &Path, sim: &SimBoard, step: &str) {
+    let truth = sim.truth_at_rest();
+    let saved = SessionStore::new(d.join("state"))
+        .load(&sim.port)
         .unwrap()
-        .split_whitespace()
-        .map(|x| x.parse().unwrap())
-        .collect();
-    let expected = [0, 1, 2].map(|i| truth[i] - truth[4 + i]);
-    let saved = SessionStore::new(d.join("state")).load(port).unwrap().unwrap();
+        .unwrap();
     assert_eq!(
-        saved.position, expected,
+        saved.position,
+        truth.since_zero(),
         "after {step}: truth {truth:?}, saved {saved:?}"
     );
-}
-
-struct Sim(Child);
-
-impl Drop for Sim {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
 }
 
 #[test]
@@ -72,32 +50,17 @@ fn live_commands_against_simulated_boards_behind_ports() {
     // D.9 prints a line per pass of its loop (~120/s); cable-fw a status line per 100 ms:
     // the fewest lines expected in a second.
     let min_lines = if firmware.starts_with("cable-fw") { 8 } else { 20 };
-    let truth_dir = d.join("truth");
-    let mut args = vec!["sim", "--firmware", &firmware, "--truth", p(&truth_dir)];
-    if !reset {
-        args.push("--no-reset-on-open");
-    }
-    let mut child = Command::new(BIN)
-        .args(&args)
-        .env("CABLE_STATE_DIR", d.join("state"))
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let _sim = Sim(child);
-    let port = line.strip_prefix("board 0 ").expect(&line).trim().to_string();
-    let port = port.as_str();
+    let extra: &[&str] = if reset { &[] } else { &["--no-reset-on-open"] };
+    let sim = SimBoard::start(&d, &firmware, extra);
+    let port = sim.port.as_str();
 
     // send: raw commands, then the position they made.
     let out = ok(&d, &["send", "--port", port, "zzx"]);
     assert!(out.contains("sent zzx (3 commands)"), "{out}");
-    check(&d, port, "send");
+    check(&d, &sim, "send");
 
     // monitor: the JSON-lines contract, and the positions carried over from send.
-    let o = cli(
+    let o = live(
         &d,
         &[
             "monitor",
@@ -126,7 +89,7 @@ fn live_commands_against_simulated_boards_behind_ports() {
         }
     }
     let last = json(lines.last().unwrap());
-    check(&d, port, "monitor");
+    check(&d, &sim, "monitor");
     let p1 = last["position"][0].as_i64().unwrap();
     assert!((6..=15).contains(&p1), "two winds of about 5 counts: {last}");
 
@@ -140,7 +103,7 @@ fn live_commands_against_simulated_boards_behind_ports() {
     );
     assert_eq!(v["reached"], true, "{v}");
     eprintln!("goto: {v}");
-    check(&d, port, "goto");
+    check(&d, &sim, "goto");
 
     // record: the CSV contract.
     let f = d.join("rec.csv");
@@ -151,7 +114,7 @@ fn live_commands_against_simulated_boards_behind_ports() {
     assert_eq!(rows.next(), Some("t_s,board,c1,c2,c3,p1,p2,p3"));
     assert!(rows.count() > min_lines);
 
-    check(&d, port, "record");
+    check(&d, &sim, "record");
 }
 
 #[test]

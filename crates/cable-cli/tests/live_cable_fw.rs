@@ -10,77 +10,24 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::Command;
 use std::sync::Mutex;
 
-use common::{json, p, scratch, BIN};
+use common::sim_board::{live, SimBoard};
+use common::{json, scratch, BIN};
 use serde_json::Value;
 
 /// One emulator at a time: they are slow, and the machine is shared.
 static EMULATOR: Mutex<()> = Mutex::new(());
 
-fn cli(dir: &Path, args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .env("CABLE_STATE_DIR", dir.join("state"))
-        .env("CABLE_SILENCE_TIMEOUT_S", "5")
-        .output()
-        .expect("run cable-cli")
-}
-
 fn goto(dir: &Path, port: &str, target: [i64; 3]) -> (Value, String) {
     let t = format!("{},{},{}", target[0], target[1], target[2]);
-    let o = cli(dir, &["goto", "--port", port, "--target", &t, "--format", "json"]);
+    let o = live(dir, &["goto", "--port", port, "--target", &t, "--format", "json"]);
     let err = String::from_utf8_lossy(&o.stderr).to_string();
     let out = String::from_utf8_lossy(&o.stdout).to_string();
     assert!(!out.trim().is_empty(), "goto {t}: no report: {err}");
     (json(out.trim()), err)
-}
-
-struct Sim {
-    child: Child,
-    port: String,
-    truth: PathBuf,
-}
-
-impl Sim {
-    fn start(dir: &Path, firmware: &str, extra: &[&str]) -> Sim {
-        let truth = dir.join("truth");
-        let mut args = vec!["sim", "--firmware", firmware, "--truth", p(&truth)];
-        args.extend_from_slice(extra);
-        let mut child = Command::new(BIN)
-            .args(&args)
-            .env("CABLE_STATE_DIR", dir.join("state"))
-            .stdout(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        let port = line.strip_prefix("board 0 ").expect(&line).trim().to_string();
-        Sim { child, port, truth }
-    }
-
-    /// The plant's true positions and whether anything moves.
-    fn truth(&self) -> ([i64; 3], bool) {
-        std::thread::sleep(std::time::Duration::from_millis(100));
-        let v: Vec<i64> = std::fs::read_to_string(self.truth.join("board0.txt"))
-            .unwrap()
-            .split_whitespace()
-            .map(|x| x.parse().unwrap())
-            .collect();
-        ([v[0], v[1], v[2]], v[3] != 0)
-    }
-}
-
-impl Drop for Sim {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
 }
 
 /// Targets in the synthetic calibration's range [0, 100] (xorshift).
@@ -108,7 +55,7 @@ fn as_counts(v: &Value) -> [i64; 3] {
 /// Random targets, one goto process each: exact on every tendon, as the plant says.
 fn exact_gotos(firmware: &str, n: usize, seed: u64) {
     let d = scratch(&format!("exact-{firmware}"));
-    let sim = Sim::start(&d, firmware, &[]);
+    let sim = SimBoard::start(&d, firmware, &[]);
     for t in targets(seed, n) {
         let (v, err) = goto(&d, &sim.port, t);
         assert_eq!(v["reached"], true, "{t:?}: {v} {err}");
@@ -116,12 +63,12 @@ fn exact_gotos(firmware: &str, n: usize, seed: u64) {
         assert_eq!(as_counts(&v["position"]), t, "{v}");
         assert_eq!(as_counts(&v["position_error_counts"]), [0; 3], "{v}");
         assert_eq!(as_counts(&v["tolerance"]), [0; 3], "{v}");
-        let (truth, moving) = sim.truth();
-        assert_eq!(truth, t, "the plant: {v}");
-        assert!(!moving, "nothing moves after goto returned");
+        let truth = sim.truth();
+        assert_eq!(truth.position, t, "the plant: {v}");
+        assert!(!truth.moving, "nothing moves after goto returned");
     }
     // monitor names the firmware and reads the positions the last goto left.
-    let o = cli(
+    let o = live(
         &d,
         &[
             "monitor",
@@ -138,9 +85,9 @@ fn exact_gotos(firmware: &str, n: usize, seed: u64) {
     assert!(err.contains("board 0 (") && err.contains("cable-fw 1.0"), "{err}");
     let text = String::from_utf8(o.stdout).unwrap();
     let last = text.lines().last().expect("monitor printed lines");
-    assert_eq!(as_counts(&json(last)["position"]), sim.truth().0, "{last}");
+    assert_eq!(as_counts(&json(last)["position"]), sim.truth().position, "{last}");
     // ports --port probes it.
-    let o = cli(&d, &["ports", "--port", &sim.port]);
+    let o = live(&d, &["ports", "--port", &sim.port]);
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(
         out.contains(&format!("{}\tgiven\tfirmware cable-fw 1.0", sim.port)),
@@ -182,11 +129,11 @@ fn cable_fw_avr_goto_is_exact_on_random_targets_across_processes() {
 /// Line noise at 1e-3 per byte: every goto still exact, noise reported, never used.
 fn noisy_gotos(firmware: &str, n: usize) {
     let d = scratch(&format!("noise-{firmware}"));
-    let sim = Sim::start(&d, firmware, &["--line-noise", "0.001"]);
+    let sim = SimBoard::start(&d, firmware, &["--line-noise", "0.001"]);
     for t in targets(31, n) {
         let (v, err) = goto(&d, &sim.port, t);
         assert_eq!(v["reached"], true, "{t:?}: {v} {err}");
-        assert_eq!(sim.truth().0, t, "{v} {err}");
+        assert_eq!(sim.truth().position, t, "{v} {err}");
     }
 }
 
@@ -207,11 +154,11 @@ fn cable_fw_avr_line_noise_never_yields_a_wrong_position() {
 /// program as a reset, positions carried across exactly.
 fn reset_mid_session(firmware: &str) {
     let d = scratch(&format!("reset-{firmware}"));
-    let sim = Sim::start(&d, firmware, &["--reset-at", "3", "--no-reset-on-open"]);
+    let sim = SimBoard::start(&d, firmware, &["--reset-at", "3", "--no-reset-on-open"]);
     let (v, err) = goto(&d, &sim.port, [30, 20, 10]);
     assert_eq!(v["reached"], true, "{v} {err}");
     // monitor across the reset: it reports it, and the positions continue.
-    let o = cli(
+    let o = live(
         &d,
         &[
             "monitor",
@@ -234,7 +181,7 @@ fn reset_mid_session(firmware: &str) {
     assert_eq!(as_counts(&json(last)["position"]), [30, 20, 10], "{last}");
     let (v, err) = goto(&d, &sim.port, [60, 0, 40]);
     assert_eq!(v["reached"], true, "{v} {err}");
-    assert_eq!(sim.truth().0, [60, 0, 40]);
+    assert_eq!(sim.truth().position, [60, 0, 40]);
 }
 
 #[test]
@@ -253,10 +200,10 @@ fn cable_fw_avr_reset_mid_session_is_detected_and_carried_across() {
 /// A jammed tendon: goto reports the stall (exit 1) and the position is still right.
 fn stall_reported(firmware: &str) {
     let d = scratch(&format!("stall-{firmware}"));
-    let sim = Sim::start(&d, firmware, &["--jam", "2:0"]);
+    let sim = SimBoard::start(&d, firmware, &["--jam", "2:0"]);
     let t = [20, 40, 0];
     let tt = "20,40,0";
-    let o = cli(
+    let o = live(
         &d,
         &["goto", "--port", &sim.port, "--target", tt, "--format", "json"],
     );
@@ -267,7 +214,7 @@ fn stall_reported(firmware: &str) {
     assert_eq!(v["outcome"]["tendon"], 1, "{v}");
     let pos = as_counts(&v["position"]);
     assert_eq!(pos[1], 0, "{v}");
-    assert_eq!(pos, sim.truth().0);
+    assert_eq!(pos, sim.truth().position);
     let _ = t;
 }
 
@@ -287,7 +234,7 @@ fn cable_fw_avr_stall_is_reported() {
 #[test]
 fn d9_goto_says_how_far_the_move_size_left_it() {
     let d = scratch("d9-error");
-    let sim = Sim::start(&d, "builtin", &[]);
+    let sim = SimBoard::start(&d, "builtin", &[]);
     let (v, err) = goto(&d, &sim.port, [17, 0, 26]);
     assert_eq!(v["firmware"], "D.9", "{v}");
     let pos = as_counts(&v["position"]);
