@@ -296,14 +296,16 @@ fn the_boards_limits_are_the_calibrated_range_widened_by_a_margin() {
                         if let cable_serial::protocol::cable_fw::Message::Answer { id: Some(a), result } =
                             l.message
                         {
-                            answers.push((a, result.is_ok()));
+                            // only this frame's answer: one to the robot's own connect
+                            // frames may still be on the line, with any id
+                            if a == id {
+                                answers.push((a, result.is_ok()));
+                            }
                         }
                     }
                 });
             }
         }
     }
-    // (The answers to the robot's own connect frames may still be on the line.)
-    answers.retain(|a| (90..=93).contains(&a.0));
     assert_eq!(answers, vec![(90, true), (91, false), (92, true), (93, false)]);
 }
