@@ -93,8 +93,8 @@ pub struct ControlOptions<T: Real> {
     pub trust_counts: T,
     /// The largest trust region (counts). Default 30.
     pub max_trust_counts: T,
-    /// Standard deviation of the filtered measurement per axis (m), for the Broyden
-    /// weight and the improvement test. Default 0.2 mm.
+    /// Standard deviation of the filtered measurement per axis (m): the noise of the
+    /// learnt offset's regression and the margin of the improvement test. Default 0.2 mm.
     pub noise_m: T,
     /// The smallest change of a count that the actuator carries out (counts): 1 for
     /// count-exact moves; for an actuator that stops anywhere within a tolerance of its
