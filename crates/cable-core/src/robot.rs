@@ -300,3 +300,21 @@ impl<T: Real> Robot<T> {
         chain_backbone(&arcs[..self.len], self.section_offset, points_per_section, out)
     }
 }
+
+/// The thesis' planar two-section robot (middle and distal sections with their planar
+/// count models, eq. 5.32) with the inter-section offset `offset` (rad): the robot the
+/// solver's and the controller's tests run on.
+#[cfg(test)]
+pub(crate) fn thesis_planar_robot(offset: f64) -> Robot<f64> {
+    use crate::model::{CountModel, PlanarModel};
+    use crate::section::Section;
+    let m = CalibratedSection {
+        section: Section::thesis_middle(),
+        model: CountModel::Planar(PlanarModel::thesis_middle()),
+    };
+    let d = CalibratedSection {
+        section: Section::thesis_distal(),
+        model: CountModel::Planar(PlanarModel::thesis_distal()),
+    };
+    Robot::new(&[m, d], offset).expect("the thesis sections make a robot")
+}

@@ -824,22 +824,9 @@ fn to_counts<T: Real>(q: &[T; MAX_COUNTS], n: usize) -> CountVector {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::{CountModel, PlanarModel};
-    use crate::robot::{CalibratedSection, Robot};
-    use crate::section::Section;
+    use crate::robot::Robot;
 
-    /// The thesis' planar two-section robot with the inter-section offset `offset`.
-    fn robot(offset: f64) -> Robot<f64> {
-        let m = CalibratedSection {
-            section: Section::thesis_middle(),
-            model: CountModel::Planar(PlanarModel::thesis_middle()),
-        };
-        let d = CalibratedSection {
-            section: Section::thesis_distal(),
-            model: CountModel::Planar(PlanarModel::thesis_distal()),
-        };
-        Robot::new(&[m, d], offset).unwrap()
-    }
+    use crate::robot::thesis_planar_robot as robot;
 
     /// Runs the controller against `plant` with count-exact moves and exact measurements.
     fn run(

@@ -12,15 +12,7 @@ use crate::robot::Robot;
 use crate::section::Section;
 
 fn planar_robot() -> Robot<f64> {
-    let m = CalibratedSection {
-        section: Section::thesis_middle(),
-        model: CountModel::Planar(PlanarModel::thesis_middle()),
-    };
-    let d = CalibratedSection {
-        section: Section::thesis_distal(),
-        model: CountModel::Planar(PlanarModel::thesis_distal()),
-    };
-    Robot::new(&[m, d], crate::THESIS_SECTION_OFFSET_RAD).unwrap()
+    crate::robot::thesis_planar_robot(crate::THESIS_SECTION_OFFSET_RAD)
 }
 
 fn lcg(state: &mut u64) -> f64 {
