@@ -410,7 +410,7 @@ impl<T: Real> TipController<T> {
         let seeds = solver.seeds();
         let distance = T::lit(RESTART_DISTANCE);
         // the seeds in order of their model tip's distance to the corrected target, skipping
-        // those near a measured configuration; a seed whose solution rounds back to q_b
+        // those near a measured configuration; a seed whose solution rounds back to one
         // gives way to the next
         let mut last = T::zero() - T::one();
         for _try in 0..RESTART_TRIES {
@@ -436,7 +436,9 @@ impl<T: Real> TipController<T> {
             qc[..n].copy_from_slice(solution.counts());
             let qc = self.offset_fixed_point(solver, &qc)?;
             let next = self.integer_search(solver, &qc, best);
-            if differs(&next, &best.counts) {
+            // back in explored ground (a configuration measured already, q_b or the one the
+            // robot is at) a restart would tell nothing new: the next seed
+            if !self.offsets.measured(next.as_slice()) {
                 self.restarts += 1;
                 self.restart_pending = true;
                 return Ok(Some(next));
