@@ -9,8 +9,15 @@
 //!     alone, with the poly27 coefficients (one run per prior weight given as an
 //!     argument), and with the kernel shape correction (`--model-correction kernel`).
 //!
-//! `cargo run --profile test -p cable-calib --example robot_fit_goals [W ...] [--skip-1]`
+//! The kernel runs also give the held-out RMS of the correction in memory (before it is
+//! distilled into the file's families), so that the two losses can be told apart.
+//!
+//! `cargo run --profile test -p cable-calib --example robot_fit_goals [W ...] [--skip-1]
+//! [--kernel-only] [--seed S]`: `--kernel-only` draws every run's samples (so the draws
+//! stay those of the full run) but fits only the kernel runs; `--seed` changes the draws
+//! (default 2026).
 
+use cable_calib::robot_fit::shape_correction::{refine, CorrectedRobot, ShapeCorrectionOptions};
 use cable_calib::robot_fit::{fit_robot, tip_errors, Corrections, ModelCorrection, RobotFitOptions};
 use cable_calib::selection::cv::SplitMix;
 use cable_io::thesis;
@@ -62,6 +69,7 @@ fn rms(v: &[f64]) -> f64 {
     (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt()
 }
 
+#[allow(clippy::too_many_arguments)] // one call per row of the table, all arguments named
 fn run(
     name: &str,
     model: &CalibrationFile,
@@ -70,30 +78,60 @@ fn run(
     model_prior: Option<f64>,
     model_correction: ModelCorrection,
     rng: &mut SplitMix,
+    fitted: bool,
 ) -> f64 {
     let train = samples(plant, configurations(model, n, rng), 0.5e-3, rng);
     let test = samples(plant, configurations(model, 500, rng), 0.0, rng);
+    if !fitted {
+        return 0.0;
+    }
+    // the geometry first, then (kernel runs) the shape correction on its file: the same
+    // fit as `fit_robot` with the correction, with the correction kept for the in-memory
+    // figure (the covariance rescaling does not move the tips)
     let options = RobotFitOptions {
         folds: 0,
         model_prior,
-        model_correction,
         ..RobotFitOptions::default()
     };
     let started = std::time::Instant::now();
     let fit = fit_robot(model, &train, &options).expect("fit");
+    let (file, shape) = match model_correction {
+        ModelCorrection::None => (fit.file, String::new()),
+        ModelCorrection::Kernel => {
+            let r = refine(&fit.file, &train, &ShapeCorrectionOptions::default()).expect("shape");
+            let memory = CorrectedRobot::new(&fit.file, Some(&r.correction)).expect("corrected");
+            let e: Vec<f64> = test
+                .counts
+                .iter()
+                .zip(&test.tips_m)
+                .map(|(c, m)| (memory.tip(c).expect("tip") - cable_core::nalgebra::Vector3::from(*m)).norm())
+                .collect();
+            let ells: Vec<String> = r
+                .correction
+                .sections
+                .iter()
+                .map(|s| format!("{:.3?}", s.length_scales))
+                .collect();
+            let text = format!(
+                ", distilled into {}; in memory {:.2} mm, noise sd {:.2} mm, length scales {}",
+                r.families.join(", "),
+                rms(&e) * 1e3,
+                r.correction.noise_sd * 1e3,
+                ells.join(" ")
+            );
+            (r.file, text)
+        }
+    };
     let seconds = started.elapsed().as_secs_f64();
     let before = rms(&tip_errors(model, &test).expect("start"));
-    let after = rms(&tip_errors(&fit.file, &test).expect("refined"));
+    let after = rms(&tip_errors(&file, &test).expect("refined"));
+    let training = rms(&tip_errors(&file, &train).expect("training"));
     println!(
-        "{name}, {n} samples: held-out tip RMS start {:.2} mm, refined {:.2} mm (training {:.2} mm, {} iterations, {seconds:.0} s){}",
+        "{name}, {n} samples: held-out tip RMS start {:.2} mm, refined {:.2} mm (training {:.2} mm, {} iterations, {seconds:.0} s){shape}",
         before * 1e3,
         after * 1e3,
-        fit.training_rms_m * 1e3,
+        training * 1e3,
         fit.iterations,
-        match &fit.shape {
-            Some(s) => format!(", distilled into {}", s.families.join(", ")),
-            None => String::new(),
-        }
     );
     after
 }
@@ -101,10 +139,19 @@ fn run(
 fn main() {
     let model = thesis::robot().expect("thesis robot");
     let deg = std::f64::consts::PI / 180.0;
-    let mut rng = SplitMix(2026);
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let seed = args
+        .iter()
+        .position(|a| a == "--seed")
+        .and_then(|i| args.get(i + 1))
+        .map(|s| s.parse().expect("--seed takes an integer"))
+        .unwrap_or(2026);
+    let mut rng = SplitMix(seed);
     let mut worst: f64 = 0.0;
-    let quick = std::env::args().any(|a| a == "--skip-1");
+    let quick = args.iter().any(|a| a == "--skip-1");
+    let kernel_only = args.iter().any(|a| a == "--kernel-only");
     for k in 0..if quick { 0 } else { 5 } {
+        let fitted = !kernel_only;
         let mut c = Corrections::zero(2);
         for j in 0..2 {
             let u = |rng: &mut SplitMix| 2.0 * rng.uniform() - 1.0;
@@ -125,11 +172,17 @@ fn main() {
             None,
             ModelCorrection::None,
             &mut rng,
+            fitted,
         ));
     }
     println!("(1) worst of five plants: {:.2} mm (goal <= 2 mm)", worst * 1e3);
     let selected = thesis::selected_robot().expect("selected robot");
-    let priors: Vec<f64> = std::env::args().skip(1).filter_map(|a| a.parse().ok()).collect();
+    let priors: Vec<f64> = args
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i == 0 || args[i - 1] != "--seed")
+        .filter_map(|(_, a)| a.parse().ok())
+        .collect();
     for n in [200, 1000] {
         run(
             "(2) plant thesis_robot_selected, geometry",
@@ -139,6 +192,7 @@ fn main() {
             None,
             ModelCorrection::None,
             &mut rng,
+            !kernel_only,
         );
         for &w in &priors {
             run(
@@ -151,6 +205,7 @@ fn main() {
                 Some(w),
                 ModelCorrection::None,
                 &mut rng,
+                !kernel_only,
             );
         }
         run(
@@ -161,6 +216,7 @@ fn main() {
             None,
             ModelCorrection::Kernel,
             &mut rng,
+            true,
         );
     }
     println!("(2) goals: <= 12 mm from 200 samples, <= 6 mm from 1,000");

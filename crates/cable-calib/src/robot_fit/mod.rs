@@ -20,6 +20,7 @@
 //! rotation (it turns the tip exactly as the offset before it does), gains of models that
 //! cannot take them exactly, gains of channels that never move in the samples.
 
+mod marginal_likelihood;
 pub mod params;
 mod report;
 pub mod shape_correction;

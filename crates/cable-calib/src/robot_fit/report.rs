@@ -10,8 +10,8 @@ use super::{Estimate, RobotFit};
 /// do not determine it), `fixed` (`section`, `parameter`, `reason`), `start_tip_rms_m`,
 /// `training_tip_rms_m` and `held_out` (`folds`, `start_tip_rms_m`, `refined_tip_rms_m`,
 /// `start_tip_median_m`, `refined_tip_median_m`; null without folds) and
-/// `model_correction` (null, or for `kernel`: `families`, `length_scales`,
-/// `weight_sd_m` per section, `noise_sd`, `covariance_scale`,
+/// `model_correction` (null, or for `kernel`: `families`, `length_scales` (three per
+/// section, one per count channel), `weight_sd_m` per section, `noise_sd`, `covariance_scale`,
 /// `covariance_from_held_out`). `names` are the sections' names, base to tip.
 pub fn report_json(fit: &RobotFit, names: &[String]) -> Value {
     let section = |j: Option<usize>| j.map(|j| names[j].clone());

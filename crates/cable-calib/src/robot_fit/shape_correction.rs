@@ -12,10 +12,11 @@
 //! Gaussian process with the kernel sum_j J_j(q) K_j(q_j, q_j') J_j(q')^T. The prior is
 //! in weight space: delta_j(sigma) = sum_m w_jm k_j(z(sigma), c_jm) with centres c_jm
 //! chosen from the samples ([`super::super::selection::gp::farthest_points`]), a
-//! squared-exponential k_j of length scale ell_j on counts scaled per channel to \[0, 1\],
-//! and w_jm ~ N(0, s_j² I_3). The hyperparameters (ell_j, s_j and the residual noise sd)
-//! maximise the marginal likelihood; the posterior mean is relinearised a few times
-//! (Gauss-Newton on the regularised least squares).
+//! squared-exponential k_j with one length scale ell_jk per count channel k (automatic
+//! relevance determination) on counts scaled per channel to \[0, 1\], and
+//! w_jm ~ N(0, s_j² I_3). The hyperparameters (ell_jk, s_j and the residual noise sd)
+//! maximise the marginal likelihood ([`super::marginal_likelihood`]); the posterior mean
+//! is relinearised a few times (Gauss-Newton on the regularised least squares).
 //!
 //! The corrected robot is then written as an ordinary calibration file: every section's
 //! corrected shape function (its count model plus delta_j) is distilled into a family
@@ -30,8 +31,9 @@ use cable_core::{chain_tip, CalibratedSection, Robot};
 use cable_io::calibration::ModelEntry;
 use cable_io::tip_samples::TipSamples;
 use cable_io::CalibrationFile;
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
 
+use super::marginal_likelihood::{Evidence, Linearised};
 use crate::family::Warp;
 use crate::selection::gp::{farthest_points, SEARCH_CENTRES};
 use crate::selection::{fit_kernel_with, Family, Learner, Search, SplitMix, WarmStart};
@@ -66,8 +68,8 @@ pub struct SectionCorrection {
     pub sqrt_warp: bool,
     /// Centres in z units.
     pub centres: Vec<[f64; 3]>,
-    /// Length scale ell_j (z units).
-    pub length_scale: f64,
+    /// Length scales ell_jk per count channel (z units).
+    pub length_scales: [f64; 3],
     /// Prior sd s_j of the weights (m).
     pub weight_sd_m: f64,
     /// Weights, one 3-vector (m) per centre.
@@ -75,13 +77,13 @@ pub struct SectionCorrection {
 }
 
 impl SectionCorrection {
-    fn features(&self, counts: [f64; 3], out: &mut [f64]) {
-        let inv = 1.0 / (self.length_scale * self.length_scale);
+    /// The kernel between `counts` and every centre.
+    pub(super) fn features(&self, counts: [f64; 3], out: &mut [f64]) {
+        let inv = self.length_scales.map(|l| 1.0 / l);
+        let z: [f64; 3] = std::array::from_fn(|k| self.z(counts[k]) / self.scale[k]);
         for (o, c) in out.iter_mut().zip(&self.centres) {
-            let d2: f64 = (0..3)
-                .map(|k| (self.z(counts[k]) / self.scale[k] - c[k]).powi(2))
-                .sum();
-            *o = (-0.5 * d2 * inv).exp();
+            let d2: f64 = (0..3).map(|k| ((z[k] - c[k]) * inv[k]).powi(2)).sum();
+            *o = (-0.5 * d2).exp();
         }
     }
 
@@ -217,14 +219,6 @@ impl<'a> CorrectedRobot<'a> {
 /// A 3 x 3 matrix, row-major.
 type Matrix3 = [[f64; 3]; 3];
 
-/// The linear problem of one linearisation: whitened targets y (3n) and, per section,
-/// the sample counts and the whitened Jacobians.
-struct Linearised {
-    y: DVector<f64>,
-    jac: Vec<Vec<[[f64; 3]; 3]>>,
-    counts: Vec<Vec<[f64; 3]>>,
-}
-
 /// Inverse of the lower Cholesky factor of a 3 x 3 covariance (the whitening of a
 /// sample's residual).
 fn whitener(c: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
@@ -285,81 +279,10 @@ fn linearise(
     Ok(Linearised { y, jac, counts })
 }
 
-/// Hyperparameters in log form: per section ln ell_j, per section ln s_j, then ln sd.
+/// Hyperparameters in log form: per section its three ln ell_jk, then per section ln s_j,
+/// then ln sd.
 struct Hyper {
     theta: Vec<f64>,
-}
-
-/// The cached pieces of one set of length scales: G = Phi^T Phi, g = Phi^T y.
-struct Gram {
-    g: DMatrix<f64>,
-    b: DVector<f64>,
-    yy: f64,
-    rows: usize,
-    /// Columns per section.
-    columns: Vec<usize>,
-}
-
-fn design(lin: &Linearised, sections: &[SectionCorrection]) -> DMatrix<f64> {
-    let n = lin.y.len() / 3;
-    let p: usize = sections.iter().map(|s| 3 * s.centres.len()).sum();
-    let mut phi = DMatrix::zeros(3 * n, p);
-    let mut off = 0;
-    for (j, s) in sections.iter().enumerate() {
-        let m = s.centres.len();
-        let mut f = vec![0.0; m];
-        for i in 0..n {
-            s.features(lin.counts[j][i], &mut f);
-            let jm = &lin.jac[j][i];
-            for (c, fc) in f.iter().enumerate() {
-                for k in 0..3 {
-                    for a in 0..3 {
-                        phi[(3 * i + a, off + 3 * c + k)] = jm[a][k] * fc;
-                    }
-                }
-            }
-        }
-        off += 3 * m;
-    }
-    phi
-}
-
-fn gram(lin: &Linearised, sections: &[SectionCorrection]) -> Gram {
-    let phi = design(lin, sections);
-    Gram {
-        // through the transposed copy: the product goes to the blocked gemm
-        g: {
-            let t = phi.transpose();
-            &t * &phi
-        },
-        b: phi.tr_mul(&lin.y),
-        yy: lin.y.norm_squared(),
-        rows: lin.y.len(),
-        columns: sections.iter().map(|s| 3 * s.centres.len()).collect(),
-    }
-}
-
-/// Negative log marginal likelihood and posterior mean of the weights for prior sds
-/// `sd[j]` and noise sd `noise`.
-fn evidence(gr: &Gram, sd: &[f64], noise: f64) -> Option<(f64, DVector<f64>)> {
-    let s2 = noise * noise;
-    let mut a = &gr.g / s2;
-    let mut off = 0;
-    let mut log_prior = 0.0;
-    for (j, &c) in gr.columns.iter().enumerate() {
-        let v = sd[j] * sd[j];
-        for k in off..off + c {
-            a[(k, k)] += 1.0 / v;
-        }
-        log_prior += c as f64 * v.ln();
-        off += c;
-    }
-    let ch = a.cholesky()?;
-    let w = ch.solve(&gr.b) / s2;
-    let fit = gr.yy / s2 - gr.b.dot(&w) / s2;
-    let log_det: f64 = 2.0 * ch.l().diagonal().iter().map(|d| d.ln()).sum::<f64>();
-    let nll = 0.5 * (fit + log_det + log_prior + gr.rows as f64 * s2.ln());
-    nll.is_finite().then_some((nll, w))
 }
 
 fn with_length_scales(sections: &[SectionCorrection], theta: &[f64]) -> Vec<SectionCorrection> {
@@ -367,34 +290,22 @@ fn with_length_scales(sections: &[SectionCorrection], theta: &[f64]) -> Vec<Sect
         .iter()
         .enumerate()
         .map(|(j, s)| SectionCorrection {
-            length_scale: theta[j].exp(),
+            length_scales: std::array::from_fn(|k| theta[3 * j + k].exp()),
             ..s.clone()
         })
         .collect()
 }
 
-/// Evaluates the hyperparameters; the Gram matrix is rebuilt only when the length
-/// scales change.
-fn score(
-    lin: &Linearised,
-    sections: &[SectionCorrection],
-    h: &Hyper,
-    cache: &mut Option<(Vec<f64>, Gram)>,
-) -> Option<(f64, DVector<f64>)> {
+/// The marginal likelihood and posterior mean at the hyperparameters `h`.
+fn score(ev: &mut Evidence, sections: &[SectionCorrection], h: &Hyper) -> Option<(f64, DVector<f64>)> {
     let k = sections.len();
-    let ells = h.theta[..k].to_vec();
-    if cache.as_ref().map(|(e, _)| e != &ells).unwrap_or(true) {
-        *cache = Some((ells.clone(), gram(lin, &with_length_scales(sections, &ells))));
-    }
-    let gr = &cache.as_ref().expect("just built").1;
-    let sd: Vec<f64> = h.theta[k..2 * k].iter().map(|t| t.exp()).collect();
-    evidence(gr, &sd, h.theta[2 * k].exp())
+    let sd: Vec<f64> = h.theta[3 * k..4 * k].iter().map(|t| t.exp()).collect();
+    ev.score(&with_length_scales(sections, &h.theta), &sd, h.theta[4 * k].exp())
 }
 
 /// Coordinate search of the log-hyperparameters, halving the step.
-fn search(lin: &Linearised, sections: &[SectionCorrection], h: &mut Hyper) -> Option<f64> {
-    let mut cache = None;
-    let mut best = score(lin, sections, h, &mut cache)?.0;
+fn search(ev: &mut Evidence, sections: &[SectionCorrection], h: &mut Hyper) -> Option<f64> {
+    let mut best = score(ev, sections, h)?.0;
     let ell_bounds = (0.02f64.ln(), 2.0f64.ln());
     for step in [2.0f64.ln(), 1.41f64.ln(), 1.19f64.ln()] {
         for _ in 0..4 {
@@ -403,11 +314,11 @@ fn search(lin: &Linearised, sections: &[SectionCorrection], h: &mut Hyper) -> Op
                 for dir in [1.0, -1.0] {
                     let old = h.theta[p];
                     let t = old + dir * step;
-                    if p < sections.len() && !(ell_bounds.0..=ell_bounds.1).contains(&t) {
+                    if p < 3 * sections.len() && !(ell_bounds.0..=ell_bounds.1).contains(&t) {
                         continue;
                     }
                     h.theta[p] = t;
-                    match score(lin, sections, h, &mut cache) {
+                    match score(ev, sections, h) {
                         Some((v, _)) if v < best - 1e-9 => {
                             best = v;
                             moved = true;
@@ -457,26 +368,34 @@ pub fn fit_shape_correction(
             sqrt_warp: options.sqrt_warp,
             weights: vec![[0.0; 3]; centres.len()],
             centres,
-            length_scale: 0.2,
+            length_scales: [0.2; 3],
             weight_sd_m: 1e-3,
         });
     }
     let mut hyper = Hyper {
-        theta: [vec![0.2f64.ln(); k], vec![1e-3f64.ln(); k], vec![1e-3f64.ln()]].concat(),
+        theta: [
+            vec![0.2f64.ln(); 3 * k],
+            vec![1e-3f64.ln(); k],
+            vec![1e-3f64.ln()],
+        ]
+        .concat(),
     };
     if samples.covariances_m2.is_some() {
-        hyper.theta[2 * k] = 0.0;
+        hyper.theta[4 * k] = 0.0;
     }
     let mut current: Option<ShapeCorrection> = None;
     for it in 0..options.iterations.max(1) {
         let robot = CorrectedRobot::new(file, current.as_ref()).map_err(|e| e.to_string())?;
         let lin = linearise(&robot, samples, current.as_ref())?;
+        let mut ev = Evidence::new(
+            &lin,
+            &sections.iter().map(|s| s.centres.len()).collect::<Vec<_>>(),
+        );
         if it < 1 {
-            search(&lin, &sections, &mut hyper)
+            search(&mut ev, &sections, &mut hyper)
                 .ok_or("the shape correction's hyperparameter search failed")?;
         }
-        let mut cache = None;
-        let (objective, w) = score(&lin, &sections, &hyper, &mut cache)
+        let (objective, w) = score(&mut ev, &sections, &hyper)
             .ok_or("the shape correction's posterior is not positive definite")?;
         let mut off = 0;
         let fitted: Vec<SectionCorrection> = with_length_scales(&sections, &hyper.theta)
@@ -490,14 +409,14 @@ pub fn fit_shape_correction(
                 off += 3 * m;
                 SectionCorrection {
                     weights,
-                    weight_sd_m: hyper.theta[k + j].exp(),
+                    weight_sd_m: hyper.theta[3 * k + j].exp(),
                     ..s
                 }
             })
             .collect();
         current = Some(ShapeCorrection {
             sections: fitted,
-            noise_sd: hyper.theta[2 * k].exp(),
+            noise_sd: hyper.theta[4 * k].exp(),
             objective,
         });
     }
@@ -625,8 +544,9 @@ pub struct Refined {
 pub struct ShapeReport {
     /// The family name of each section's distilled model.
     pub families: Vec<String>,
-    /// Each section's kernel length scale (counts scaled to \[0, 1\]).
-    pub length_scales: Vec<f64>,
+    /// Each section's kernel length scales, one per count channel (counts scaled to
+    /// \[0, 1\]).
+    pub length_scales: Vec<[f64; 3]>,
     /// Each section's prior sd of the kernel weights (m of observed length change).
     pub weight_sd_m: Vec<f64>,
     /// The residual sd of a tip coordinate the correction left (m, or units of the
@@ -643,7 +563,7 @@ impl Refined {
     pub fn report(&self, covariance_scale: f64, held_out: bool) -> ShapeReport {
         ShapeReport {
             families: self.families.clone(),
-            length_scales: self.correction.sections.iter().map(|s| s.length_scale).collect(),
+            length_scales: self.correction.sections.iter().map(|s| s.length_scales).collect(),
             weight_sd_m: self.correction.sections.iter().map(|s| s.weight_sd_m).collect(),
             noise_sd: self.correction.noise_sd,
             covariance_scale,

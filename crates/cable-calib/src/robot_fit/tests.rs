@@ -218,7 +218,7 @@ fn smooth_change(
         scale,
         sqrt_warp: false,
         centres: bumps.iter().map(|b| b.0).collect(),
-        length_scale: 0.35,
+        length_scales: [0.35; 3],
         weight_sd_m: 1e-3,
         weights: bumps.iter().map(|b| b.1.map(|w| 0.25 * w)).collect(),
     }
