@@ -245,7 +245,7 @@ fn fit_robot_model_correction_kernel_writes_a_file_fk_reads() {
         (refined / counts.len() as f64).sqrt(),
         (before / counts.len() as f64).sqrt(),
     );
-    // measured: start 24.2 mm, refined 10.4 mm
+    // measured: start 24.2 mm, refined 10.0 mm
     assert!(
         before > 0.018 && refined < 0.7 * before,
         "start {before}, refined {refined}"

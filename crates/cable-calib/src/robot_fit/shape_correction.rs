@@ -28,7 +28,7 @@
 
 use cable_core::nalgebra::Vector3;
 use cable_core::{chain_tip, CalibratedSection, Robot};
-use cable_io::calibration::ModelEntry;
+use cable_io::calibration::{ModelEntry, SectionEntry};
 use cable_io::tip_samples::TipSamples;
 use cable_io::CalibrationFile;
 use nalgebra::DVector;
@@ -449,82 +449,109 @@ pub fn distil(
 ) -> Result<CalibrationFile, String> {
     let corrected = CorrectedRobot::new(file, Some(correction)).map_err(|e| e.to_string())?;
     let mut out = file.clone();
-    for (j, entry) in out.sections.iter_mut().enumerate() {
-        let cs = *corrected.robot.section(j).expect("section index in range");
-        let mut points: Vec<[f64; 3]> = samples.counts.iter().map(|r| counts_of(r, j)).collect();
-        if let Some(t) = entry.training_counts() {
-            points.extend(t.iter().copied());
-        }
-        points.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
-        points.dedup();
-        let mut observed = Vec::with_capacity(points.len());
-        let mut rng = SplitMix(0x5eed + j as u64);
-        for q in &points {
-            let mut o = cs
-                .prediction(*q)
-                .map_err(|e| format!("section {}: {e}", entry.name))?
-                .observed;
-            let d = correction.sections[j].delta(*q);
-            for k in 0..3 {
-                o[k] += d[k] + PSEUDO_NOISE_M * rng.normal();
-            }
-            observed.push(o);
-        }
-        let mut best: Option<(f64, ModelEntry)> = None;
-        for family in distillation_families() {
-            let fitted = match family {
-                // the approximate search: O(n m²) on the many pseudo-observations
-                Family::Kernel(w) => fit_kernel_with(
-                    &Family::name(&family),
-                    &cs.section,
-                    &points,
-                    &observed,
-                    w,
-                    None,
-                    true,
-                    Search::Inducing(SEARCH_CENTRES),
-                ),
-                _ => family.fit(&cs.section, &points, &observed, &WarmStart::new()),
-            };
-            let Ok(fitted) = fitted else {
-                continue;
-            };
-            let sec = CalibratedSection {
-                section: cs.section,
-                model: cable_core::CountModel::Basis(fitted.model),
-            };
-            // judged by the measured tips, the other sections corrected in memory
-            let mut sum = 0.0;
-            let mut ok = true;
-            for (row, m) in samples.counts.iter().zip(&samples.tips_m) {
-                match corrected.tip_with(row, j, &sec) {
-                    Ok(t) => sum += (t - Vector3::from(*m)).norm_squared(),
-                    Err(_) => ok = false,
-                }
-            }
-            if !ok {
-                continue;
-            }
-            let rms = (sum / samples.len() as f64).sqrt();
-            if best.as_ref().map(|(b, _)| rms < *b).unwrap_or(true) {
-                let name = Family::name(&family);
-                let model =
-                    ModelEntry::from_basis_model(&fitted.model, Some(&name), None, Some(points.clone()));
-                // only a model the format reads back is kept (the reader's plausibility
-                // checks refuse, e.g., a near-singular precision factor)
-                let mut candidate = entry.clone();
-                candidate.model = model.clone();
-                let one = CalibrationFile::single(candidate);
-                if CalibrationFile::parse(&one.to_json(), "distilled").is_ok() {
-                    best = Some((rms, model));
-                }
-            }
-        }
-        let (_, model) =
-            best.ok_or_else(|| format!("section {}: no family fits the corrected shape", entry.name))?;
-        entry.model = model;
+    // the sections are distilled independently: one thread each
+    let models: Vec<Result<ModelEntry, String>> = std::thread::scope(|scope| {
+        let corrected = &corrected;
+        let handles: Vec<_> = out
+            .sections
+            .iter()
+            .enumerate()
+            .map(|(j, entry)| scope.spawn(move || distil_section(corrected, correction, samples, j, entry)))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err("a section's distillation panicked".into()))
+            })
+            .collect()
+    });
+    for (entry, model) in out.sections.iter_mut().zip(models) {
+        entry.model = model?;
     }
     Ok(out)
+}
+
+/// Section `j` of `corrected` distilled (see [`distil`]).
+fn distil_section(
+    corrected: &CorrectedRobot,
+    correction: &ShapeCorrection,
+    samples: &TipSamples,
+    j: usize,
+    entry: &SectionEntry,
+) -> Result<ModelEntry, String> {
+    let cs = *corrected.robot.section(j).expect("section index in range");
+    let mut points: Vec<[f64; 3]> = samples.counts.iter().map(|r| counts_of(r, j)).collect();
+    if let Some(t) = entry.training_counts() {
+        points.extend(t.iter().copied());
+    }
+    points.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+    points.dedup();
+    let mut observed = Vec::with_capacity(points.len());
+    let mut rng = SplitMix(0x5eed + j as u64);
+    for q in &points {
+        let mut o = cs
+            .prediction(*q)
+            .map_err(|e| format!("section {}: {e}", entry.name))?
+            .observed;
+        let d = correction.sections[j].delta(*q);
+        for k in 0..3 {
+            o[k] += d[k] + PSEUDO_NOISE_M * rng.normal();
+        }
+        observed.push(o);
+    }
+    let mut best: Option<(f64, ModelEntry)> = None;
+    for family in distillation_families() {
+        let fitted = match family {
+            // the approximate search: O(n m²) on the many pseudo-observations
+            Family::Kernel(w) => fit_kernel_with(
+                &Family::name(&family),
+                &cs.section,
+                &points,
+                &observed,
+                w,
+                None,
+                true,
+                Search::Inducing(SEARCH_CENTRES),
+            ),
+            _ => family.fit(&cs.section, &points, &observed, &WarmStart::new()),
+        };
+        let Ok(fitted) = fitted else {
+            continue;
+        };
+        let sec = CalibratedSection {
+            section: cs.section,
+            model: cable_core::CountModel::Basis(fitted.model),
+        };
+        // judged by the measured tips, the other sections corrected in memory
+        let mut sum = 0.0;
+        let mut ok = true;
+        for (row, m) in samples.counts.iter().zip(&samples.tips_m) {
+            match corrected.tip_with(row, j, &sec) {
+                Ok(t) => sum += (t - Vector3::from(*m)).norm_squared(),
+                Err(_) => ok = false,
+            }
+        }
+        if !ok {
+            continue;
+        }
+        let rms = (sum / samples.len() as f64).sqrt();
+        if best.as_ref().map(|(b, _)| rms < *b).unwrap_or(true) {
+            let name = Family::name(&family);
+            let model = ModelEntry::from_basis_model(&fitted.model, Some(&name), None, Some(points.clone()));
+            // only a model the format reads back is kept (the reader's plausibility
+            // checks refuse, e.g., a near-singular precision factor)
+            let mut candidate = entry.clone();
+            candidate.model = model.clone();
+            let one = CalibrationFile::single(candidate);
+            if CalibrationFile::parse(&one.to_json(), "distilled").is_ok() {
+                best = Some((rms, model));
+            }
+        }
+    }
+    let (_, model) =
+        best.ok_or_else(|| format!("section {}: no family fits the corrected shape", entry.name))?;
+    Ok(model)
 }
 
 /// A robot refined by [`refine`]: the distilled file (covariances not yet rescaled), the

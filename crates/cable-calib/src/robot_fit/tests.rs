@@ -345,7 +345,7 @@ fn distilled_file_matches_the_in_memory_correction() {
     }
     let (m, d) = (rms(&to_plant), rms(&between));
     let f = rms(&tip_errors(&refined.file, &test).unwrap());
-    // measured: start 22.2 mm, in memory 0.51 mm, file 3.9 mm, the two 3.9 mm apart
+    // measured: start 22.2 mm, in memory 0.55 mm, file 3.9 mm, the two 3.9 mm apart
     assert!(start > 0.02, "start {start}");
     assert!(m < 1e-3 && f < 6e-3, "start {start}, in memory {m}, file {f}");
     assert!(d < 6e-3, "distilled vs in memory {d} (start {start})");
