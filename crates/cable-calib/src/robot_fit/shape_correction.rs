@@ -15,7 +15,7 @@
 //! squared-exponential k_j with one length scale ell_jk per count channel k (automatic
 //! relevance determination) on counts scaled per channel to \[0, 1\], and
 //! w_jm ~ N(0, s_j² I_3). The hyperparameters (ell_jk, s_j and the residual noise sd)
-//! maximise the marginal likelihood ([`super::marginal_likelihood`]); the posterior mean
+//! maximise the marginal likelihood (module `marginal_likelihood`); the posterior mean
 //! is relinearised a few times (Gauss-Newton on the regularised least squares).
 //!
 //! The corrected robot is then written as an ordinary calibration file: every section's
