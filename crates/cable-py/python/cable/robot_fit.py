@@ -35,7 +35,8 @@ class RobotFit:
             ``start_tip_rms_m``, ``refined_tip_rms_m``, ``start_tip_median_m``,
             ``refined_tip_median_m``; None with ``folds=0``), ``model_correction``
             (None, or with ``model_correction="kernel"``: ``families``,
-            ``length_scales``, ``weight_sd_m``, ``noise_sd``, ``covariance_scale``,
+            ``length_scales`` (per section, one per count channel, in counts scaled to [0, 1] over
+            the channel's count range), ``weight_sd_m``, ``noise_sd``, ``covariance_scale``,
             ``covariance_from_held_out``).
     """
 
