@@ -1,6 +1,7 @@
 //! The closed loop: measure the tip, let the controller of `cable_core::control` choose
 //! whole counts, move there, repeat, until the filtered measured error is within the
-//! tolerance, the controller gives up, the moves run out, or the tracker falls silent.
+//! tolerance, the controller gives up, the moves run out, or the tracker falls silent or
+//! its stream ends.
 
 use cable_core::nalgebra::Vector3;
 use cable_core::{ControlOptions, ControlStep, IkSolver, StopReason, TipController};
@@ -83,6 +84,11 @@ pub enum LoopOutcome {
     /// filter's `silence_s`): the robot stays where it is, unmeasured, and the report
     /// keeps the last measurement.
     TrackerSilent,
+    /// The tracker's stream ended after the loop's first measurement (a TCP tracker closed
+    /// its connection, a replayed file ran out): as [`LoopOutcome::TrackerSilent`], but
+    /// the source is gone for good: waiting or retrying on it cannot help; the tracker
+    /// (or its bridge) must be restarted, a replay needs more lines.
+    TrackerLost,
 }
 
 impl LoopOutcome {
@@ -96,11 +102,20 @@ impl LoopOutcome {
                                            there, not moving unmeasured (is the tracker running, the \
                                            marker in view?)"
                 .into(),
+            LoopOutcome::TrackerLost => "tracker lost: the tip stream ended after a move; the loop stopped \
+                                         there, not moving unmeasured (restart the tracker or its bridge; \
+                                         a replayed file needs more lines)"
+                .into(),
         }
     }
 
+    /// Whether the tracker ended the loop (silent, or its stream ended).
+    pub fn is_tracker_stop(&self) -> bool {
+        matches!(self, LoopOutcome::TrackerSilent | LoopOutcome::TrackerLost)
+    }
+
     /// A one-word name (`reached`, `unreachable`, `limits`, `stalled`, `move_limit`,
-    /// `tracker_silent`).
+    /// `tracker_silent`, `tracker_lost`).
     pub fn name(&self) -> &'static str {
         match self {
             LoopOutcome::Reached => "reached",
@@ -109,6 +124,7 @@ impl LoopOutcome {
             LoopOutcome::Stopped(StopReason::Stalled) => "stalled",
             LoopOutcome::MoveLimit => "move_limit",
             LoopOutcome::TrackerSilent => "tracker_silent",
+            LoopOutcome::TrackerLost => "tracker_lost",
         }
     }
 }
@@ -147,14 +163,40 @@ pub struct LoopReport {
     pub tolerance_m: f64,
     /// Every measurement, the first (before any move) included.
     pub history: Vec<Iteration>,
+    /// After [`LoopOutcome::TrackerSilent`] or [`LoopOutcome::TrackerLost`]: what the
+    /// tracker did, naming the source ([`TrackError::tracker_stop`]).
+    pub tracker_stop: Option<String>,
+}
+
+impl LoopReport {
+    /// The outcome's description; after a tracker stop with what the tracker did
+    /// (`tracker lost: tcp://127.0.0.1:5000: the tracker closed the connection after line
+    /// 57, after move 3; the loop stopped there, ...`).
+    pub fn message(&self) -> String {
+        let (Some(what), true) = (&self.tracker_stop, self.outcome.is_tracker_stop()) else {
+            return self.outcome.describe();
+        };
+        let (name, help) = match self.outcome {
+            LoopOutcome::TrackerSilent => ("tracker silent", "is the tracker running, the marker in view?"),
+            _ => (
+                "tracker lost",
+                "restart the tracker or its bridge; a replayed file needs more lines",
+            ),
+        };
+        format!(
+            "{name}: {what}, after move {}; the loop stopped there, not moving unmeasured ({help})",
+            self.iterations
+        )
+    }
 }
 
 /// Moves the robot until the tip measured by `meter` is within the tolerance of `target`
 /// (m, base frame), by the controller of `cable_core::control` on the model of `solver`
 /// (its limits and coverage envelope). `on_iteration` hears every measurement as it is
 /// made (a recorder keeps them even when the loop then fails). A tracker silent at the
-/// first measurement is an error ([`TrackError::Silent`]: nothing was measured); silent
-/// later, it ends the loop with [`LoopOutcome::TrackerSilent`].
+/// first measurement is an error ([`TrackError::Silent`]: nothing was measured), and so is
+/// a stream that ended ([`TrackError::Ended`]); later, they end the loop with
+/// [`LoopOutcome::TrackerSilent`] and [`LoopOutcome::TrackerLost`].
 pub fn close_loop(
     solver: &IkSolver<f64>,
     target: [f64; 3],
@@ -167,6 +209,7 @@ pub fn close_loop(
         .map_err(|e| TrackError::Input(format!("closed loop: target {target:?} or options: {e}")))?;
     let mut history = Vec::new();
     let mut iterations = 0;
+    let mut tracker_stop = None;
     let mut measure = |actuator: &mut dyn Actuator, history: &mut Vec<Iteration>| -> Result<Iteration> {
         let counts = actuator.counts()?;
         let m = meter.measure_tip()?;
@@ -209,7 +252,14 @@ pub fn close_loop(
             iterations += 1;
             now = match measure(actuator, &mut history) {
                 Ok(it) => it,
-                Err(TrackError::Silent { .. }) => break LoopOutcome::TrackerSilent,
+                Err(e @ (TrackError::Silent { .. } | TrackError::Ended { .. })) => {
+                    tracker_stop = e.tracker_stop();
+                    break if matches!(e, TrackError::Silent { .. }) {
+                        LoopOutcome::TrackerSilent
+                    } else {
+                        LoopOutcome::TrackerLost
+                    };
+                }
                 Err(e) => return Err(e),
             };
         }
@@ -228,7 +278,7 @@ pub fn close_loop(
             };
         }
     };
-    let counts = if outcome == LoopOutcome::TrackerSilent {
+    let counts = if outcome.is_tracker_stop() {
         actuator.counts()?
     } else {
         now.counts.clone()
@@ -242,6 +292,7 @@ pub fn close_loop(
         error_m: now.error_m,
         tolerance_m: options.control.tolerance_m,
         history,
+        tracker_stop,
     })
 }
 
@@ -296,11 +347,18 @@ mod tests {
         }
     }
 
-    /// Measures `answers` in turn: a tip, or silence.
+    /// Measures `answers` in turn: a tip, or silence; the stream ends after the last.
     struct Scripted(Vec<Option<[f64; 3]>>);
 
     impl TipMeter for Scripted {
         fn measure(&mut self) -> Result<Measurement> {
+            if self.0.is_empty() {
+                return Err(TrackError::Ended {
+                    origin: "scripted".into(),
+                    line: 7,
+                    how: "the tracker closed the connection",
+                });
+            }
             match self.0.remove(0) {
                 Some(tip_m) => Ok(Measurement {
                     tip_m,
@@ -347,6 +405,43 @@ mod tests {
         assert_eq!(r.tip_measured_m, [start.x, start.y, start.z]);
         assert_eq!(r.counts, actuator.0);
         assert_ne!(r.counts, vec![0; 6]);
+        assert!(
+            r.message()
+                .starts_with("tracker silent: no tip sample from scripted for 1 s, after move 1;"),
+            "{}",
+            r.message()
+        );
+    }
+
+    #[test]
+    fn a_stream_that_ends_after_a_move_ends_the_loop_as_tracker_lost() {
+        let solver = solver();
+        let start = solver.robot().tip(&[0.0; 6]).unwrap();
+        let target = solver.robot().tip(&[0.0, 0.0, 0.0, 20.0, 20.0, 0.0]).unwrap();
+        let mut actuator = Exact(vec![0; 6]);
+        let mut meter = Scripted(vec![Some([start.x, start.y, start.z])]);
+        let r = close_loop(
+            &solver,
+            [target.x, target.y, target.z],
+            &mut actuator,
+            &mut meter,
+            &LoopOptions::default(),
+            &mut |_| {},
+        )
+        .unwrap();
+        assert_eq!(r.outcome, LoopOutcome::TrackerLost);
+        assert_eq!(r.outcome.name(), "tracker_lost");
+        assert!(!r.reached && r.outcome.is_tracker_stop());
+        assert_eq!((r.iterations, r.history.len()), (1, 1));
+        assert_eq!(r.tip_measured_m, [start.x, start.y, start.z]);
+        assert_eq!(r.counts, actuator.0);
+        assert_ne!(r.counts, vec![0; 6]);
+        assert_eq!(
+            r.message(),
+            "tracker lost: scripted: the tracker closed the connection after line 7, after move 1; the \
+             loop stopped there, not moving unmeasured (restart the tracker or its bridge; a replayed \
+             file needs more lines)"
+        );
     }
 
     /// Refuses counts beyond the solver's limits, as the driver does without --force.

@@ -37,13 +37,16 @@ pub enum TrackError {
         /// How long was waited (s).
         seconds: f64,
     },
-    /// A file stream or replay ended before the measurement needed its samples.
-    #[error("{origin}: the stream ended (after line {line}) before a measurement had its samples")]
+    /// The stream ended (a TCP tracker closed its connection, a replayed file or standard
+    /// input ran out) before the measurement had its samples.
+    #[error("{origin}: the stream ended ({how} after line {line}) before a measurement had its samples")]
     Ended {
         /// The source.
         origin: String,
         /// The last line read.
         line: usize,
+        /// How it ended: `the tracker closed the connection`, `the file ran out`, ...
+        how: &'static str,
     },
     /// Reading or writing failed.
     #[error("{what}: {source}")]
@@ -78,6 +81,19 @@ pub enum TrackError {
 }
 
 impl TrackError {
+    /// For a tracker that stopped (silent, or its stream ended): what it did, naming the
+    /// source (`no tip sample from SOURCE for T s`, `SOURCE: the tracker closed the
+    /// connection after line N`); `None` for every other error.
+    pub fn tracker_stop(&self) -> Option<String> {
+        match self {
+            TrackError::Silent { origin, seconds } => {
+                Some(format!("no tip sample from {origin} for {seconds} s"))
+            }
+            TrackError::Ended { origin, line, how } => Some(format!("{origin}: {how} after line {line}")),
+            _ => None,
+        }
+    }
+
     pub(crate) fn io(what: impl Into<String>) -> impl FnOnce(io::Error) -> TrackError {
         let what = what.into();
         move |source| TrackError::Io { what, source }

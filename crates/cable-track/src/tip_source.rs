@@ -148,6 +148,8 @@ struct Inbox {
     samples: VecDeque<(Instant, TipSample)>,
     error: Option<TrackError>,
     ended: bool,
+    /// How the stream ended (for [`TrackError::Ended`]).
+    how: &'static str,
     lines: usize,
 }
 
@@ -224,7 +226,9 @@ impl TipStream {
                     .set_read_timeout(Some(Duration::from_millis(100)))
                     .map_err(TrackError::io(spec))?;
                 let s = Arc::clone(&shared);
-                spawn("tip-source tcp", move || read_lines(stream, &s, sink))?
+                spawn("tip-source tcp", move || {
+                    read_lines(stream, &s, "the tracker closed the connection", sink)
+                })?
             }
             SourceSpec::Udp(addr) => {
                 let socket = UdpSocket::bind(addr).map_err(|e| TrackError::Source {
@@ -262,11 +266,15 @@ impl TipStream {
                     message: format!("cannot open: {e}"),
                 })?;
                 let s = Arc::clone(&shared);
-                spawn("tip-source file", move || read_lines(file, &s, sink))?
+                spawn("tip-source file", move || {
+                    read_lines(file, &s, "the file ran out", sink)
+                })?
             }
             SourceSpec::Stdin => {
                 let s = Arc::clone(&shared);
-                spawn("tip-source stdin", move || read_lines(std::io::stdin(), &s, sink))?
+                spawn("tip-source stdin", move || {
+                    read_lines(std::io::stdin(), &s, "standard input ran out", sink)
+                })?
             }
         };
         Ok(Self {
@@ -315,6 +323,11 @@ impl TipStream {
                 return Err(TrackError::Ended {
                     origin: self.origin.clone(),
                     line: inbox.lines,
+                    how: if inbox.how.is_empty() {
+                        "the stream stopped at a bad line"
+                    } else {
+                        inbox.how
+                    },
                 });
             }
             let now = Instant::now();
@@ -494,8 +507,15 @@ fn fail(shared: &Shared, e: TrackError) {
     shared.arrived.notify_all();
 }
 
-/// Reads lines until the end, an error or stop; read timeouts just poll the stop flag.
-fn read_lines(reader: impl Read, shared: &Shared, mut sink: impl FnMut(usize, &str) -> bool) {
+/// Reads lines until the end (`how` it ended, for [`TrackError::Ended`]), an error or
+/// stop; read timeouts just poll the stop flag. A connection reset or aborted by the
+/// peer (a tracker process killed) ends the stream as a closed one does.
+fn read_lines(
+    reader: impl Read,
+    shared: &Shared,
+    mut how: &'static str,
+    mut sink: impl FnMut(usize, &str) -> bool,
+) {
     let mut r = BufReader::new(reader);
     let mut buf = Vec::new();
     let mut n = 0;
@@ -522,6 +542,15 @@ fn read_lines(reader: impl Read, shared: &Shared, mut sink: impl FnMut(usize, &s
                     e.kind(),
                     ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
                 ) => {}
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::ConnectionReset | ErrorKind::ConnectionAborted
+                ) =>
+            {
+                how = "the tracker reset the connection";
+                break;
+            }
             Err(e) => {
                 fail(shared, TrackError::io("tip stream")(e));
                 return;
@@ -530,6 +559,7 @@ fn read_lines(reader: impl Read, shared: &Shared, mut sink: impl FnMut(usize, &s
     }
     let mut inbox = shared.inbox();
     inbox.ended = true;
+    inbox.how = how;
     drop(inbox);
     shared.arrived.notify_all();
 }
@@ -594,6 +624,41 @@ mod tests {
         let path = dir.join("feed.jsonl");
         std::fs::write(&path, text).unwrap();
         TipStream::open(path.to_str().unwrap(), None, &SimTrackerSettings::default(), None).unwrap()
+    }
+
+    #[test]
+    fn a_stream_that_ends_says_how_and_after_which_line() {
+        let s = replay(
+            "runs-out",
+            "{\"t_s\": 0, \"tip_m\": [0, 0, 1]}\n{\"t_s\": 1, \"tip_m\": [0, 0, 1]}\n",
+        );
+        let f = FilterOptions {
+            samples: 3,
+            ..FilterOptions::default()
+        };
+        let e = s.measure(&f).unwrap_err();
+        assert!(matches!(e, TrackError::Ended { line: 2, .. }), "{e}");
+        assert!(
+            e.tracker_stop()
+                .unwrap()
+                .ends_with("feed.jsonl: the file ran out after line 2"),
+            "{e}"
+        );
+        // a TCP tracker that sends one line and closes its connection
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let spec = format!("tcp://{}", listener.local_addr().unwrap());
+        let server = std::thread::spawn(move || {
+            let (mut c, _) = listener.accept().unwrap();
+            std::io::Write::write_all(&mut c, b"{\"t_s\": 0, \"tip_m\": [0, 0, 1]}\n").unwrap();
+        });
+        let s = TipStream::open(&spec, None, &SimTrackerSettings::default(), None).unwrap();
+        server.join().unwrap();
+        let e = s.measure(&f).unwrap_err();
+        assert_eq!(
+            e.tracker_stop().unwrap(),
+            format!("{spec}: the tracker closed the connection after line 1"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -329,14 +329,14 @@ pub fn goto(args: &GotoArgs, xyz: [f64; 3], spec: &str) -> CliResult {
                 "tip_measured_m": r.tip_measured_m,
                 "iterations": r.iterations,
                 "outcome": r.outcome.name(),
-                "message": r.outcome.describe(),
+                "message": r.message(),
             });
             println!("{v}");
         }
         ReportFormat::Text => {
             println!(
                 "{}: positions {positions:?} after {} iteration(s) ({moves} board moves in {elapsed_s:.1} s)",
-                r.outcome.describe(),
+                r.message(),
                 r.iterations
             );
             println!("target   {}", fmt_mm(xyz));
@@ -359,7 +359,7 @@ pub fn goto(args: &GotoArgs, xyz: [f64; 3], spec: &str) -> CliResult {
         Err(CliError::Failed(format!(
             "goto --xyz {xyz:?} --feedback {spec}: {} (measured {:.2} mm from the target after {} \
              iteration(s), tolerance {:.2} mm)",
-            r.outcome.describe(),
+            r.message(),
             r.error_m * 1e3,
             r.iterations,
             tolerance_m * 1e3

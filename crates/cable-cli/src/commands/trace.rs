@@ -1,9 +1,9 @@
 //! `cable-cli trace`: follow a path of tip waypoints in closed loop, one closed-loop
 //! move per waypoint, recording the measured error at each.
 
-use std::io::Write;
 use std::sync::atomic::AtomicBool;
 
+use cable_io::output_file::refuse_output_naming_input;
 use cable_serial::driver::GotoOptions;
 use cable_track::sample_log::SampleLog;
 use cable_track::waypoints::{read_path, Waypoint, TRACE_HEADER};
@@ -13,8 +13,30 @@ use crate::cli::TraceArgs;
 use crate::commands::feedback;
 use crate::error::{CliError, CliResult};
 use crate::live;
+use crate::output::Output;
 
-/// Runs the path; the rows go to `--out` or standard output, flushed one by one.
+/// How a trace ended without an error: the waypoints missed, and where the tracker
+/// stopped, if it did.
+struct TraceEnd {
+    missed: usize,
+    stop: Option<TrackerStop>,
+}
+
+/// The tracker fell silent or its stream ended at a waypoint, which ends the trace.
+struct TrackerStop {
+    /// The waypoint (from 1).
+    waypoint: usize,
+    /// `tracker_silent` or `tracker_lost`.
+    outcome: LoopOutcome,
+    /// What happened (the loop's message).
+    message: String,
+}
+
+/// Runs the path; the rows go to `--out` or standard output, flushed one by one. A file
+/// appears whole when the run ends (cable-io's `output_file`, through [`Output`]): with
+/// every row written so far whatever ended the run once a row was written (every
+/// waypoint done, a tracker stop, the first Ctrl-C, a failure of the boards), not at all
+/// (an existing file keeps its contents) when the run ended before its first row.
 pub fn run(args: &TraceArgs) -> CliResult {
     let path = read_path(&args.path)?;
     let tolerance_m = args.tolerance_mm * 1e-3;
@@ -23,17 +45,18 @@ pub fn run(args: &TraceArgs) -> CliResult {
             "--tolerance-mm: a closed loop needs a positive tolerance".into(),
         ));
     }
-    let mut out: Box<dyn Write> = match &args.out {
-        Some(p) => Box::new(
-            std::fs::File::create(p)
-                .map_err(|e| CliError::Input(format!("{}: cannot write: {e}", p.display())))?,
-        ),
-        None => Box::new(std::io::stdout()),
-    };
-    let target = args
-        .out
-        .as_ref()
-        .map_or("stdout".to_string(), |p| p.display().to_string());
+    if let Some(out) = &args.out {
+        let mut inputs = vec![args.path.as_path()];
+        inputs.extend(args.calibration.calib.as_deref());
+        inputs.extend(args.feedback_args.plant.plant.as_deref());
+        inputs.extend(args.feedback_args.registration.as_deref());
+        if !args.feedback.contains("://") && args.feedback != "-" && args.feedback != "sim" {
+            inputs.push(std::path::Path::new(&args.feedback));
+        }
+        refuse_output_naming_input(out, &inputs)?;
+    }
+    // refused here (exit 2) before anything moves when it cannot be written
+    let mut out = Output::to(args.out.as_deref())?;
     let cancel = live::cancel_flag();
     let mut fb = feedback::open(
         &args.ports,
@@ -49,40 +72,61 @@ pub fn run(args: &TraceArgs) -> CliResult {
         &args.feedback,
         &[args.path.as_path()],
     )?;
-    let result = follow(args, &path, &mut fb, &mut out, &target, log.as_mut(), &cancel);
-    let (missed, silent) = feedback::commit_log(log, result)?;
+    let mut rows = 0;
+    let result = follow(args, &path, &mut fb, &mut out, &mut rows, log.as_mut(), &cancel);
+    let result = finish_rows(out, args.out.is_some(), rows, result);
+    let end = feedback::commit_log(log, result)?;
     drop(fb.stream);
     fb.live.robot.close()?;
-    if let Some(k) = silent {
+    if let Some(stop) = end.stop {
         Err(CliError::Failed(format!(
-            "trace: the tracker fell silent at waypoint {k} of {} (outcome tracker_silent); the trace \
-             stopped there",
-            path.len()
+            "trace: waypoint {} of {}: {} (outcome {}); the trace stopped there, {rows} row(s) written",
+            stop.waypoint,
+            path.len(),
+            stop.message,
+            stop.outcome.name()
         )))
-    } else if missed == 0 {
+    } else if end.missed == 0 {
         Ok(())
     } else {
         Err(CliError::Failed(format!(
-            "trace: {missed} of {} waypoint(s) not reached within {} mm",
+            "trace: {} of {} waypoint(s) not reached within {} mm",
+            end.missed,
             path.len(),
             args.tolerance_mm
         )))
     }
 }
 
-/// The waypoints in turn, a row each: the waypoints missed, and the waypoint (from 1) at
-/// which the tracker fell silent, which ends the trace.
+/// Ends the output of a run that wrote `rows` rows and ended with `result`: a file is
+/// renamed into place when a row was written, else abandoned (standard output is
+/// flushed); the run's own error comes first.
+fn finish_rows<T>(out: Output, to_file: bool, rows: usize, result: CliResult<T>) -> CliResult<T> {
+    if to_file && rows == 0 {
+        out.abandon();
+        return result;
+    }
+    let written = out.finish();
+    let value = result?;
+    written?;
+    Ok(value)
+}
+
+/// The waypoints in turn, a row each (counted in `rows`). The tracker falling silent or
+/// its stream ending at a waypoint after the first (in its loop, or before the waypoint's
+/// first measurement, when there is no row for it) ends the trace there.
 fn follow(
     args: &TraceArgs,
     path: &[Waypoint],
     fb: &mut feedback::Feedback,
-    out: &mut dyn Write,
-    target: &str,
+    out: &mut Output,
+    rows: &mut usize,
     mut log: Option<&mut SampleLog>,
     cancel: &AtomicBool,
-) -> CliResult<(usize, Option<usize>)> {
+) -> CliResult<TraceEnd> {
     let tolerance_m = args.tolerance_mm * 1e-3;
-    writeln!(out, "{TRACE_HEADER}").map_err(CliError::output(target))?;
+    let e = out.error();
+    writeln!(out.writer(), "{TRACE_HEADER}").map_err(e)?;
     let goto = GotoOptions {
         timeout_s: args.timeout,
         ..GotoOptions::default()
@@ -90,19 +134,50 @@ fn follow(
     let mut missed = 0;
     for (k, w) in path.iter().enumerate() {
         if live::cancelled(cancel) {
-            break;
+            return Err(CliError::Failed(format!(
+                "trace: interrupted (Ctrl-C) before waypoint {} of {}",
+                k + 1,
+                path.len()
+            )));
         }
-        let (r, _, _, _) = feedback::close(
+        let r = match feedback::close(
             fb,
             w.tip_m,
             tolerance_m,
             args.max_moves as usize,
             goto,
             log.as_deref_mut(),
-        )?;
+        ) {
+            Ok((r, _, _, _)) => r,
+            // nothing measured at this waypoint, but the trace has rows: it ends as a
+            // loop ends when the tracker stops
+            Err(CliError::Track(e)) if k > 0 && e.tracker_stop().is_some() => {
+                let outcome = match e {
+                    cable_track::TrackError::Silent { .. } => LoopOutcome::TrackerSilent,
+                    _ => LoopOutcome::TrackerLost,
+                };
+                let what = e.tracker_stop().unwrap_or_default();
+                let name = if outcome == LoopOutcome::TrackerSilent {
+                    "tracker silent"
+                } else {
+                    "tracker lost"
+                };
+                return Ok(TraceEnd {
+                    missed,
+                    stop: Some(TrackerStop {
+                        waypoint: k + 1,
+                        outcome,
+                        message: format!("{name}: {what}, before the waypoint's first measurement"),
+                    }),
+                });
+            }
+            Err(e) => return Err(e),
+        };
         missed += usize::from(!r.reached);
+        let e = out.error();
+        let w_out = out.writer();
         writeln!(
-            out,
+            w_out,
             "{},{},{},{},{},{},{},{},{},{}",
             w.t_s,
             w.tip_m[0],
@@ -115,11 +190,19 @@ fn follow(
             r.tip_measured_m[1],
             r.tip_measured_m[2]
         )
-        .and_then(|()| out.flush())
-        .map_err(CliError::output(target))?;
-        if r.outcome == LoopOutcome::TrackerSilent {
-            return Ok((missed, Some(k + 1)));
+        .and_then(|()| w_out.flush())
+        .map_err(e)?;
+        *rows += 1;
+        if r.outcome.is_tracker_stop() {
+            return Ok(TraceEnd {
+                missed,
+                stop: Some(TrackerStop {
+                    waypoint: k + 1,
+                    outcome: r.outcome,
+                    message: r.message(),
+                }),
+            });
         }
     }
-    Ok((missed, None))
+    Ok(TraceEnd { missed, stop: None })
 }
