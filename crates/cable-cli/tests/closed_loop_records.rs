@@ -8,14 +8,14 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader, Write};
-use std::net::TcpListener;
-use std::process::{Child, Command, Output, Stdio};
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Output, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use cable_io::tip_samples::TipSamples;
+use common::tracker::{fixed_tip_tracker, Guard};
 use common::{bad, data, json, p, scratch, write, BIN};
 
 fn tip_of(calibration: &str, counts: &[f64]) -> [f64; 3] {
@@ -430,47 +430,6 @@ fn trace_names_the_bad_row_and_column_of_its_path() {
 // ---------------------------------------------------------------------------------------
 // a tracker that falls silent
 
-/// A tracker on a localhost TCP port streaming one fixed tip at 40 Hz until `quiet`, then
-/// keeping the connection open without sending, until `done`.
-fn silent_tracker(tip: [f64; 3], quiet: Arc<AtomicBool>, done: Arc<AtomicBool>) -> u16 {
-    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
-    let port = listener.local_addr().unwrap().port();
-    std::thread::spawn(move || {
-        let Ok((mut stream, _)) = listener.accept() else {
-            return;
-        };
-        let start = Instant::now();
-        while !quiet.load(Ordering::Acquire) {
-            let line = format!(
-                "{{\"t_s\": {}, \"tip_m\": [{}, {}, {}]}}\n",
-                start.elapsed().as_secs_f64(),
-                tip[0],
-                tip[1],
-                tip[2]
-            );
-            if stream.write_all(line.as_bytes()).is_err() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(25));
-        }
-        while !done.load(Ordering::Acquire) {
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        drop(stream);
-    });
-    port
-}
-
-struct Guard(Child, Arc<AtomicBool>);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        self.1.store(true, Ordering::Release);
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 #[test]
 fn a_tcp_tracker_that_falls_silent_ends_the_loop_with_tracker_silent() {
     let d = scratch("silent");
@@ -485,7 +444,7 @@ fn a_tcp_tracker_that_falls_silent_ends_the_loop_with_tracker_silent() {
     ));
     let quiet = Arc::new(AtomicBool::new(false));
     let done = Arc::new(AtomicBool::new(false));
-    let port = silent_tracker(start, Arc::clone(&quiet), Arc::clone(&done));
+    let port = fixed_tip_tracker(start, Arc::clone(&quiet), Arc::clone(&done));
     let source = format!("tcp://127.0.0.1:{port}");
     let mut child = Command::new(BIN)
         .args([

@@ -8,6 +8,7 @@ use std::process::{Command, Output};
 use serde_json::Value;
 
 pub mod sim_board;
+pub mod tracker;
 
 /// The binary under test.
 pub const BIN: &str = env!("CARGO_BIN_EXE_cable-cli");
