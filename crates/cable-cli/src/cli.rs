@@ -654,7 +654,8 @@ pub struct FeedbackArgs {
     #[arg(long, value_name = "S", default_value_t = 0.1, value_parser = parse_non_negative)]
     pub settle: f64,
     /// The tracker is silent after this long without a sample (s): the loop stops
-    /// (outcome tracker_silent, exit status 1).
+    /// (outcome tracker_silent, exit status 1; a stream that ends, a closed connection or
+    /// a file run out, stops it at once: outcome tracker_lost).
     #[arg(long, value_name = "S", default_value_t = 1.0, value_parser = parse_seconds)]
     pub tracker_timeout: f64,
     /// Keep every measurement of the loop as tip samples for fit-robot: one row per
@@ -695,8 +696,12 @@ pub struct RegisterArgs {
 #[command(after_help = "\
 The path: a CSV with the columns t_s,x_m,y_m,z_m (base frame). Output, one row per \
 waypoint: t_s,x_m,y_m,z_m,reached,iterations,error_m,tip_measured_x_m,tip_measured_y_m,\
-tip_measured_z_m (m). Exit status 1 when a waypoint was not reached or the tracker fell silent \
-(the trace stops there), 2 for a bad path file (naming its line and column).")]
+tip_measured_z_m (m). Exit status 1 when a waypoint was not reached, the tracker fell silent or \
+its stream ended (outcomes tracker_silent, tracker_lost: the trace stops there) or Ctrl-C \
+stopped it, 2 for a bad path file (naming its line and column). --out FILE appears whole or not \
+at all: the rows go to a temporary file beside it, renamed onto FILE when the run ends, with \
+every row written so far once there is one (also after a tracker stop, the first Ctrl-C or a \
+failure); a run that ends before its first row leaves no file.")]
 pub struct TraceArgs {
     #[command(flatten)]
     pub ports: PortArgs,
@@ -708,7 +713,8 @@ pub struct TraceArgs {
     /// The waypoints (CSV: t_s,x_m,y_m,z_m).
     #[arg(long, value_name = "PATH.csv")]
     pub path: PathBuf,
-    /// Write the rows here instead of standard output.
+    /// Write the rows here instead of standard output (whole or not at all: absent while
+    /// the run is in progress, renamed into place with the rows so far when it ends).
     #[arg(long, value_name = "FILE.csv")]
     pub out: Option<PathBuf>,
     /// A waypoint is reached when the filtered measured tip is within T mm of it.
@@ -804,9 +810,11 @@ for a board not moved): how far the move size left a D.9 board. firmware is \"D.
 \"cable-fw\" (per board with --xyz). On cable-fw the board moves by count: the tolerance is 0 \
 and reached means every tendon exactly on its target (--tolerance does not apply). With \
 --feedback (docs/tip-tracking.md) the JSON has the keys of --xyz and error_m, tip_measured_m, \
-iterations, outcome (reached, unreachable, limits, stalled, move_limit, tracker_silent) and \
-message; exit status 1 when not reached (a tracker that falls silent during the loop ends it \
-with outcome tracker_silent), 2 for a bad tracker line or source.")]
+iterations, outcome (reached, unreachable, limits, stalled, move_limit, tracker_silent, \
+tracker_lost) and message; exit status 1 when not reached (a tracker that falls silent during \
+the loop ends it with outcome tracker_silent, one whose stream ends, a closed connection or a \
+file run out, with tracker_lost; the message names the source and what it did), 2 for a bad \
+tracker line or source.")]
 pub struct GotoArgs {
     #[command(flatten)]
     pub ports: PortArgs,
