@@ -72,8 +72,14 @@ const LATE_END_S: f64 = 0.5;
 
 /// Lines with no counter change after a tendon's last move before it may be reversed
 /// (with [`Options::reversal_settle_s`](super::Options::reversal_settle_s)): a board that
-/// runs slow is still coasting when the host's clock says it should not be.
-const REVERSAL_SETTLE_LINES: u64 = 10;
+/// runs slow is still coasting when the host's clock says it should not be. The lines are
+/// the board's own clock: coasting lasts about 0.15 s, 18 of the shortest lines at 9600
+/// baud (`0 0 0 \r\n`, 120 a second), and its last edge can come 11 lines after the
+/// move's first line. With 10, a board running at a fifth of real time (an emulator on a
+/// loaded machine) was reversed before that edge, which then arrived more than
+/// `pre_move_s` of host time after the reversal was sent and counted the wrong way: 2
+/// counts of drift.
+const REVERSAL_SETTLE_LINES: u64 = 18;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct LastMove {
