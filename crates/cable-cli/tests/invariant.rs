@@ -13,7 +13,9 @@
 //! build a failure. Each test runs a built-in session beside a thesis-firmware one (the
 //! boards run in real time, so a session mostly waits on its board); the two emulated
 //! sessions run one at a time (each emulator wants half a core or more, and two at once on
-//! a loaded 2-core machine fell behind real time far enough to lose pulses).
+//! a loaded 2-core machine fell behind real time far enough to drift 2 counts: the host's,
+//! a reversal sent before the slow board's coasting was over, fixed since in the driver's
+//! REVERSAL_SETTLE_LINES; `scripts/slow-emulator-drift.py` reproduces a slow emulator).
 // The boards run on pseudo-terminals and are interrupted with kill -INT: Unix only.
 #![cfg(unix)]
 
