@@ -1,7 +1,8 @@
 //! A tracker that stops mid-run, through the real CLI: a TCP tracker that closes its
 //! connection and a replayed file that runs out end `goto --feedback` with the outcome
 //! `tracker_lost` (the JSON and --samples-out kept), and `trace` at the waypoint where it
-//! happened, its `--out` file absent while the run is in progress and whole after it.
+//! happened, its `--out` file absent while the run is in progress and whole after it (and
+//! after Ctrl-C).
 // The boards run on pseudo-terminals: Unix only.
 #![cfg(unix)]
 
@@ -384,4 +385,60 @@ fn trace_out_is_absent_after_a_failed_start() {
         assert_eq!(left, vec!["path.csv".to_string()], "{source}");
     }
     done.store(true, Ordering::Release);
+}
+
+#[test]
+fn trace_out_is_whole_after_ctrl_c() {
+    let d = scratch("trace-ctrl-c");
+    let model = data("calibration/thesis_robot.json");
+    let path = two_waypoints(&d);
+    let out = d.join("trace.csv");
+    let quiet = Arc::new(AtomicBool::new(false));
+    let done = Arc::new(AtomicBool::new(false));
+    // the tracker never shows the tip moving: waypoint 2's loop moves on and on
+    let port = fixed_tip_tracker(start_tip(), quiet, Arc::clone(&done));
+    let source = format!("tcp://127.0.0.1:{port}");
+    let mut child = Command::new(BIN)
+        .args([
+            "trace",
+            "--calib",
+            p(&model),
+            "--feedback",
+            &source,
+            "--path",
+            p(&path),
+            "--out",
+            p(&out),
+        ])
+        .env("CABLE_STATE_DIR", d.join("state"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut guard = Guard(child, Arc::clone(&done));
+    // waypoint 1's measurement, then two of waypoint 2's
+    let seen = until_measured(&mut err, 3);
+    assert!(!out.exists(), "{seen}");
+    let _ = Command::new("kill")
+        .args(["-INT", &guard.0.id().to_string()])
+        .status();
+    let status = wait(&mut guard.0, &seen);
+    let mut rest = String::new();
+    err.read_to_string(&mut rest).unwrap();
+    let all = seen + &rest;
+    // the move in flight ended, the trace stopped: status 1, as a cancelled goto
+    assert_eq!(status.code(), Some(1), "{all}");
+    assert!(all.contains("cancelled (Ctrl-C)"), "{all}");
+    // the row of waypoint 1, whole; waypoint 2 was cut short and has none
+    let text = std::fs::read_to_string(&out).unwrap_or_else(|e| panic!("{e}\n{all}"));
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 2, "{text}");
+    assert_eq!(lines[0], HEADER);
+    assert!(
+        lines[1].starts_with("0,") && lines[1].contains(",1,0,0,"),
+        "{text}"
+    );
+    assert!(text.ends_with('\n'));
+    assert_eq!(entries(&d).iter().filter(|n| n.contains("cable-tmp")).count(), 0);
 }
