@@ -442,3 +442,24 @@ fn trace_out_is_whole_after_ctrl_c() {
     assert!(text.ends_with('\n'));
     assert_eq!(entries(&d).iter().filter(|n| n.contains("cable-tmp")).count(), 0);
 }
+
+#[test]
+fn trace_out_naming_an_input_is_refused_before_anything_moves() {
+    let d = scratch("trace-out-input");
+    let model = data("calibration/thesis_robot.json");
+    let path = two_waypoints(&d);
+    let before = std::fs::read_to_string(&path).unwrap();
+    let e = common::bad(&[
+        "trace",
+        "--calib",
+        p(&model),
+        "--feedback",
+        "sim",
+        "--path",
+        p(&path),
+        "--out",
+        p(&path),
+    ]);
+    assert!(e.contains("path.csv"), "{e}");
+    assert_eq!(std::fs::read_to_string(&path).unwrap(), before);
+}

@@ -114,6 +114,32 @@ impl LoopOutcome {
         matches!(self, LoopOutcome::TrackerSilent | LoopOutcome::TrackerLost)
     }
 
+    /// The outcome a tracker's error ends a loop with once something was measured:
+    /// [`LoopOutcome::TrackerSilent`] for [`TrackError::Silent`],
+    /// [`LoopOutcome::TrackerLost`] for [`TrackError::Ended`]; `None` for other errors.
+    pub fn of_tracker_error(e: &TrackError) -> Option<LoopOutcome> {
+        match e {
+            TrackError::Silent { .. } => Some(LoopOutcome::TrackerSilent),
+            TrackError::Ended { .. } => Some(LoopOutcome::TrackerLost),
+            _ => None,
+        }
+    }
+
+    /// A tracker stop's message: `what` the tracker did ([`TrackError::tracker_stop`]),
+    /// `when` (`after move 3`), and what helps; [`LoopOutcome::describe`] for the other
+    /// outcomes.
+    pub fn describe_tracker_stop(&self, what: &str, when: &str) -> String {
+        let (name, help) = match self {
+            LoopOutcome::TrackerSilent => ("tracker silent", "is the tracker running, the marker in view?"),
+            LoopOutcome::TrackerLost => (
+                "tracker lost",
+                "restart the tracker or its bridge; a replayed file needs more lines",
+            ),
+            _ => return self.describe(),
+        };
+        format!("{name}: {what}, {when}; the loop stopped there, not moving unmeasured ({help})")
+    }
+
     /// A one-word name (`reached`, `unreachable`, `limits`, `stalled`, `move_limit`,
     /// `tracker_silent`, `tracker_lost`).
     pub fn name(&self) -> &'static str {
@@ -173,20 +199,12 @@ impl LoopReport {
     /// (`tracker lost: tcp://127.0.0.1:5000: the tracker closed the connection after line
     /// 57, after move 3; the loop stopped there, ...`).
     pub fn message(&self) -> String {
-        let (Some(what), true) = (&self.tracker_stop, self.outcome.is_tracker_stop()) else {
-            return self.outcome.describe();
-        };
-        let (name, help) = match self.outcome {
-            LoopOutcome::TrackerSilent => ("tracker silent", "is the tracker running, the marker in view?"),
-            _ => (
-                "tracker lost",
-                "restart the tracker or its bridge; a replayed file needs more lines",
-            ),
-        };
-        format!(
-            "{name}: {what}, after move {}; the loop stopped there, not moving unmeasured ({help})",
-            self.iterations
-        )
+        match &self.tracker_stop {
+            Some(what) => self
+                .outcome
+                .describe_tracker_stop(what, &format!("after move {}", self.iterations)),
+            None => self.outcome.describe(),
+        }
     }
 }
 
@@ -252,15 +270,13 @@ pub fn close_loop(
             iterations += 1;
             now = match measure(actuator, &mut history) {
                 Ok(it) => it,
-                Err(e @ (TrackError::Silent { .. } | TrackError::Ended { .. })) => {
-                    tracker_stop = e.tracker_stop();
-                    break if matches!(e, TrackError::Silent { .. }) {
-                        LoopOutcome::TrackerSilent
-                    } else {
-                        LoopOutcome::TrackerLost
-                    };
-                }
-                Err(e) => return Err(e),
+                Err(e) => match LoopOutcome::of_tracker_error(&e) {
+                    Some(stop) => {
+                        tracker_stop = e.tracker_stop();
+                        break stop;
+                    }
+                    None => return Err(e),
+                },
             };
         }
         if let Some(s) = stop {

@@ -108,16 +108,28 @@ pub fn sample_log(
     let Some(path) = &args.samples_out else {
         return Ok(None);
     };
-    let mut inputs: Vec<&std::path::Path> = other_inputs.to_vec();
+    cable_io::output_file::refuse_output_naming_input(path, &inputs(args, calib, spec, other_inputs))?;
+    let channels = 3 * fb.live.robot.positions().len();
+    Ok(Some(SampleLog::open(path, channels)?))
+}
+
+/// The files a closed-loop command reads, which none of its outputs may name: `other`
+/// (a path of waypoints), the calibration, the plant, the registration and a replayed tip
+/// stream.
+pub fn inputs<'a>(
+    args: &'a FeedbackArgs,
+    calib: &'a LiveCalibrationArgs,
+    spec: &'a str,
+    other: &[&'a std::path::Path],
+) -> Vec<&'a std::path::Path> {
+    let mut inputs: Vec<&std::path::Path> = other.to_vec();
     inputs.extend(calib.calib.as_deref());
     inputs.extend(args.plant.plant.as_deref());
     inputs.extend(args.registration.as_deref());
     if !spec.contains("://") && spec != "-" && spec != "sim" {
         inputs.push(std::path::Path::new(spec));
     }
-    cable_io::output_file::refuse_output_naming_input(path, &inputs)?;
-    let channels = 3 * fb.live.robot.positions().len();
-    Ok(Some(SampleLog::open(path, channels)?))
+    inputs
 }
 
 /// Writes the log of a run that ended with `result` (rows are kept whatever ended the

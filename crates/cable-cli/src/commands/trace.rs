@@ -46,13 +46,12 @@ pub fn run(args: &TraceArgs) -> CliResult {
         ));
     }
     if let Some(out) = &args.out {
-        let mut inputs = vec![args.path.as_path()];
-        inputs.extend(args.calibration.calib.as_deref());
-        inputs.extend(args.feedback_args.plant.plant.as_deref());
-        inputs.extend(args.feedback_args.registration.as_deref());
-        if !args.feedback.contains("://") && args.feedback != "-" && args.feedback != "sim" {
-            inputs.push(std::path::Path::new(&args.feedback));
-        }
+        let inputs = feedback::inputs(
+            &args.feedback_args,
+            &args.calibration,
+            &args.feedback,
+            &[args.path.as_path()],
+        );
         refuse_output_naming_input(out, &inputs)?;
     }
     // refused here (exit 2) before anything moves when it cannot be written
@@ -151,26 +150,21 @@ fn follow(
             Ok((r, _, _, _)) => r,
             // nothing measured at this waypoint, but the trace has rows: it ends as a
             // loop ends when the tracker stops
-            Err(CliError::Track(e)) if k > 0 && e.tracker_stop().is_some() => {
-                let outcome = match e {
-                    cable_track::TrackError::Silent { .. } => LoopOutcome::TrackerSilent,
-                    _ => LoopOutcome::TrackerLost,
-                };
-                let what = e.tracker_stop().unwrap_or_default();
-                let name = if outcome == LoopOutcome::TrackerSilent {
-                    "tracker silent"
-                } else {
-                    "tracker lost"
-                };
-                return Ok(TraceEnd {
-                    missed,
-                    stop: Some(TrackerStop {
-                        waypoint: k + 1,
-                        outcome,
-                        message: format!("{name}: {what}, before the waypoint's first measurement"),
-                    }),
-                });
-            }
+            Err(CliError::Track(e)) if k > 0 => match LoopOutcome::of_tracker_error(&e) {
+                Some(outcome) => {
+                    let what = e.tracker_stop().unwrap_or_default();
+                    return Ok(TraceEnd {
+                        missed,
+                        stop: Some(TrackerStop {
+                            waypoint: k + 1,
+                            outcome,
+                            message: outcome
+                                .describe_tracker_stop(&what, "before the waypoint's first measurement"),
+                        }),
+                    });
+                }
+                None => return Err(CliError::Track(e)),
+            },
             Err(e) => return Err(e),
         };
         missed += usize::from(!r.reached);
