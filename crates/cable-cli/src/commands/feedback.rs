@@ -108,16 +108,28 @@ pub fn sample_log(
     let Some(path) = &args.samples_out else {
         return Ok(None);
     };
-    let mut inputs: Vec<&std::path::Path> = other_inputs.to_vec();
+    cable_io::output_file::refuse_output_naming_input(path, &inputs(args, calib, spec, other_inputs))?;
+    let channels = 3 * fb.live.robot.positions().len();
+    Ok(Some(SampleLog::open(path, channels)?))
+}
+
+/// The files a closed-loop command reads, which none of its outputs may name: `other`
+/// (a path of waypoints), the calibration, the plant, the registration and a replayed tip
+/// stream.
+pub fn inputs<'a>(
+    args: &'a FeedbackArgs,
+    calib: &'a LiveCalibrationArgs,
+    spec: &'a str,
+    other: &[&'a std::path::Path],
+) -> Vec<&'a std::path::Path> {
+    let mut inputs: Vec<&std::path::Path> = other.to_vec();
     inputs.extend(calib.calib.as_deref());
     inputs.extend(args.plant.plant.as_deref());
     inputs.extend(args.registration.as_deref());
     if !spec.contains("://") && spec != "-" && spec != "sim" {
         inputs.push(std::path::Path::new(spec));
     }
-    cable_io::output_file::refuse_output_naming_input(path, &inputs)?;
-    let channels = 3 * fb.live.robot.positions().len();
-    Ok(Some(SampleLog::open(path, channels)?))
+    inputs
 }
 
 /// Writes the log of a run that ended with `result` (rows are kept whatever ended the
@@ -329,14 +341,14 @@ pub fn goto(args: &GotoArgs, xyz: [f64; 3], spec: &str) -> CliResult {
                 "tip_measured_m": r.tip_measured_m,
                 "iterations": r.iterations,
                 "outcome": r.outcome.name(),
-                "message": r.outcome.describe(),
+                "message": r.message(),
             });
             println!("{v}");
         }
         ReportFormat::Text => {
             println!(
                 "{}: positions {positions:?} after {} iteration(s) ({moves} board moves in {elapsed_s:.1} s)",
-                r.outcome.describe(),
+                r.message(),
                 r.iterations
             );
             println!("target   {}", fmt_mm(xyz));
@@ -359,7 +371,7 @@ pub fn goto(args: &GotoArgs, xyz: [f64; 3], spec: &str) -> CliResult {
         Err(CliError::Failed(format!(
             "goto --xyz {xyz:?} --feedback {spec}: {} (measured {:.2} mm from the target after {} \
              iteration(s), tolerance {:.2} mm)",
-            r.outcome.describe(),
+            r.message(),
             r.error_m * 1e3,
             r.iterations,
             tolerance_m * 1e3
