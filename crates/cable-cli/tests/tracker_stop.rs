@@ -202,6 +202,25 @@ fn a_replayed_file_that_runs_out_ends_goto_as_tracker_lost() {
     assert!(last.starts_with("error: ") && last.contains(&ran_out), "{stderr}");
 }
 
+/// `cable-cli trace` on the thesis model from `source` along `path` into `out`, its
+/// session state in `d`.
+fn trace_command(d: &Path, source: &str, path: &Path, out: &Path) -> Command {
+    let mut c = Command::new(BIN);
+    c.args([
+        "trace",
+        "--calib",
+        p(&data("calibration/thesis_robot.json")),
+        "--feedback",
+        source,
+        "--path",
+        p(path),
+        "--out",
+        p(out),
+    ])
+    .env("CABLE_STATE_DIR", d.join("state"));
+    c
+}
+
 /// Two waypoints: the start tip (reached at once, no move) and another.
 fn two_waypoints(d: &Path) -> std::path::PathBuf {
     let w = [start_tip(), model_tip(&[0.0, 0.0, 0.0, 20.0, 20.0, 0.0])];
@@ -221,26 +240,13 @@ const HEADER: &str =
 #[test]
 fn trace_out_is_absent_while_it_runs_and_whole_after_the_tracker_closed() {
     let d = scratch("trace-closed");
-    let model = data("calibration/thesis_robot.json");
     let path = two_waypoints(&d);
     let out = d.join("trace.csv");
     let quiet = Arc::new(AtomicBool::new(false));
     let done = Arc::new(AtomicBool::new(false));
     let port = fixed_tip_tracker(start_tip(), Arc::clone(&quiet), Arc::clone(&done));
     let source = format!("tcp://127.0.0.1:{port}");
-    let mut child = Command::new(BIN)
-        .args([
-            "trace",
-            "--calib",
-            p(&model),
-            "--feedback",
-            &source,
-            "--path",
-            p(&path),
-            "--out",
-            p(&out),
-        ])
-        .env("CABLE_STATE_DIR", d.join("state"))
+    let mut child = trace_command(&d, &source, &path, &out)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -294,26 +300,11 @@ fn trace_out_is_absent_while_it_runs_and_whole_after_the_tracker_closed() {
 #[test]
 fn trace_ends_at_a_waypoint_whose_first_measurement_finds_the_file_run_out() {
     let d = scratch("trace-runs-out");
-    let model = data("calibration/thesis_robot.json");
     let path = two_waypoints(&d);
     let out = d.join("trace.csv");
     // one measurement of 8 samples: waypoint 1's; waypoint 2 finds the file ended
     let feed_path = write(&d, "feed.jsonl", &feed(start_tip(), 8));
-    let o = Command::new(BIN)
-        .args([
-            "trace",
-            "--calib",
-            p(&model),
-            "--feedback",
-            p(&feed_path),
-            "--path",
-            p(&path),
-            "--out",
-            p(&out),
-        ])
-        .env("CABLE_STATE_DIR", d.join("state"))
-        .output()
-        .unwrap();
+    let o = trace_command(&d, p(&feed_path), &path, &out).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{stderr}");
     let last = stderr.trim_end().lines().last().unwrap_or_default();
@@ -338,7 +329,6 @@ fn trace_ends_at_a_waypoint_whose_first_measurement_finds_the_file_run_out() {
 #[test]
 fn trace_out_is_absent_after_a_failed_start() {
     let d = scratch("trace-no-tracker");
-    let model = data("calibration/thesis_robot.json");
     let path = two_waypoints(&d);
     let out = d.join("trace.csv");
     // a port nobody listens on: bind one and let it go
@@ -359,21 +349,8 @@ fn trace_out_is_absent_after_a_failed_start() {
         (source.as_str(), 2, "cannot connect"),
         (silent.as_str(), 1, "the tracker is silent"),
     ] {
-        let o = Command::new(BIN)
-            .args([
-                "trace",
-                "--calib",
-                p(&model),
-                "--feedback",
-                source,
-                "--path",
-                p(&path),
-                "--out",
-                p(&out),
-                "--tracker-timeout",
-                "0.5",
-            ])
-            .env("CABLE_STATE_DIR", d.join("state"))
+        let o = trace_command(&d, source, &path, &out)
+            .args(["--tracker-timeout", "0.5"])
             .output()
             .unwrap();
         let stderr = String::from_utf8_lossy(&o.stderr);
@@ -390,7 +367,6 @@ fn trace_out_is_absent_after_a_failed_start() {
 #[test]
 fn trace_out_is_whole_after_ctrl_c() {
     let d = scratch("trace-ctrl-c");
-    let model = data("calibration/thesis_robot.json");
     let path = two_waypoints(&d);
     let out = d.join("trace.csv");
     let quiet = Arc::new(AtomicBool::new(false));
@@ -398,19 +374,7 @@ fn trace_out_is_whole_after_ctrl_c() {
     // the tracker never shows the tip moving: waypoint 2's loop moves on and on
     let port = fixed_tip_tracker(start_tip(), quiet, Arc::clone(&done));
     let source = format!("tcp://127.0.0.1:{port}");
-    let mut child = Command::new(BIN)
-        .args([
-            "trace",
-            "--calib",
-            p(&model),
-            "--feedback",
-            &source,
-            "--path",
-            p(&path),
-            "--out",
-            p(&out),
-        ])
-        .env("CABLE_STATE_DIR", d.join("state"))
+    let mut child = trace_command(&d, &source, &path, &out)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
