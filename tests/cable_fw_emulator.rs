@@ -109,6 +109,42 @@ fn boot_line_names_the_reset_cause_and_info_answers() {
 }
 
 #[test]
+fn a_reset_that_cuts_a_line_short_still_gives_a_whole_boot_line() {
+    if !built() {
+        return;
+    }
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    // Powered up before the host came (no reset on open), so its status lines keep one
+    // phase in emulated time: resets 20 ms apart over one 100 ms status period, and a
+    // status line takes about 27 ms at 9600 baud, so at least one reset cuts a line.
+    let mut cut = 0;
+    for k in 0..5 {
+        let at = format!("{:.2}", 1.0 + 0.02 * k as f64);
+        let mut b = Board::start(
+            &scratch(&format!("reset-cut-{k}")),
+            &["--no-reset-on-open", "--reset-at", &at],
+        );
+        // the lines up to the boot line of the reset (the power-up one may come first)
+        let mut noise_before = b.noise;
+        let end = std::time::Instant::now() + LONG;
+        let boot = loop {
+            let left = end.saturating_duration_since(std::time::Instant::now());
+            let l = b
+                .next(left)
+                .unwrap_or_else(|| panic!("reset at {at} s: no boot line (noise {})", b.noise));
+            if l.kind == 'B' && l.field(2) == "external" {
+                break l;
+            }
+            noise_before = b.noise;
+        };
+        assert_eq!(boot.seq, 0, "reset at {at} s");
+        // a line cut short by the reset is noise between the last whole line and the boot line
+        cut += usize::from(b.noise > noise_before);
+    }
+    assert!(cut >= 1, "no reset cut a line: the test no longer tests that");
+}
+
+#[test]
 fn moves_end_exactly_on_random_targets_and_the_plant_agrees() {
     if !built() {
         return;

@@ -723,6 +723,10 @@ void setup() {
   for (uint8_t i = 0; i < 3; i++) tendon[i].seen = edges[i];
   Serial.begin(9600);
   wdt_enable(WDTO_500MS);  // the AVR's own watchdog: a hung loop resets the board
+  // A reset can cut a line short: the host holds its first bytes. An empty line first
+  // ends that partial line (noise to the host), so the boot line arrives whole.
+  Serial.write('\r');
+  Serial.write('\n');
   send_version_fields('B');
   line_send(false);
   uint32_t now = millis();

@@ -301,6 +301,10 @@ impl Board {
                 Err(RecvTimeoutError::Timeout) => return None,
                 Err(RecvTimeoutError::Disconnected) => panic!("the port closed"),
             };
+            if raw.is_empty() {
+                // the empty line before a boot line (docs/cable-fw-protocol.md)
+                continue;
+            }
             let Some(line) = parse_line(&raw) else {
                 self.noise += 1;
                 continue;

@@ -746,7 +746,8 @@ pub enum Received {
 }
 
 /// The host's push parser of board lines: feed bytes split anywhere; each `\n` ends a
-/// line, which is either exact ([`Received::Line`]) or noise. Holds at most
+/// line, which is either exact ([`Received::Line`]) or noise; an empty line (`\r\n`
+/// alone, sent before the boot line) is skipped. Holds at most
 /// [`MAX_LINE_BYTES`] bytes; a longer line is noise up to its `\n`.
 #[derive(Debug, Clone, Default)]
 pub struct LineReader {
@@ -770,6 +771,10 @@ impl LineReader {
             }
             if b == b'\n' {
                 let line = std::mem::take(&mut self.buf);
+                if line == b"\r\n" {
+                    // the empty line the board sends before its boot line (protocol docs)
+                    continue;
+                }
                 if std::mem::take(&mut self.overlong) {
                     on(Received::Noise {
                         bytes: line,
@@ -1260,6 +1265,41 @@ mod tests {
             r.feed(&stream[cut..], |x| v.push(x));
             assert_eq!(v, whole, "cut at {cut}");
         }
+    }
+
+    #[test]
+    fn the_empty_line_before_a_boot_line_ends_a_line_a_reset_cut_short() {
+        // a status line cut by a reset after 9 bytes, then what the board sends on boot
+        let mut status = Vec::new();
+        BoardLine {
+            seq: 41,
+            message: Message::Status {
+                t_ms: 4100,
+                positions: [65, 65, 65],
+                states: [TendonState::Moving; 3],
+            },
+        }
+        .encode(&mut status);
+        let mut stream = status[..9].to_vec();
+        stream.extend_from_slice(b"\r\n");
+        let boot = b"B 0 cable-fw 1.0 power*2E82\r\n";
+        stream.extend_from_slice(boot);
+        let mut v = Vec::new();
+        LineReader::new().feed(&stream, |r| v.push(r));
+        assert_eq!(v.len(), 2, "{v:?}");
+        assert!(matches!(v[0], Received::Noise { .. }), "{v:?}");
+        assert_eq!(v[1], Received::Line(BoardLine::parse(boot).unwrap()));
+        // at a line start the empty line is skipped, not noise
+        let mut v = Vec::new();
+        LineReader::new().feed(b"\r\nB 0 cable-fw 1.0 power*2E82\r\n", |r| v.push(r));
+        assert_eq!(v.len(), 1, "{v:?}");
+        assert!(matches!(v[0], Received::Line(_)), "{v:?}");
+        // without it the boot line is lost in the cut line
+        let mut v = Vec::new();
+        let mut cut = status[..9].to_vec();
+        cut.extend_from_slice(boot);
+        LineReader::new().feed(&cut, |r| v.push(r));
+        assert!(matches!(v[..], [Received::Noise { .. }]), "{v:?}");
     }
 
     fn valid_lines() -> Vec<Vec<u8>> {

@@ -281,6 +281,8 @@ impl CableFwBoard {
         self.last_host_t = self.now;
         self.seq = 0;
         self.next_status_t = self.now + STATUS_S;
+        // as the firmware: an empty line first ends any line a reset cut short
+        self.send_bytes(b"\r\n");
         self.send(Message::Boot {
             version: VERSION,
             cause,
@@ -358,10 +360,16 @@ impl CableFwBoard {
         }
         .encode(&mut self.line_buf);
         self.seq = self.seq.wrapping_add(1);
+        let line = std::mem::take(&mut self.line_buf);
+        self.send_bytes(&line);
+        self.line_buf = line;
+    }
+
+    fn send_bytes(&mut self, bytes: &[u8]) {
         if self.tx.is_empty() {
             self.tx_done = self.now + self.byte_s;
         }
-        self.tx.extend(self.line_buf.iter().copied());
+        self.tx.extend(bytes.iter().copied());
     }
 
     /// Brings the plants to now and counts their edges in the direction last driven.
