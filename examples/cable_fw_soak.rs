@@ -249,11 +249,16 @@ fn faults() -> usize {
     while start.elapsed() < Duration::from_secs(60) {
         let target = [0, 1, 2].map(|_| rng.range(-200, 200));
         let (id, _) = b.cmd(&format!("G {} {} {}", target[0], target[1], target[2]));
-        wait_move(&mut b, id, &[1, 2, 3], false);
-        let (pos, truth, _) = at_rest(&mut b);
+        let done = wait_move(&mut b, id, &[1, 2, 3], false);
+        let (pos, truth, state) = at_rest(&mut b);
         moves += 1;
         if pos != target || truth != target {
             wrong += 1;
+            let d: Vec<&[String]> = done.iter().map(|l| &l.fields[..]).collect();
+            println!(
+                "fault line noise: move {moves} #{id} to {target:?} ended at {pos:?} (plant {truth:?}), state \
+                 {state}, D lines {d:?}"
+            );
         }
     }
     // No accepted status line carries a position the tendon could not have reached: from
