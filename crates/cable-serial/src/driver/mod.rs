@@ -63,7 +63,9 @@ pub struct Options {
     /// ...and over at least this many lines with no counter change.
     pub settle_lines: u64,
     /// [`Robot::settle`] gives up after this long (s): an encoder that chatters forever
-    /// must not hang the program.
+    /// must not hang the program. Default 15 s: a board (or an emulator) running well
+    /// behind real time still comes to rest within it, where 5 s let a process exit while
+    /// a tendon coasted, and the next one found pulses with no move in flight.
     pub settle_timeout_s: f64,
     /// Where positions persist between runs (None: nowhere).
     pub session: Option<SessionStore>,
@@ -85,7 +87,7 @@ impl Default for Options {
             reversal_settle_s: 0.15,
             settle_s: 0.25,
             settle_lines: 40,
-            settle_timeout_s: 5.0,
+            settle_timeout_s: 15.0,
             session: None,
             limits: None,
         }
