@@ -242,6 +242,10 @@ fn faults() -> usize {
 
     // Line noise at 1e-3 per byte on the board->host wire.
     let mut b = boot("noise", &["--noise-rate", "0.001", "--noise-seed", "15"]);
+    // The host watchdog off: an answer lost to the noise makes the host resend only after
+    // 1.5 s, longer than the default 1 s watchdog, which then stops the move (rightly: the
+    // host was silent; the watchdog has its own check above).
+    assert_eq!(b.cmd("W 0").1, "ok");
     let mut rng = Rng(0xbad_11e);
     let mut wrong = 0;
     let start = Instant::now();
