@@ -32,7 +32,10 @@
 //!   counts around q_b (it grows after a step that improved the error and shrinks after
 //!   one that did not), and the offset fixed point q_{k+1} = IK(x* - c(q_k)) from q_b
 //!   ([`IkSolver::solve_local`] each time, so it keeps the solver's limits, faces and
-//!   coverage envelope).
+//!   coverage envelope); and a third when the best configuration measured is not q_b
+//!   (after a restart): the Gauss-Newton step from it, so that a new branch that turns
+//!   out worse than an earlier one hands the moves back to it (where the offset is
+//!   learnt) instead of spending them until it stalls.
 //! * **Restarts**: when a branch stops improving ([`ControlOptions::stall_moves`] moves
 //!   without a better best of the branch), nothing better than its best is predicted, or
 //!   the proposal is a configuration measured already (it would tell nothing new),
@@ -526,11 +529,23 @@ impl<T: Real> TipController<T> {
         let step = self.integer_search(solver, &qc, best);
         let qf = self.offset_fixed_point(solver, &best.counts)?;
         let fixed = self.integer_search(solver, &qf, best);
-        let next = if self.predicted_error(solver, &fixed) < self.predicted_error(solver, &step) {
+        let mut next = if self.predicted_error(solver, &fixed) < self.predicted_error(solver, &step) {
             fixed
         } else {
             step
         };
+        // after a restart, the best configuration of the branches before stays in play:
+        // its own Gauss-Newton step (the learnt offset knows its neighbourhood) is taken
+        // when the corrected plant predicts it better than the current branch's
+        if let Some(overall) = self.overall.filter(|o| o.counts != best.counts) {
+            let (qo, _) = self.local_solve(solver, &overall)?;
+            let back = self.integer_search(solver, &qo, &overall);
+            if differs(&back, &best.counts)
+                && self.predicted_error(solver, &back) < self.predicted_error(solver, &next)
+            {
+                next = back;
+            }
+        }
         let moved = differs(&next, &best.counts);
         if !moved && !far && best.error > self.options.correction_switch_m && self.since_best > 0 {
             // the local steps are stuck far from the target: one more try from the model's
