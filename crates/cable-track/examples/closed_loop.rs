@@ -16,9 +16,13 @@
 //!   speed noise and coasting from `SimConfig::default()`; a tendon moves until it is
 //!   within the driver's default count tolerance of the commanded counts);
 //!
-//! beside two floors: whole counts (the best of the 2^6 roundings of the target's own
-//! counts) and the quantised moves (the plant's tip after one quantised move from zero
-//! straight to the target's own counts rounded).
+//! beside three floors: whole counts (the best of the 2^6 roundings of the target's own
+//! counts), the best whole counts of the plant that a search knowing it finds (its own
+//! inverse kinematics from the seeds nearest the target, each solution's best rounding
+//! then a descent over +-1 and +-2 counts on one or two channels, inside the region both
+//! calibrations support: what a controller could reach at best), and the quantised moves
+//! (the plant's tip after one quantised move from zero straight to the target's own
+//! counts rounded).
 //!
 //! `cargo run --release -p cable-track --example closed_loop [TARGETS] [SEED]`
 
@@ -36,6 +40,87 @@ fn load(path: &str) -> Box<IkSolver<f64>> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let file = cable_io::CalibrationFile::load(&root.join(path)).expect("calibration");
     cable_calib::ik::solver(&file, path).expect("solver")
+}
+
+/// Plant inverse-kinematics starts of [`plant_best_counts`]: the seeds whose plant tip is
+/// nearest the target.
+const PLANT_STARTS: usize = 48;
+
+/// The smallest TRUE error (m) of whole counts that a search knowing the plant finds for
+/// `target` (module docs), from the target's own counts `own` and the plant's inverse
+/// kinematics from its [`PLANT_STARTS`] seeds nearest the target.
+fn plant_best_counts(plant: &IkSolver<f64>, model: &IkSolver<f64>, own: &[f64], target: [f64; 3]) -> f64 {
+    let n = own.len();
+    let error = |q: &[f64]| {
+        if plant.is_supported(q) && model.is_supported(q) {
+            distance(true_tip(plant, q), target)
+        } else {
+            f64::INFINITY
+        }
+    };
+    let seeds = plant.seeds();
+    let mut nearest: Vec<(f64, usize)> = (0..seeds.len())
+        .filter_map(|i| {
+            seeds
+                .get(i)
+                .map(|(_, tip)| ((tip - nalgebra::Vector3::from(target)).norm(), i))
+        })
+        .collect();
+    nearest.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut starts = vec![own.to_vec()];
+    for &(_, i) in nearest.iter().take(PLANT_STARTS) {
+        let (seed, _) = seeds.get(i).expect("a seed");
+        let solution = plant
+            .solve_from(&cable_core::IkTarget::position(target.into()), &seed[..n])
+            .expect("plant ik");
+        starts.push(solution.counts().to_vec());
+    }
+    let mut best = f64::INFINITY;
+    for q in starts {
+        let (mut at, mut e) = (Vec::new(), f64::INFINITY);
+        for bits in 0..1u32 << n {
+            let r: Vec<f64> = q
+                .iter()
+                .enumerate()
+                .map(|(i, &c)| if bits & (1 << i) != 0 { c.ceil() } else { c.floor() })
+                .collect();
+            let er = error(&r);
+            if er < e {
+                (at, e) = (r, er);
+            }
+        }
+        if !e.is_finite() {
+            continue;
+        }
+        // descent over +-1 and +-2 counts of one channel or two
+        loop {
+            let mut step: Option<(Vec<f64>, f64)> = None;
+            for i in 0..n {
+                for k in i..n {
+                    for di in [-2.0, -1.0, 1.0, 2.0] {
+                        for dk in [-2.0, -1.0, 0.0, 1.0, 2.0] {
+                            if (k == i) != (dk == 0.0) {
+                                continue;
+                            }
+                            let mut r = at.clone();
+                            r[i] += di;
+                            r[k] += dk;
+                            let er = error(&r);
+                            if er < step.as_ref().map_or(e, |s| s.1) {
+                                step = Some((r, er));
+                            }
+                        }
+                    }
+                }
+            }
+            match step {
+                Some((r, er)) => (at, e) = (r, er),
+                None => break,
+            }
+        }
+        best = best.min(e);
+    }
+    best
 }
 
 fn percentile(v: &[f64], p: f64) -> f64 {
@@ -144,6 +229,11 @@ fn main() {
             distance(true_tip(&plant, &landed), *t)
         })
         .collect();
+    let plant_floor: Vec<f64> = counts
+        .iter()
+        .zip(&targets)
+        .map(|(q, t)| plant_best_counts(&plant, &model, q, *t))
+        .collect();
     // open loop: the model's IK, rounded into the limits (what goto --xyz commands)
     let open: Vec<f64> = targets
         .iter()
@@ -162,7 +252,16 @@ fn main() {
         "TRUE final tip error (mm) | median | 95th | 99th | max | <= 2.5 mm | <= 4 mm | moves median (95th)"
     );
     println!("|---|---:|---:|---:|---:|---:|---:|---:|");
-    row("floor: whole counts", &integer_floor, None);
+    row(
+        "floor: whole counts of the target's own counts",
+        &integer_floor,
+        None,
+    );
+    row(
+        "floor: best whole counts of the plant (a search that knows it)",
+        &plant_floor,
+        None,
+    );
     row("open loop (model IK, rounded)", &open, None);
     row(
         "closed loop, count-exact, <= 30 moves",
