@@ -38,6 +38,22 @@ pub struct BoardState {
     pub position: [i64; 3],
     /// When it was saved (seconds since 1970-01-01 UTC).
     pub saved_unix_s: u64,
+    /// Present when the board was still moving as the state was saved (the wait for
+    /// rest before it timed out): the counters may not be final, and the next program
+    /// may see the last pulses of that coast as pulses with no move in flight. Absent
+    /// from files saved at rest (and from files written before it existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub still_moving: Option<StillMoving>,
+}
+
+/// What a board was doing when its state was saved before it came to rest (see
+/// [`crate::driver::NotAtRest`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StillMoving {
+    /// How much each tendon's counter changed during the wait for rest (counts).
+    pub counts_changed: [u64; 3],
+    /// How long the wait lasted (ms).
+    pub waited_ms: u64,
 }
 
 impl BoardState {
@@ -53,6 +69,7 @@ impl BoardState {
             counts,
             position,
             saved_unix_s,
+            still_moving: None,
         }
     }
 }

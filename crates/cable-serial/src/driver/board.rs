@@ -12,7 +12,7 @@ use crate::protocol::{Command, Decoder, DecoderConfig, Event, Firmware};
 use crate::tracker::{ResetMode, Resumed, Start, TrackEvent, Tracker, TrackerConfig};
 use crate::transport::{is_no_data, Link};
 
-use super::{Error, FirmwareEvent, Reading, Update};
+use super::{Error, FirmwareEvent, NotAtRest, Reading, Update};
 use cable_fw::FwHost;
 
 /// After this long (s) with no line either firmware would send, the host asks with `?`
@@ -137,6 +137,9 @@ pub struct Board<L: Link> {
     last_change_t: f64,
     /// Lines received since a counter last changed (or a move was sent).
     lines_since_change: u64,
+    /// How much each counter has changed since opening (counts: the sum of the changes
+    /// from line to line), to tell what moved during a wait for rest.
+    counter_travel: [u64; 3],
     wire: Wire,
     fw: Option<Box<FwHost>>,
     start: Start,
@@ -179,6 +182,7 @@ impl<L: Link> Board<L> {
             moved: false,
             last_change_t: origin,
             lines_since_change: 0,
+            counter_travel: [0; 3],
             wire: Wire::Detecting {
                 probe: Decoder::new(DecoderConfig {
                     max_step: config.max_step,
@@ -426,6 +430,52 @@ impl<L: Link> Board<L> {
         now >= ended.max(self.last_change_t) + settle && self.lines_since_change >= settle_lines
     }
 
+    /// Takes the counters of a line: when they last changed, the lines since, and how
+    /// far each moved (an int16 difference, so a wrap is a small change).
+    fn note_counters(&mut self, counts: [i16; 3], t: f64) {
+        match self.counts {
+            Some(c) if c != counts => {
+                for i in 0..3 {
+                    self.counter_travel[i] += u64::from(counts[i].wrapping_sub(c[i]).unsigned_abs());
+                }
+                self.last_change_t = t;
+                self.lines_since_change = 0;
+            }
+            _ => self.lines_since_change += 1,
+        }
+        self.counts = Some(counts);
+    }
+
+    /// How much each counter has changed since opening (counts); see [`NotAtRest`].
+    pub(crate) fn counter_travel(&self) -> [u64; 3] {
+        self.counter_travel
+    }
+
+    /// What kept the board from being at rest at `now`, for a wait that began when its
+    /// counters had travelled `travel_at_start` and lasted `waited_s`.
+    pub(crate) fn not_at_rest(
+        &self,
+        now: f64,
+        travel_at_start: [u64; 3],
+        waited_s: f64,
+        settle_lines: u64,
+    ) -> NotAtRest {
+        let fw_moving = self
+            .fw
+            .as_ref()
+            .is_some_and(|fw| fw.is_moving() || fw.has_pending_frames());
+        NotAtRest {
+            board: self.index,
+            port: self.port.clone(),
+            counts_changed: [0, 1, 2].map(|i| self.counter_travel[i].saturating_sub(travel_at_start[i])),
+            waited_s,
+            still_s: (now - self.last_change_t).max(0.0),
+            still_lines: self.lines_since_change,
+            lines_needed: if self.fw.is_some() { 0 } else { settle_lines },
+            moving: self.in_flight.is_some() || fw_moving,
+        }
+    }
+
     /// The largest change (counts) one move of `channel` made, measured from its send to
     /// the next send of that tendon (so coasting included); 0 before two moves.
     pub fn step_seen(&self, channel: usize) -> i64 {
@@ -636,13 +686,7 @@ impl<L: Link> Board<L> {
                     out.push(Update::Tracking { t: rel, board, event });
                 }
                 let gap = t - self.last_line_t;
-                if self.counts.is_some_and(|c| c != s.counts) {
-                    self.last_change_t = t;
-                    self.lines_since_change = 0;
-                } else {
-                    self.lines_since_change += 1;
-                }
-                self.counts = Some(s.counts);
+                self.note_counters(s.counts, t);
                 self.last_line_t = t;
                 self.bytes_since_line = 0;
                 self.stats.samples += 1;

@@ -16,6 +16,7 @@
 //! handler) sends nothing more and waits for the move in flight to end.
 
 mod board;
+mod rest;
 mod robot;
 
 use std::sync::atomic::AtomicBool;
@@ -26,6 +27,7 @@ use serde::Serialize;
 
 pub(crate) use board::FwGotoState;
 pub use board::{Board, BoardStats};
+pub use rest::{NotAtRest, SettleTimeout};
 pub use robot::{Robot, Updates};
 
 use crate::clock::{self, Clock};
@@ -62,10 +64,13 @@ pub struct Options {
     pub settle_s: f64,
     /// ...and over at least this many lines with no counter change.
     pub settle_lines: u64,
-    /// [`Robot::settle`] gives up after this long (s): an encoder that chatters forever
-    /// must not hang the program. Default 15 s: a board (or an emulator) running well
-    /// behind real time still comes to rest within it, where 5 s let a process exit while
-    /// a tendon coasted, and the next one found pulses with no move in flight.
+    /// [`Robot::settle`] gives up after this long (s), and says so with a
+    /// [`SettleTimeout`] naming the boards still moving: an encoder that chatters forever
+    /// must not hang the program. A reset waits as long for its board to rest, and is
+    /// refused with [`Error::NotAtRest`] if it does not. Default 15 s: a board (or an
+    /// emulator) running well behind real time still comes to rest within it, where 5 s
+    /// let a process exit while a tendon coasted, and the next one found pulses with no
+    /// move in flight.
     pub settle_timeout_s: f64,
     /// Where positions persist between runs (None: nowhere).
     pub session: Option<SessionStore>,
@@ -485,6 +490,11 @@ pub enum Error {
         /// Where the tendon rests (counts).
         position: i64,
     },
+    /// A reset ('7', `Z`) refused because its board did not come to rest within
+    /// [`Options::settle_timeout_s`]: zeroing the counters while a tendon still moves
+    /// would put its last pulses on either side of the new origin. Nothing was sent.
+    #[error("{0}; the reset was not sent (zeroing a tendon that still moves would misplace the origin): stop the tendon or wait, then reset again")]
+    NotAtRest(NotAtRest),
     /// cable-fw: the board reset during a move; positions were carried across, no move
     /// is left running.
     #[error("board {board} reset during the move ({cause}); positions carried across, nothing moves")]

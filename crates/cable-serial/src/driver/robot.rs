@@ -10,13 +10,13 @@ use cable_core::{Coverage, Pose, MAX_SECTIONS};
 use crate::clock::Clock;
 use crate::protocol::cable_fw::MoveResult;
 use crate::protocol::{Command, Direction, Firmware, Tendon};
-use crate::session::{BoardState, SessionStore};
+use crate::session::{BoardState, SessionStore, StillMoving};
 use crate::tracker::{ResetMode, Resumed, Start};
 use crate::transport::{Link, SerialLink};
 
 use super::{
-    Board, BoardStats, Error, FwGotoState, GotoOptions, GotoOutcome, GotoReport, Observer, Options, Update,
-    DEFAULT_TOLERANCE,
+    Board, BoardStats, Error, FwGotoState, GotoOptions, GotoOutcome, GotoReport, NotAtRest, Observer,
+    Options, SettleTimeout, Update, DEFAULT_TOLERANCE,
 };
 
 /// A cable-fw goto whose moves all ended `ok` but whose tendons do not rest on target is
@@ -40,6 +40,9 @@ pub struct Robot<L: Link = SerialLink> {
     queue: VecDeque<Update>,
     live: Vec<[i64; 3]>,
     origin: f64,
+    /// The boards the last [`Robot::settle`] found still moving (cleared by a command):
+    /// the session saves say so.
+    not_at_rest: Vec<NotAtRest>,
 }
 
 impl Robot<SerialLink> {
@@ -149,6 +152,7 @@ impl<L: Link> Robot<L> {
             queue: VecDeque::new(),
             live,
             origin,
+            not_at_rest: Vec::new(),
         };
         robot.wait_first_lines()?;
         Ok(robot)
@@ -408,14 +412,25 @@ impl<L: Link> Robot<L> {
         )
     }
 
-    /// Saves every board's counters and positions to the session store (if any).
+    /// Saves every board's counters and positions to the session store (if any). A
+    /// board the last [`Robot::settle`] found still moving (no command since) is saved
+    /// with [`BoardState::still_moving`].
     pub fn save_session(&self) -> Result<(), Error> {
         let Some(store) = &self.options.session else {
             return Ok(());
         };
         for b in &self.boards {
             if let Some(counts) = b.counts() {
-                store.save(&BoardState::now(b.port(), counts, b.position()))?;
+                let mut state = BoardState::now(b.port(), counts, b.position());
+                state.still_moving =
+                    self.not_at_rest
+                        .iter()
+                        .find(|n| n.board == b.index())
+                        .map(|n| StillMoving {
+                            counts_changed: n.counts_changed,
+                            waited_ms: (n.waited_s * 1e3).round() as u64,
+                        });
+                store.save(&state)?;
             }
         }
         Ok(())
@@ -432,14 +447,34 @@ impl<L: Link> Robot<L> {
     /// [`Options::settle_timeout_s`]). The updates meanwhile go to `obs`, so that
     /// coasting pulses are attributed to the move that caused them before the program
     /// ends.
-    pub fn settle(&mut self, obs: &mut dyn Observer) {
+    ///
+    /// A board still not at rest after the timeout is not waited for any longer: the
+    /// result is then a [`SettleTimeout`] naming it, which tendon's counter changed and
+    /// by how much during the wait (the caller decides: warn, refuse, wait again). The
+    /// session saves until the next command record it ([`BoardState::still_moving`]).
+    pub fn settle(&mut self, obs: &mut dyn Observer) -> Result<(), SettleTimeout> {
         let clock = Arc::clone(&self.options.clock);
-        let deadline = clock.now() + self.options.settle_timeout_s;
+        let start = clock.now();
+        let deadline = start + self.options.settle_timeout_s;
+        let travel: Vec<[u64; 3]> = self.boards.iter().map(Board::counter_travel).collect();
+        let (settle, lines) = (self.options.settle_s, self.options.settle_lines);
         loop {
             let now = clock.now();
-            let (settle, lines) = (self.options.settle_s, self.options.settle_lines);
-            if now >= deadline || self.boards.iter().all(|b| b.is_at_rest(now, settle, lines)) {
-                return;
+            let moving: Vec<usize> = (0..self.boards.len())
+                .filter(|&i| !self.boards[i].is_at_rest(now, settle, lines))
+                .collect();
+            if moving.is_empty() {
+                self.not_at_rest.clear();
+                return Ok(());
+            }
+            if now >= deadline {
+                self.not_at_rest = moving
+                    .into_iter()
+                    .map(|i| self.boards[i].not_at_rest(now, travel[i], now - start, lines))
+                    .collect();
+                return Err(SettleTimeout {
+                    boards: self.not_at_rest.clone(),
+                });
             }
             self.pump();
             while let Some(u) = self.queue.pop_front() {
@@ -449,10 +484,14 @@ impl<L: Link> Robot<L> {
     }
 
     /// Waits for every board it moved to be at rest ([`Robot::settle`]), saves the
-    /// session and closes the ports.
-    pub fn close(mut self) -> Result<(), Error> {
-        self.settle(&mut super::Quiet);
-        self.save_session()
+    /// session and closes the ports. `Ok(Some(_))`: a board was still moving after
+    /// [`Options::settle_timeout_s`]; its session was saved so (see
+    /// [`BoardState::still_moving`]), the next program may see the rest of its coast as
+    /// pulses with no move in flight.
+    pub fn close(mut self) -> Result<Option<SettleTimeout>, Error> {
+        let rest = self.settle(&mut super::Quiet).err();
+        self.save_session()?;
+        Ok(rest)
         // Drop saves again; harmless.
     }
 
@@ -519,6 +558,8 @@ impl<L: Link> Robot<L> {
         }
         let clock = Arc::clone(&self.options.clock);
         let mut out = Vec::new();
+        // What the last settle found no longer describes the boards once one moves.
+        self.not_at_rest.clear();
         let r = self.boards[board].send(command, mode, clock.as_ref(), &mut out);
         self.queue.extend(out);
         r
@@ -569,11 +610,20 @@ impl<L: Link> Robot<L> {
         }
         if command == Command::Reset {
             // Zero the counters of a board at rest: a tendon still coasting would put
-            // its last pulses on either side of the new origin, by chance.
+            // its last pulses on either side of the new origin, by chance. One still
+            // moving after the timeout is not reset (an origin off by a coast would stay
+            // in every later position, saved sessions included; the error costs a retry).
             let clock = Arc::clone(&self.options.clock);
-            let deadline = clock.now() + self.options.settle_timeout_s;
+            let start = clock.now();
+            let deadline = start + self.options.settle_timeout_s;
+            let travel = self.boards[board].counter_travel();
             let (settle, lines) = (self.options.settle_s, self.options.settle_lines);
-            while clock.now() < deadline && !self.boards[board].is_at_rest(clock.now(), settle, lines) {
+            while !self.boards[board].is_at_rest(clock.now(), settle, lines) {
+                let now = clock.now();
+                if now >= deadline {
+                    let b = &self.boards[board];
+                    return Err(Error::NotAtRest(b.not_at_rest(now, travel, now - start, lines)));
+                }
                 if self.cancelled() {
                     return Err(Error::Cancelled);
                 }
@@ -863,8 +913,10 @@ impl<L: Link> Robot<L> {
             // A goto that ends early on the host must not leave a board moving: wait
             // for the boards to come to rest (a move ended by the board already has;
             // a cancelled one is stopped by the board's watchdog once the host stops
-            // feeding it).
-            self.settle(obs);
+            // feeding it). A board still moving after the timeout is recorded by
+            // `settle` for the session saved next, and found again by the settle that
+            // ends the program.
+            let _ = self.settle(obs);
         }
         let _ = self.save_session();
         if let Some(e) = self.boards.iter().find_map(Board::failure) {
@@ -931,8 +983,8 @@ impl<L: Link> Drop for Robot<L> {
     fn drop(&mut self) {
         // Best effort: the state is also saved after every command. A robot dropped
         // without `close` (an error ended the program) still waits for its boards to
-        // come to rest first.
-        self.settle(&mut super::Quiet);
+        // come to rest first (a board that does not is recorded in the session).
+        let _ = self.settle(&mut super::Quiet);
         let _ = self.save_session();
     }
 }

@@ -467,13 +467,7 @@ impl<L: Link> Board<L> {
                     }
                 }
                 let counts = p.map(|v| v as i16);
-                if self.counts.is_some_and(|c| c != counts) {
-                    self.last_change_t = t;
-                    self.lines_since_change = 0;
-                } else {
-                    self.lines_since_change += 1;
-                }
-                self.counts = Some(counts);
+                self.note_counters(counts, t);
                 self.stats.samples += 1;
                 out.push(Update::Sample(Reading {
                     t: rel,
