@@ -479,6 +479,19 @@ pub struct PortArgs {
         value_parser = parse_seconds
     )]
     pub silence_timeout_s: f64,
+    /// Before it ends, a command waits up to this many seconds for every board it moved
+    /// to come to rest (no counter change), so that the session saved holds the
+    /// counters of a board at rest; a board still moving then is a warning naming it
+    /// (the session file records it). A reset waits as long, and is refused if the
+    /// board still moves. Raise it for an emulated board that runs far behind real time.
+    #[arg(
+        long = "settle-timeout",
+        value_name = "S",
+        env = "CABLE_SETTLE_TIMEOUT_S",
+        default_value_t = 15.0,
+        value_parser = parse_seconds
+    )]
+    pub settle_timeout_s: f64,
 }
 
 /// `--calib FILE` of the live commands: optional.
@@ -581,6 +594,12 @@ pub struct SimArgs {
     /// encoder sees nothing.
     #[arg(long, value_name = "I:FROM[:TO]", value_parser = parse_jam)]
     pub jam: Option<Jam>,
+    /// Built-in boards only (fault injection): each tendon's encoder, at rest, chatters
+    /// (a pair of edges with no motion) at this mean rate, pairs per second: a board this
+    /// program moved then never comes to rest, and the commands that end on it warn once
+    /// their --settle-timeout passes.
+    #[arg(long, value_name = "HZ", value_parser = parse_non_negative)]
+    pub chatter_hz: Option<f64>,
 }
 
 /// `sim --jam I:FROM[:TO]`.

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use cable_io::CalibrationFile;
-use cable_serial::driver::{FirmwareEvent, Options, Robot, Update};
+use cable_serial::driver::{FirmwareEvent, Options, Robot, SettleTimeout, Update};
 use cable_serial::protocol::cable_fw::MoveResult;
 use cable_serial::protocol::{FaultKind, Firmware};
 use cable_serial::session::SessionStore;
@@ -119,6 +119,7 @@ pub fn open_with_plant(
         let options = Options {
             cancel,
             session: None,
+            settle_timeout_s: ports.settle_timeout_s,
             ..Options::default()
         };
         let robot = Robot::open(&sims.paths(), Some(calibration), options)?;
@@ -134,14 +135,62 @@ pub fn open_with_plant(
                 .into(),
         ));
     }
+    let store = SessionStore::from_env();
+    note_saved_while_moving(&store, &ports.ports);
     let options = Options {
         cancel,
-        session: Some(SessionStore::from_env()),
+        session: Some(store),
         silence_timeout_s: ports.silence_timeout_s,
+        settle_timeout_s: ports.settle_timeout_s,
         ..Options::default()
     };
     let robot = Robot::open(&ports.ports, calibration, options)?;
     Ok(Live { robot, sims: None })
+}
+
+/// Says on stderr which boards' saved sessions were written while they still moved (the
+/// previous program's wait for rest timed out): pulses that then show "with no move in
+/// flight" are likely the rest of that coast. A state file that cannot be read is left to
+/// the open to report.
+fn note_saved_while_moving(store: &SessionStore, ports: &[String]) {
+    for (i, port) in ports.iter().enumerate() {
+        let Ok(Some(state)) = store.load(port) else {
+            continue;
+        };
+        if let Some(m) = state.still_moving {
+            eprintln!(
+                "note: board {i} ({port}): its saved session was written while it still moved (counters \
+                 changed by {:?} count(s) during {:.1} s of waiting for rest): pulses it shows now may be the rest \
+                 of that coast",
+                m.counts_changed,
+                m.waited_ms as f64 / 1e3
+            );
+        }
+    }
+}
+
+/// The warning for boards a wait for rest gave up on, naming each (one line per board)
+/// and what follows from it: `then` is what the wait was for.
+pub fn warn_not_at_rest(timeout: &SettleTimeout, then: &str) {
+    for b in &timeout.boards {
+        eprintln!("warning: {b}: {then}");
+    }
+}
+
+/// Closes the robot: waits for every board it moved to come to rest, saves the session.
+/// A board still moving after `--settle-timeout` is a warning on stderr, not a failure:
+/// the command's moves were done, and the next program's open says what it finds (the
+/// session file records it, see `still_moving` in docs/simulated-boards.md).
+pub fn close(robot: Robot) -> CliResult {
+    if let Some(t) = robot.close()? {
+        warn_not_at_rest(
+            &t,
+            "the session was saved while it still moved, so the next command may see the rest of this \
+             coast as pulses with no move in flight (a board or emulator running slow: raise \
+             --settle-timeout)",
+        );
+    }
+    Ok(())
 }
 
 /// The board of `--board`: required when the robot has several.

@@ -147,7 +147,7 @@ pub fn run(args: &DemoArgs) -> CliResult {
             break;
         }
     }
-    robot.close()?;
+    live::close(robot)?;
     drop(sims);
     writeln!(
         out,

@@ -214,8 +214,11 @@ impl Actuator for BoardActuator<'_> {
         }
         // A D.9 board's tendon coasts on after its last move ends: wait until no counter
         // changes, so that the counts the loop reads (and --samples-out keeps) are the
-        // ones the tip is measured at.
-        self.robot.settle(&mut report);
+        // ones the tip is measured at. One still moving after --settle-timeout is
+        // measured so, and said.
+        if let Err(t) = self.robot.settle(&mut report) {
+            live::warn_not_at_rest(&t, "the tip is measured while a tendon still moves");
+        }
         Ok(())
     }
 }
@@ -364,7 +367,7 @@ pub fn goto(args: &GotoArgs, xyz: [f64; 3], spec: &str) -> CliResult {
         }
     }
     drop(fb.stream);
-    fb.live.robot.close()?;
+    live::close(fb.live.robot)?;
     if r.reached {
         Ok(())
     } else {

@@ -82,7 +82,7 @@ pub fn run(args: &GotoArgs) -> CliResult {
             }
         }
     }
-    live.robot.close()?;
+    live::close(live.robot)?;
     if r.reached {
         Ok(())
     } else {
@@ -170,7 +170,7 @@ fn run_xyz(args: &GotoArgs, mut live: live::Live, xyz: [f64; 3]) -> CliResult {
             }
         }
     }
-    live.robot.close()?;
+    live::close(live.robot)?;
     if !r.reached {
         return Err(CliError::Failed(format!(
             "goto --xyz {xyz:?}: the tendons did not reach the IK solution {targets_plain:?} ({:?})",

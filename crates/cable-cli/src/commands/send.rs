@@ -35,6 +35,6 @@ pub fn run(args: &SendArgs) -> CliResult {
         commands.len(),
         if commands.len() == 1 { "" } else { "s" }
     );
-    live.robot.close()?;
+    live::close(live.robot)?;
     Ok(())
 }

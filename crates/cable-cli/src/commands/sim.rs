@@ -84,6 +84,13 @@ pub fn run(args: &SimArgs) -> CliResult {
         };
         harness_args.extend(["--stall".to_string(), format!("{}:{}{to}", j.tendon, j.from_s)]);
     }
+    if args.chatter_hz.is_some() && matches!(args.firmware, SimFirmware::Thesis | SimFirmware::CableFwAvr) {
+        return Err(CliError::Input(
+            "--chatter-hz makes the encoders of built-in boards chatter: use it with --firmware builtin or \
+             cable-fw (an emulated firmware's plant is the harness's)"
+                .into(),
+        ));
+    }
     let cancel = live::cancel_flag();
     let reset = !args.no_reset_on_open;
     // --plant: the boards' truth, streamed by a simulated tracker (issue 16)
@@ -109,6 +116,7 @@ pub fn run(args: &SimArgs) -> CliResult {
     let config = SimConfig {
         auto_reset: reset,
         line_noise: args.line_noise.unwrap_or(0.0),
+        chatter_hz: args.chatter_hz.unwrap_or(0.0),
         ..SimConfig::default()
     };
     let kind = args

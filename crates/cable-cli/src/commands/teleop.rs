@@ -122,6 +122,6 @@ pub fn run(args: &TeleopArgs) -> CliResult {
     view.draw(&mut out, true).map_err(oe())?;
     drop(raw);
     writeln!(out).map_err(oe())?;
-    live.robot.close()?;
+    live::close(live.robot)?;
     Ok(())
 }

@@ -76,7 +76,7 @@ pub fn run(args: &TraceArgs) -> CliResult {
     let result = finish_rows(out, args.out.is_some(), rows, result);
     let end = feedback::commit_log(log, result)?;
     drop(fb.stream);
-    fb.live.robot.close()?;
+    live::close(fb.live.robot)?;
     if let Some(stop) = end.stop {
         Err(CliError::Failed(format!(
             "trace: waypoint {} of {}: {} (outcome {}); the trace stopped there, {rows} row(s) written",
