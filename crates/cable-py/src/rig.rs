@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 
 use cable_core::IkSolver;
 use cable_io::calibration::{CalibrationFile, SectionEntry, FORMAT};
+use cable_serial::driver::SettleTimeout;
 use cable_serial::driver::{GotoOptions, GotoOutcome, Options, Reading, Robot, Update};
 use cable_serial::goto_summary::{BoardGoto, XyzPlan};
 use cable_serial::recorder::Recorder;
@@ -194,13 +195,30 @@ pub(crate) struct RigCore {
     ports: Vec<String>,
     calibration_json: Option<String>,
     kind: Option<String>,
+    /// What the waits for rest that gave up said (one message per board still moving),
+    /// until `take_settle_warnings` hands them to `cable.Rig`, which warns.
+    settle_warnings: Mutex<Vec<String>>,
 }
 
 impl RigCore {
     fn lock(&self) -> MutexGuard<'_, Option<Inner>> {
         self.inner.lock().unwrap_or_else(|p| p.into_inner())
     }
+
+    /// Keeps what a wait for rest that gave up says, for `take_settle_warnings`.
+    fn note_settle(&self, r: Result<(), SettleTimeout>, then: &str) {
+        if let Err(t) = r {
+            let mut w = self.settle_warnings.lock().unwrap_or_else(|p| p.into_inner());
+            w.extend(t.boards.iter().map(|b| format!("{b}: {then}")));
+        }
+    }
 }
+
+/// What follows from a board still moving when the session is saved.
+const SAVED_WHILE_MOVING: &str =
+    "the session was saved while it still moved, so the next program may see the \
+                                  rest of this coast as pulses with no move in flight (a board or emulator \
+                                  running slow: raise settle_timeout_s)";
 
 fn closed() -> PyErr {
     RigError::new_err("the rig is closed")
@@ -231,12 +249,13 @@ fn goto_options(tolerance: Option<i64>, timeout_s: f64, force: bool) -> PyResult
 
 #[pymethods]
 impl RigCore {
-    /// RigCore(ports, calib_json, calib_source, sim_boards, firmware, silence_timeout_s)
+    /// RigCore(ports, calib_json, calib_source, sim_boards, firmware, silence_timeout_s, settle_timeout_s)
     /// --
     ///
     /// Opens the boards (see `cable.connect`).
     #[new]
-    #[pyo3(signature = (ports, calib_json, calib_source, sim_boards, firmware, silence_timeout_s=1.0))]
+    #[pyo3(signature = (ports, calib_json, calib_source, sim_boards, firmware, silence_timeout_s=1.0, settle_timeout_s=15.0))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         ports: Option<Vec<String>>,
@@ -245,7 +264,15 @@ impl RigCore {
         sim_boards: Option<usize>,
         firmware: String,
         silence_timeout_s: f64,
+        settle_timeout_s: f64,
     ) -> PyResult<Self> {
+        if !(settle_timeout_s.is_finite() && settle_timeout_s > 0.0) {
+            return Err(crate::errors::DomainError::new_err((
+                format!("settle_timeout_s must be a positive number of seconds, not {settle_timeout_s}"),
+                None::<usize>,
+                None::<usize>,
+            )));
+        }
         let file = match &calib_json {
             Some(text) => Some(CalibrationFile::parse(text, &calib_source).map_err(io_error)?),
             None => None,
@@ -268,6 +295,7 @@ impl RigCore {
                 cancel: Arc::clone(&cancel),
                 session: Some(SessionStore::from_env()),
                 silence_timeout_s,
+                settle_timeout_s,
                 ..Options::default()
             };
             let robot = py
@@ -289,6 +317,7 @@ impl RigCore {
                 ports,
                 calibration_json: calib_json,
                 kind: None,
+                settle_warnings: Mutex::new(Vec::new()),
             });
         }
         let n = match (sim_boards, &calibration) {
@@ -324,6 +353,7 @@ impl RigCore {
             cancel: Arc::clone(&cancel),
             session: None,
             silence_timeout_s,
+            settle_timeout_s,
             ..Options::default()
         };
         let robot = py
@@ -345,6 +375,7 @@ impl RigCore {
             ports: paths,
             calibration_json: Some(json),
             kind,
+            settle_warnings: Mutex::new(Vec::new()),
         })
     }
 
@@ -364,6 +395,12 @@ impl RigCore {
     #[getter]
     fn calibration_json(&self) -> Option<String> {
         self.calibration_json.clone()
+    }
+
+    /// take_settle_warnings() -> list[str]: what the waits for rest since the last call
+    /// gave up on (one message per board still moving), emptied.
+    fn take_settle_warnings(&self) -> Vec<String> {
+        std::mem::take(&mut *self.settle_warnings.lock().unwrap_or_else(|p| p.into_inner()))
     }
 
     /// Whether the boards are closed.
@@ -468,7 +505,7 @@ impl RigCore {
                         }
                     };
                     let r = inner.robot.goto(board, target, &options, &mut obs).map_err(rig_error)?;
-                    inner.robot.settle(&mut obs);
+                    self.note_settle(inner.robot.settle(&mut obs), SAVED_WHILE_MOVING);
                     inner.robot.save_session().map_err(rig_error)?;
                     let tip = inner.robot.tip().and_then(Result::ok).map(|v| [v.x, v.y, v.z]);
                     let s = BoardGoto::new(&r, board, target, tip);
@@ -513,7 +550,7 @@ impl RigCore {
                         .robot
                         .goto_all(&plan.goto_targets(), &options, &mut obs)
                         .map_err(rig_error)?;
-                    inner.robot.settle(&mut obs);
+                    self.note_settle(inner.robot.settle(&mut obs), SAVED_WHILE_MOVING);
                     inner.robot.save_session().map_err(rig_error)?;
                     let tip = inner.robot.tip().and_then(Result::ok).map(|v| [v.x, v.y, v.z]);
                     let s = plan.summary(&calibration, &r, tip, tolerance_mm);
@@ -587,7 +624,7 @@ impl RigCore {
                 signals.poll();
             };
             let r = inner.robot.send(board, commands.as_bytes(), force, &mut obs);
-            inner.robot.settle(&mut obs);
+            self.note_settle(inner.robot.settle(&mut obs), SAVED_WHILE_MOVING);
             let _ = inner.robot.save_session();
             match r {
                 Err(cable_serial::Error::Cancelled) => Ok(()),
@@ -691,7 +728,9 @@ impl RigCore {
                     let Inner { robot, sims, .. } = inner;
                     let r = robot.close().map_err(rig_error);
                     drop(sims);
-                    r
+                    let rest = r?;
+                    self.note_settle(rest.map_or(Ok(()), Err), SAVED_WHILE_MOVING);
+                    Ok(())
                 }
                 None => Ok(()),
             }

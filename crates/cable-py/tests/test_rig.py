@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ import pytest
 import cable
 from cable.errors import (
     BoardSilentError,
+    SettleWarning,
     CommandError,
     GotoError,
     LimitError,
@@ -176,8 +178,8 @@ def test_a_silent_board_is_board_silent(tmp_path):
         os.close(slave)
 
 
-def _sim(cable_cli, tmp_path, boards=1, truth=None):
-    args = [cable_cli, "sim", "--boards", str(boards)]
+def _sim(cable_cli, tmp_path, boards=1, truth=None, extra=()):
+    args = [cable_cli, "sim", "--boards", str(boards), *extra]
     if truth:
         args += ["--truth", str(truth)]
     p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
@@ -210,6 +212,41 @@ def test_positions_shared_with_cable_cli_across_processes(cable_cli, tmp_path):
     finally:
         sim.send_signal(signal.SIGINT)
         sim.wait(10)
+
+
+def test_a_board_still_moving_is_a_settle_warning(cable_cli, tmp_path):
+    # cable-cli sim --chatter-hz: the encoders chatter at rest, so a board that was moved
+    # never comes to rest
+    sim, (port,) = _sim(cable_cli, tmp_path, extra=["--chatter-hz", "30"])
+    try:
+        rig = cable.connect(port, settle_timeout_s=1.0)
+        head = rf"board 0 \({port}\) was not at rest after 1\.0 s: tendon \d changed by \d+ count"
+        with pytest.warns(SettleWarning, match=head) as w:
+            rig.send("z")
+        assert "the session was saved while it still moved" in str(w[0].message)
+        assert w[0].filename == __file__, "attributed to the caller"
+        state = tmp_path / "state" / (port.lstrip("/").replace("/", "_") + ".json")
+        still = json.loads(state.read_text())["still_moving"]
+        assert sum(still["counts_changed"]) > 0 and 1000 <= still["waited_ms"] < 1500, still
+        # a reset of the board still moving is refused (and the wait after it warns again)
+        with pytest.warns(SettleWarning, match=head):
+            with pytest.raises(RigError, match="the reset was not sent"):
+                rig.send("7")
+        assert rig.sample()["position"][0].tolist() != [0, 0, 0]
+        with pytest.warns(SettleWarning, match=head):
+            rig.close()
+    finally:
+        sim.send_signal(signal.SIGINT)
+        sim.wait(10)
+
+
+def test_a_board_at_rest_gives_no_settle_warning():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SettleWarning)
+        with cable.connect(sim_boards=1, settle_timeout_s=5.0) as rig:
+            rig.send("zx7c")
+            rig.goto([20, 10, 5])
+        assert rig.closed
 
 
 _INTERRUPTED = """

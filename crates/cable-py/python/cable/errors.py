@@ -37,6 +37,7 @@ __all__ = [
     "GotoError",
     "RigTimeoutError",
     "SimulatorError",
+    "SettleWarning",
 ]
 
 
@@ -146,3 +147,13 @@ class RigTimeoutError(GotoError, TimeoutError):
 class SimulatorError(RigError):
     """Simulated boards could not start (no pseudo-terminal, an emulated firmware not
     built: the message names what to install or build)."""
+
+
+class SettleWarning(UserWarning):
+    """A warning, not an error: a :class:`cable.Rig` command (``send``, ``goto``,
+    ``close``) waited ``settle_timeout_s`` for the boards it moved to come to rest and a
+    board still moved. The message names the board, which tendon's counter changed and by
+    how much during the wait, and how long it waited (the warning ``cable-cli`` prints);
+    the session was saved while the board moved (its state file records it). The command
+    itself was done. Turn it into an error with ``warnings.simplefilter("error",
+    SettleWarning)``."""

@@ -18,6 +18,7 @@ __all__ = [
     "GotoError",
     "RigTimeoutError",
     "SimulatorError",
+    "SettleWarning",
 ]
 
 class CableError(Exception):
@@ -47,3 +48,4 @@ class GotoError(RigError):
 
 class RigTimeoutError(GotoError, TimeoutError): ...
 class SimulatorError(RigError): ...
+class SettleWarning(UserWarning): ...

@@ -23,13 +23,22 @@ import json
 import math
 import os
 import time
+import warnings
 from typing import Optional, TypedDict
 
 import numpy as np
 
 from cable import _cable
 from cable._arrays import integer, scalar
-from cable.errors import ArgumentTypeError, DomainError, GotoError, NonFiniteError, RigTimeoutError, ShapeError
+from cable.errors import (
+    ArgumentTypeError,
+    DomainError,
+    GotoError,
+    NonFiniteError,
+    RigTimeoutError,
+    SettleWarning,
+    ShapeError,
+)
 
 __all__ = ["Rig", "connect", "SIM_KINDS"]
 
@@ -81,7 +90,7 @@ def _state(s):
     }
 
 
-def connect(ports=None, calib=None, *, sim_boards=None, firmware="builtin"):
+def connect(ports=None, calib=None, *, sim_boards=None, firmware="builtin", settle_timeout_s=15.0):
     """Opens the boards of one robot and returns a :class:`Rig` (a context manager).
 
     Args:
@@ -96,6 +105,11 @@ def connect(ports=None, calib=None, *, sim_boards=None, firmware="builtin"):
         firmware: the kind of simulated board, one of :data:`SIM_KINDS` (what
             ``cable-cli sim --firmware`` accepts; ``thesis`` needs
             ``bash scripts/build-firmware.sh``).
+        settle_timeout_s: how long ``send``, ``goto`` and ``close`` wait for the boards
+            they moved to come to rest before the session is saved (s; ``cable-cli
+            --settle-timeout``); a board still moving then is a :class:`SettleWarning`
+            naming it, and a ``7`` to it is refused (RigError). Raise it for an emulated
+            board that runs far behind real time.
 
     Returns immediately after every board has sent its first line (an Uno resets when
     its port opens: about half a second).
@@ -112,8 +126,16 @@ def connect(ports=None, calib=None, *, sim_boards=None, firmware="builtin"):
         sim_boards = integer(sim_boards, "sim_boards")
     if not isinstance(firmware, str):
         raise ArgumentTypeError(f"firmware: expected a name such as {SIM_KINDS[0]!r}, got {type(firmware).__name__}")
+    settle_timeout_s = scalar(settle_timeout_s, "settle_timeout_s")
     text, source = _calibration(calib)
-    return Rig(_cable.RigCore(ports, text, source, sim_boards, firmware))
+    return Rig(_cable.RigCore(ports, text, source, sim_boards, firmware, 1.0, settle_timeout_s))
+
+
+def _warn_unsettled(core):
+    """A :class:`SettleWarning` for each board the core's last waits for rest gave up on,
+    attributed to the caller of the :class:`Rig` method."""
+    for message in core.take_settle_warnings():
+        warnings.warn(message, SettleWarning, stacklevel=3)
 
 
 class Rig:
@@ -250,7 +272,10 @@ class Rig:
         timeout_s = scalar(timeout_s, "timeout_s")
         if not math.isfinite(timeout_s):
             raise NonFiniteError(f"timeout_s must be finite, not {timeout_s}")
-        text, failure, timed_out = self._core.goto(board, pos, target, tolerance, None, timeout_s, bool(force))
+        try:
+            text, failure, timed_out = self._core.goto(board, pos, target, tolerance, None, timeout_s, bool(force))
+        finally:
+            _warn_unsettled(self._core)
         report = json.loads(text)
         if failure is not None:
             raise (RigTimeoutError if timed_out else GotoError)(failure, report)
@@ -272,7 +297,10 @@ class Rig:
             board = integer(board, "board")
             if board < 0:
                 raise ArgumentTypeError(f"board: expected a board number >= 0, got {board}")
-        self._core.send(commands, board, False)
+        try:
+            self._core.send(commands, board, False)
+        finally:
+            _warn_unsettled(self._core)
 
     def record(self, path, duration_s):
         """Records every line to a CSV file, as ``cable-cli record --out PATH`` writes it
@@ -295,8 +323,13 @@ class Rig:
 
     def close(self):
         """Waits for every board it moved to come to rest, saves the session, closes the
-        ports and stops simulated boards. Calling it again does nothing."""
-        self._core.close()
+        ports and stops simulated boards. Calling it again does nothing. A board still
+        moving after ``settle_timeout_s`` is a :class:`SettleWarning` (the session is
+        saved all the same)."""
+        try:
+            self._core.close()
+        finally:
+            _warn_unsettled(self._core)
 
     def __enter__(self):
         return self
