@@ -111,12 +111,18 @@ fn chattering_board_is_named(firmware: Firmware, tag: &str) {
     );
     assert_ne!(robot.counts(0), Some([0; 3]), "the counters were not zeroed");
     assert_ne!(robot.position(0), Some([0; 3]), "nor the positions");
-    // close says it too.
+    // close says it too, after one timeout (the drop that follows does not wait again).
+    let start = clock.now();
     let t = robot
         .close()
         .unwrap()
         .expect("close reports the board still moving");
     assert!(t.names(0), "{t}");
+    let took = clock.now() - start;
+    assert!(
+        (TIMEOUT_S..TIMEOUT_S + 0.05).contains(&took),
+        "close and drop took {took} s"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -43,6 +43,8 @@ pub struct Robot<L: Link = SerialLink> {
     /// The boards the last [`Robot::settle`] found still moving (cleared by a command):
     /// the session saves say so.
     not_at_rest: Vec<NotAtRest>,
+    /// Set by [`Robot::close`], after its settle and save: the drop has nothing to add.
+    closed: bool,
 }
 
 impl Robot<SerialLink> {
@@ -153,6 +155,7 @@ impl<L: Link> Robot<L> {
             live,
             origin,
             not_at_rest: Vec::new(),
+            closed: false,
         };
         robot.wait_first_lines()?;
         Ok(robot)
@@ -491,8 +494,10 @@ impl<L: Link> Robot<L> {
     pub fn close(mut self) -> Result<Option<SettleTimeout>, Error> {
         let rest = self.settle(&mut super::Quiet).err();
         self.save_session()?;
+        // The drop would wait for rest again: for a board that never rests (an encoder
+        // that chatters), a second timeout for nothing.
+        self.closed = true;
         Ok(rest)
-        // Drop saves again; harmless.
     }
 
     /// Whether a board has a command in flight.
@@ -984,6 +989,9 @@ impl<L: Link> Drop for Robot<L> {
         // Best effort: the state is also saved after every command. A robot dropped
         // without `close` (an error ended the program) still waits for its boards to
         // come to rest first (a board that does not is recorded in the session).
+        if self.closed {
+            return;
+        }
         let _ = self.settle(&mut super::Quiet);
         let _ = self.save_session();
     }
