@@ -763,6 +763,9 @@ impl<L: Link> Robot<L> {
         let start = self.clock().now();
         let mut moves = 0u32;
         let mut settle_until: Option<f64> = None;
+        // A cable-fw goto starts with a frame, not `command_with`: what the last settle
+        // found no longer describes the boards either.
+        self.not_at_rest.clear();
         let cable_fw: Vec<bool> = (0..self.boards.len())
             .map(|b| targets[b].is_some() && self.boards[b].firmware() == Some(Firmware::CableFw))
             .collect();
