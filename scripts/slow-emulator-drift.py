@@ -14,7 +14,10 @@ REVERSAL_SETTLE_LINES became 18), `zaza` at 0.3 drifted 2 counts in 3 of 24 invo
 Usage: python3 scripts/slow-emulator-drift.py [RUN_FRACTION] [INVOCATIONS] [reset|noreset]
   (defaults 0.3, 12, reset). Needs `bash scripts/build-firmware.sh` (or CABLE_D9_HARNESS
   and CABLE_D9_FIRMWARE) and a built cable-cli (CABLE_CLI, default target/debug/cable-cli).
-  Exit status 1 when any invocation drifted.
+  Exit status 1 when any invocation drifted. Each invocation's warnings are printed
+  under it (a settle that timed out names the board, and the next invocation notes
+  that the saved session was written while it moved); CABLE_SETTLE_TIMEOUT_S sets the
+  commands' --settle-timeout.
 """
 import json
 import os
@@ -74,6 +77,12 @@ def main():
                   f"{since_zero}, drift {drift}", flush=True)
             if r.returncode:
                 print("   " + r.stderr.strip().replace("\n", "\n   "))
+            else:
+                # the warnings (a settle that timed out, pulses with no move in flight)
+                # and the note that the saved session was written while a board moved
+                for line in r.stderr.splitlines():
+                    if line.startswith("warning") or "saved session was written while" in line:
+                        print("   " + line)
         print(f"run fraction {run_fraction}, {'reset' if reset else 'no reset'} on open: largest drift {worst}")
         return 1 if worst else 0
     finally:
