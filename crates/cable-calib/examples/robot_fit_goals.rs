@@ -14,8 +14,9 @@
 //!
 //! `cargo run --profile test -p cable-calib --example robot_fit_goals [W ...] [--skip-1]
 //! [--kernel-only] [--seed S]`: `--kernel-only` draws every run's samples (so the draws
-//! stay those of the full run) but fits only the kernel runs; `--seed` changes the draws
-//! (default 2026).
+//! stay those of the full run) but fits only the kernel runs; `--samples N` (with
+//! `--kernel-only`) fits only the kernel run of N samples, the draws unchanged; `--seed`
+//! changes the draws (default 2026).
 
 use cable_calib::robot_fit::shape_correction::{refine, CorrectedRobot, ShapeCorrectionOptions};
 use cable_calib::robot_fit::{fit_robot, tip_errors, Corrections, ModelCorrection, RobotFitOptions};
@@ -112,12 +113,40 @@ fn run(
                 .iter()
                 .map(|s| format!("{:.3?}", s.length_scales))
                 .collect();
+            // the distillation's cost section by section: section j from the file, the
+            // others corrected in memory
+            let per_section: Vec<String> = (0..r.file.sections.len())
+                .map(|j| {
+                    let mut hybrid = fit.file.clone();
+                    hybrid.sections[j].model = r.file.sections[j].model.clone();
+                    let mut c = r.correction.clone();
+                    c.sections[j].weights.iter_mut().for_each(|w| *w = [0.0; 3]);
+                    let robot = CorrectedRobot::new(&hybrid, Some(&c)).expect("hybrid");
+                    let e: Vec<f64> = test
+                        .counts
+                        .iter()
+                        .zip(&test.tips_m)
+                        .map(|(q, m)| {
+                            (robot.tip(q).expect("tip") - cable_core::nalgebra::Vector3::from(*m)).norm()
+                        })
+                        .collect();
+                    format!("{:.2}", rms(&e) * 1e3)
+                })
+                .collect();
+            let sds: Vec<String> = r
+                .correction
+                .sections
+                .iter()
+                .map(|s| format!("{:.2}", s.weight_sd_m * 1e3))
+                .collect();
             let text = format!(
-                ", distilled into {}; in memory {:.2} mm, noise sd {:.2} mm, length scales {}",
+                ", distilled into {}; in memory {:.2} mm (one section from the file: {} mm), noise sd {:.2} mm, length scales {}, weight sds {} mm",
                 r.families.join(", "),
                 rms(&e) * 1e3,
+                per_section.join(", "),
                 r.correction.noise_sd * 1e3,
-                ells.join(" ")
+                ells.join(" "),
+                sds.join(", ")
             );
             (r.file, text)
         }
@@ -150,6 +179,11 @@ fn main() {
     let mut worst: f64 = 0.0;
     let quick = args.iter().any(|a| a == "--skip-1");
     let kernel_only = args.iter().any(|a| a == "--kernel-only");
+    let only_samples: Option<usize> = args
+        .iter()
+        .position(|a| a == "--samples")
+        .and_then(|i| args.get(i + 1))
+        .map(|s| s.parse().expect("--samples takes an integer"));
     for k in 0..if quick { 0 } else { 5 } {
         let fitted = !kernel_only;
         let mut c = Corrections::zero(2);
@@ -180,7 +214,7 @@ fn main() {
     let priors: Vec<f64> = args
         .iter()
         .enumerate()
-        .filter(|(i, _)| *i == 0 || args[i - 1] != "--seed")
+        .filter(|(i, _)| *i == 0 || (args[i - 1] != "--seed" && args[i - 1] != "--samples"))
         .filter_map(|(_, a)| a.parse().ok())
         .collect();
     for n in [200, 1000] {
@@ -216,7 +250,7 @@ fn main() {
             None,
             ModelCorrection::Kernel,
             &mut rng,
-            true,
+            only_samples.is_none_or(|m| m == n),
         );
     }
     println!("(2) goals: <= 12 mm from 200 samples, <= 6 mm from 1,000");

@@ -272,12 +272,16 @@ impl<'a> Evidence<'a> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use crate::selection::SplitMix;
 
     /// A random linearised problem of two sections: `n` samples, `m` centres each.
-    fn problem(n: usize, m: usize, rng: &mut SplitMix) -> (Linearised, Vec<SectionCorrection>) {
+    pub(in crate::robot_fit) fn problem(
+        n: usize,
+        m: usize,
+        rng: &mut SplitMix,
+    ) -> (Linearised, Vec<SectionCorrection>) {
         let counts: Vec<Vec<[f64; 3]>> = (0..2)
             .map(|_| (0..n).map(|_| std::array::from_fn(|_| rng.uniform())).collect())
             .collect();

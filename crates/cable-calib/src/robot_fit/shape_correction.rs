@@ -15,7 +15,8 @@
 //! squared-exponential k_j with one length scale ell_jk per count channel k (automatic
 //! relevance determination) on counts scaled per channel to \[0, 1\], and
 //! w_jm ~ N(0, s_j² I_3). The hyperparameters (ell_jk, s_j and the residual noise sd)
-//! maximise the marginal likelihood (module `marginal_likelihood`); the posterior mean
+//! maximise the marginal likelihood (module `marginal_likelihood`: a coordinate search
+//! on a coarse grid of the log-hyperparameters, then BFGS from its best); the posterior mean
 //! is relinearised a few times (Gauss-Newton on the regularised least squares).
 //!
 //! The corrected robot is then written as an ordinary calibration file: every section's
@@ -303,11 +304,12 @@ fn score(ev: &mut Evidence, sections: &[SectionCorrection], h: &Hyper) -> Option
     ev.score(&with_length_scales(sections, &h.theta), &sd, h.theta[4 * k].exp())
 }
 
-/// Coordinate search of the log-hyperparameters, halving the step.
+/// Coordinate search of the log-hyperparameters on a coarse grid (steps of a factor 2,
+/// then 1.41), the start of [`refine_continuously`].
 fn search(ev: &mut Evidence, sections: &[SectionCorrection], h: &mut Hyper) -> Option<f64> {
     let mut best = score(ev, sections, h)?.0;
     let ell_bounds = (0.02f64.ln(), 2.0f64.ln());
-    for step in [2.0f64.ln(), 1.41f64.ln(), 1.19f64.ln()] {
+    for step in [2.0f64.ln(), 1.41f64.ln()] {
         for _ in 0..4 {
             let mut moved = false;
             for p in 0..h.theta.len() {
@@ -336,6 +338,62 @@ fn search(ev: &mut Evidence, sections: &[SectionCorrection], h: &mut Hyper) -> O
     Some(best)
 }
 
+/// BFGS iterations of [`refine_continuously`] after the coordinate search (each about
+/// 4 x sections + 2 evaluations of the marginal likelihood).
+const CONTINUOUS_ITERATIONS: usize = 12;
+
+/// The log-hyperparameters of `h` refined continuously from where they are by BFGS
+/// ([`crate::selection::gp::bfgs_n`]) on the negative log marginal likelihood, its
+/// gradient by forward differences (step 1e-4 in log units); the length scales kept in
+/// 0.02..2 (z units). Returns the objective at the end, never worse than at the start.
+fn refine_continuously(
+    ev: &mut Evidence,
+    sections: &[SectionCorrection],
+    h: &mut Hyper,
+    max_iter: usize,
+) -> Option<f64> {
+    const STEP: f64 = 1e-4;
+    let ell = 3 * sections.len();
+    let (lo, hi) = (0.02f64.ln(), 2.0f64.ln());
+    let mut value = |theta: &[f64]| -> Option<f64> {
+        if theta[..ell].iter().any(|t| !(lo..=hi).contains(t)) {
+            return None;
+        }
+        score(
+            ev,
+            sections,
+            &Hyper {
+                theta: theta.to_vec(),
+            },
+        )
+        .map(|(v, _)| v)
+    };
+    let start = value(&h.theta)?;
+    let (theta, best, _) = crate::selection::gp::bfgs_n(
+        |theta: &[f64]| {
+            let f = value(theta)?;
+            let mut g = Vec::with_capacity(theta.len());
+            let mut t = theta.to_vec();
+            for p in 0..theta.len() {
+                // a step off a bound goes the other way
+                let step = if p < ell && t[p] + STEP > hi { -STEP } else { STEP };
+                t[p] += step;
+                g.push((value(&t)? - f) / step);
+                t[p] = theta[p];
+            }
+            Some((f, g))
+        },
+        &h.theta,
+        max_iter,
+    )?;
+    if best < start {
+        h.theta = theta;
+        Some(best)
+    } else {
+        Some(start)
+    }
+}
+
 /// Fits the shape corrections of `file`'s sections to `samples` (module documentation).
 /// Errors say which sample the model cannot evaluate or what failed.
 pub fn fit_shape_correction(
@@ -345,6 +403,7 @@ pub fn fit_shape_correction(
 ) -> Result<ShapeCorrection, String> {
     let robot = CorrectedRobot::new(file, None).map_err(|e| e.to_string())?;
     let k = robot.robot.len();
+
     let mut sections = Vec::with_capacity(k);
     for j in 0..k {
         let q: Vec<[f64; 3]> = samples.counts.iter().map(|r| counts_of(r, j)).collect();
@@ -394,6 +453,8 @@ pub fn fit_shape_correction(
         if it < 1 {
             search(&mut ev, &sections, &mut hyper)
                 .ok_or("the shape correction's hyperparameter search failed")?;
+            refine_continuously(&mut ev, &sections, &mut hyper, CONTINUOUS_ITERATIONS)
+                .ok_or("the shape correction's hyperparameter refinement failed")?;
         }
         let (objective, w) = score(&mut ev, &sections, &hyper)
             .ok_or("the shape correction's posterior is not positive definite")?;
@@ -716,4 +777,118 @@ pub fn scale_noise(file: &CalibrationFile, scale: f64) -> CalibrationFile {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::marginal_likelihood::tests::problem;
+    use super::*;
+    use nalgebra::DMatrix;
+
+    /// The negative log marginal likelihood 0.5 (y^T K^-1 y + ln|K|) from the dense kernel
+    /// K = Phi D Phi^T + sd² I, Phi built entry by entry: an evaluation independent of
+    /// [`Evidence`]'s factorisations and caches.
+    fn dense_objective(lin: &Linearised, sections: &[SectionCorrection], theta: &[f64]) -> f64 {
+        let k = sections.len();
+        let sections = with_length_scales(sections, theta);
+        let n = lin.y.len() / 3;
+        let columns: usize = sections.iter().map(|s| 3 * s.centres.len()).sum();
+        let mut phi = DMatrix::zeros(3 * n, columns);
+        let mut prior = Vec::with_capacity(columns);
+        let mut off = 0;
+        for (j, s) in sections.iter().enumerate() {
+            let mut f = vec![0.0; s.centres.len()];
+            for i in 0..n {
+                s.features(lin.counts[j][i], &mut f);
+                for (c, fc) in f.iter().enumerate() {
+                    for a in 0..3 {
+                        for ch in 0..3 {
+                            phi[(3 * i + a, off + 3 * c + ch)] = lin.jac[j][i][a][ch] * fc;
+                        }
+                    }
+                }
+            }
+            prior.extend(std::iter::repeat_n(
+                (2.0 * theta[3 * k + j]).exp(),
+                3 * s.centres.len(),
+            ));
+            off += 3 * s.centres.len();
+        }
+        let d = DMatrix::from_diagonal(&DVector::from_vec(prior));
+        let kernel =
+            &phi * d * phi.transpose() + DMatrix::identity(3 * n, 3 * n) * (2.0 * theta[4 * k]).exp();
+        let ch = kernel.cholesky().unwrap();
+        let log_det: f64 = 2.0 * ch.l_dirty().diagonal().iter().map(|v| v.ln()).sum::<f64>();
+        0.5 * (lin.y.dot(&ch.solve(&lin.y)) + log_det)
+    }
+
+    /// The continuous refinement ends at a marginal likelihood at least as good as the
+    /// coordinate search's grid point (here strictly better), its value is the dense
+    /// evaluation's, and the dense objective is stationary there (central differences:
+    /// measured largest component 0.064 against 89 at the grid point).
+    #[test]
+    fn continuous_refinement_improves_on_the_grid() {
+        let mut rng = SplitMix(17);
+        let (mut lin, sections) = problem(40, 8, &mut rng);
+        // targets drawn from the model: weights of sd 2 mm and 0.3 mm, noise 0.2 mm
+        let truth = [2e-3, 0.3e-3];
+        let mut y = DVector::zeros(lin.y.len());
+        for (j, s) in sections.iter().enumerate() {
+            let w: Vec<[f64; 3]> = (0..s.centres.len())
+                .map(|_| std::array::from_fn(|_| truth[j] * rng.normal()))
+                .collect();
+            let mut f = vec![0.0; s.centres.len()];
+            for i in 0..lin.counts[j].len() {
+                s.features(lin.counts[j][i], &mut f);
+                for a in 0..3 {
+                    y[3 * i + a] += (0..3)
+                        .map(|ch| {
+                            lin.jac[j][i][a][ch] * f.iter().zip(&w).map(|(fc, wc)| fc * wc[ch]).sum::<f64>()
+                        })
+                        .sum::<f64>();
+                }
+            }
+        }
+        for v in y.iter_mut() {
+            *v += 0.2e-3 * rng.normal();
+        }
+        lin.y = y;
+        let k = sections.len();
+        let mut h = Hyper {
+            theta: [
+                vec![0.2f64.ln(); 3 * k],
+                vec![1e-3f64.ln(); k],
+                vec![1e-3f64.ln()],
+            ]
+            .concat(),
+        };
+        let mut ev = Evidence::new(&lin, &[8, 8]);
+        let grid = search(&mut ev, &sections, &mut h).unwrap();
+        let grid_theta = h.theta.clone();
+        let refined = refine_continuously(&mut ev, &sections, &mut h, 50).unwrap();
+        assert!(refined < grid - 1e-3, "grid {grid}, refined {refined}");
+        let dense = dense_objective(&lin, &sections, &h.theta);
+        assert!(
+            (dense - refined).abs() < 1e-8 * dense.abs(),
+            "{dense} vs {refined}"
+        );
+        assert!((dense_objective(&lin, &sections, &grid_theta) - grid).abs() < 1e-8 * grid.abs());
+        let gradient = |theta: &[f64]| -> f64 {
+            let mut largest = 0.0f64;
+            for p in 0..theta.len() {
+                let (mut a, mut b) = (theta.to_vec(), theta.to_vec());
+                a[p] += 1e-4;
+                b[p] -= 1e-4;
+                let g = (dense_objective(&lin, &sections, &a) - dense_objective(&lin, &sections, &b)) / 2e-4;
+                largest = largest.max(g.abs());
+            }
+            largest
+        };
+        let (at_refined, at_grid) = (gradient(&h.theta), gradient(&grid_theta));
+        // (forward differences steer the refinement: it stops within their error)
+        assert!(
+            at_refined < 0.1 && at_grid > 100.0 * at_refined,
+            "gradient {at_refined} (grid {at_grid})"
+        );
+    }
 }

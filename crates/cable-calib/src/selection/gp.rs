@@ -149,18 +149,44 @@ fn log_det(c: &Cholesky<f64, Dyn>) -> f64 {
 }
 
 /// Minimises `f` by BFGS with a backtracking line search. Returns (x, f(x), iterations);
-/// `None` when `f` fails at `x0` or the [`super::progress`] scope asks to stop.
+/// `None` when `f` fails at `x0` or the [`super::progress`] scope asks to stop. The
+/// four log-hyperparameters of the kernel family; [`bfgs_n`] for any dimension.
 pub fn bfgs(
     mut f: impl FnMut(&[f64; 4]) -> Option<(f64, [f64; 4])>,
     x0: [f64; 4],
     max_iter: usize,
 ) -> Option<([f64; 4], f64, usize)> {
-    let (mut fx, mut g) = f(&x0)?;
-    let mut x = x0;
-    let mut hinv = [[0.0; 4]; 4];
-    for (i, r) in hinv.iter_mut().enumerate() {
-        r[i] = 1.0;
-    }
+    let (x, fx, it) = bfgs_n(
+        |x: &[f64]| {
+            let (v, g) = f(&std::array::from_fn(|i| x[i]))?;
+            Some((v, g.to_vec()))
+        },
+        &x0,
+        max_iter,
+    )?;
+    Some((std::array::from_fn(|i| x[i]), fx, it))
+}
+
+/// [`bfgs`] in any dimension: minimises `f` (value and gradient) from `x0`, each step
+/// capped at 2 units of every coordinate (log-parameters), stopping when the largest
+/// gradient component is below 1e-6 (1 + |f|), when a step no longer lowers `f`, or after
+/// `max_iter` iterations. Returns (x, f(x), iterations); `None` when `f` fails at `x0` or
+/// the [`super::progress`] scope asks to stop.
+pub fn bfgs_n(
+    mut f: impl FnMut(&[f64]) -> Option<(f64, Vec<f64>)>,
+    x0: &[f64],
+    max_iter: usize,
+) -> Option<(Vec<f64>, f64, usize)> {
+    let n = x0.len();
+    let identity = |scale: f64| -> Vec<Vec<f64>> {
+        (0..n)
+            .map(|i| (0..n).map(|j| if i == j { scale } else { 0.0 }).collect())
+            .collect()
+    };
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let (mut fx, mut g) = f(x0)?;
+    let mut x = x0.to_vec();
+    let mut hinv = identity(1.0);
     let mut first = true;
     for it in 0..max_iter {
         if super::progress::cancelled() {
@@ -170,28 +196,20 @@ pub fn bfgs(
         if gmax < 1e-6 * (1.0 + fx.abs()) {
             return Some((x, fx, it));
         }
-        let mut dir = [0.0; 4];
-        for i in 0..4 {
-            for j in 0..4 {
-                dir[i] -= hinv[i][j] * g[j];
-            }
-        }
-        let mut slope: f64 = (0..4).map(|i| dir[i] * g[i]).sum();
+        let mut dir: Vec<f64> = hinv.iter().map(|r| -dot(r, &g)).collect();
+        let mut slope = dot(&dir, &g);
         if slope >= 0.0 {
             // not a descent direction: restart from steepest descent
-            hinv = [[0.0; 4]; 4];
-            for (i, r) in hinv.iter_mut().enumerate() {
-                r[i] = 1.0;
-            }
-            dir = g.map(|v| -v);
-            slope = -(0..4).map(|i| g[i] * g[i]).sum::<f64>();
+            hinv = identity(1.0);
+            dir = g.iter().map(|v| -v).collect();
+            slope = -dot(&g, &g);
         }
         // cap the step at 2 units of log-parameter
         let dnorm = dir.iter().fold(0.0f64, |a, b| a.max(b.abs()));
         let mut step = if dnorm > 2.0 { 2.0 / dnorm } else { 1.0 };
         let mut accepted = None;
         for _ in 0..40 {
-            let xn: [f64; 4] = std::array::from_fn(|i| x[i] + step * dir[i]);
+            let xn: Vec<f64> = x.iter().zip(&dir).map(|(a, d)| a + step * d).collect();
             if let Some((fnew, gnew)) = f(&xn) {
                 if fnew <= fx + 1e-4 * step * slope {
                     accepted = Some((xn, fnew, gnew));
@@ -203,9 +221,9 @@ pub fn bfgs(
         let Some((xn, fnew, gnew)) = accepted else {
             return Some((x, fx, it));
         };
-        let s: [f64; 4] = std::array::from_fn(|i| xn[i] - x[i]);
-        let yv: [f64; 4] = std::array::from_fn(|i| gnew[i] - g[i]);
-        let sy: f64 = (0..4).map(|i| s[i] * yv[i]).sum();
+        let s: Vec<f64> = xn.iter().zip(&x).map(|(a, b)| a - b).collect();
+        let yv: Vec<f64> = gnew.iter().zip(&g).map(|(a, b)| a - b).collect();
+        let sy = dot(&s, &yv);
         let converged = (fx - fnew).abs() < 1e-12 * (1.0 + fx.abs());
         x = xn;
         let fold = fx;
@@ -213,24 +231,14 @@ pub fn bfgs(
         g = gnew;
         if sy > 1e-12 {
             if first {
-                let yy: f64 = yv.iter().map(|v| v * v).sum();
-                let scale = sy / yy;
-                for (i, r) in hinv.iter_mut().enumerate() {
-                    *r = [0.0; 4];
-                    r[i] = scale;
-                }
+                hinv = identity(sy / dot(&yv, &yv));
                 first = false;
             }
             let rho = 1.0 / sy;
-            let mut hy = [0.0; 4];
-            for i in 0..4 {
-                for j in 0..4 {
-                    hy[i] += hinv[i][j] * yv[j];
-                }
-            }
-            let yhy: f64 = (0..4).map(|i| yv[i] * hy[i]).sum();
-            for i in 0..4 {
-                for j in 0..4 {
+            let hy: Vec<f64> = hinv.iter().map(|r| dot(r, &yv)).collect();
+            let yhy = dot(&yv, &hy);
+            for i in 0..n {
+                for j in 0..n {
                     hinv[i][j] +=
                         -rho * (hy[i] * s[j] + s[i] * hy[j]) + (rho * rho * yhy + rho) * s[i] * s[j];
                 }
