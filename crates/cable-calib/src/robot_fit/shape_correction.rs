@@ -533,7 +533,13 @@ pub fn distil(
     Ok(out)
 }
 
-/// Section `j` of `corrected` distilled (see [`distil`]).
+/// Section `j` of `corrected` distilled (see [`distil`]). The family is chosen by
+/// held-out tips: every family is fitted to the pseudo-observations at the training
+/// counts and the even samples' counts and judged by the odd samples' measured tips (the
+/// other sections corrected in memory), so that the choice rewards how a family
+/// interpolates the corrected shape between the points it was fitted to, not how closely
+/// it passes through them; the best is then refitted to every point (the next best when
+/// that fails or the format refuses it).
 fn distil_section(
     corrected: &CorrectedRobot,
     correction: &ShapeCorrection,
@@ -542,77 +548,99 @@ fn distil_section(
     entry: &SectionEntry,
 ) -> Result<ModelEntry, String> {
     let cs = *corrected.robot.section(j).expect("section index in range");
-    let mut points: Vec<[f64; 3]> = samples.counts.iter().map(|r| counts_of(r, j)).collect();
-    if let Some(t) = entry.training_counts() {
-        points.extend(t.iter().copied());
-    }
-    points.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
-    points.dedup();
-    let mut observed = Vec::with_capacity(points.len());
-    let mut rng = SplitMix(0x5eed + j as u64);
-    for q in &points {
-        let mut o = cs
-            .prediction(*q)
-            .map_err(|e| format!("section {}: {e}", entry.name))?
-            .observed;
-        let d = correction.sections[j].delta(*q);
-        for k in 0..3 {
-            o[k] += d[k] + PSEUDO_NOISE_M * rng.normal();
+    let training: Vec<[f64; 3]> = entry.training_counts().map(|t| t.to_vec()).unwrap_or_default();
+    // the pseudo-observations at the section counts of `rows` and its training counts
+    let pseudo = |rows: &mut dyn Iterator<Item = usize>| -> Result<(Vec<[f64; 3]>, Vec<[f64; 3]>), String> {
+        let mut points: Vec<[f64; 3]> = rows.map(|i| counts_of(&samples.counts[i], j)).collect();
+        points.extend(training.iter().copied());
+        points.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+        points.dedup();
+        let mut observed = Vec::with_capacity(points.len());
+        let mut rng = SplitMix(0x5eed + j as u64);
+        for q in &points {
+            let mut o = cs
+                .prediction(*q)
+                .map_err(|e| format!("section {}: {e}", entry.name))?
+                .observed;
+            let d = correction.sections[j].delta(*q);
+            for k in 0..3 {
+                o[k] += d[k] + PSEUDO_NOISE_M * rng.normal();
+            }
+            observed.push(o);
         }
-        observed.push(o);
-    }
-    let mut best: Option<(f64, ModelEntry)> = None;
-    for family in distillation_families() {
-        let fitted = match family {
-            // the approximate search: O(n m²) on the many pseudo-observations
-            Family::Kernel(w) => fit_kernel_with(
-                &Family::name(&family),
-                &cs.section,
-                &points,
-                &observed,
-                w,
-                None,
-                true,
-                Search::Inducing(SEARCH_CENTRES),
-            ),
-            _ => family.fit(&cs.section, &points, &observed, &WarmStart::new()),
-        };
-        let Ok(fitted) = fitted else {
-            continue;
-        };
+        Ok((points, observed))
+    };
+    let fit = |family: &Family, points: &[[f64; 3]], observed: &[[f64; 3]]| match family {
+        // the approximate search: O(n m²) on the many pseudo-observations
+        Family::Kernel(w) => fit_kernel_with(
+            &Family::name(family),
+            &cs.section,
+            points,
+            observed,
+            *w,
+            None,
+            true,
+            Search::Inducing(SEARCH_CENTRES),
+        ),
+        _ => family.fit(&cs.section, points, observed, &WarmStart::new()),
+    };
+    // RMS distance (m) of the tips at `rows` to the measured ones with this section's
+    // model; `None` when a tip cannot be evaluated
+    let tip_rms = |model: &cable_core::BasisModel<f64>, rows: &[usize]| -> Option<f64> {
         let sec = CalibratedSection {
             section: cs.section,
-            model: cable_core::CountModel::Basis(fitted.model),
+            model: cable_core::CountModel::Basis(*model),
         };
-        // judged by the measured tips, the other sections corrected in memory
         let mut sum = 0.0;
-        let mut ok = true;
-        for (row, m) in samples.counts.iter().zip(&samples.tips_m) {
-            match corrected.tip_with(row, j, &sec) {
-                Ok(t) => sum += (t - Vector3::from(*m)).norm_squared(),
-                Err(_) => ok = false,
-            }
+        for &i in rows {
+            let t = corrected.tip_with(&samples.counts[i], j, &sec).ok()?;
+            sum += (t - Vector3::from(samples.tips_m[i])).norm_squared();
         }
-        if !ok {
+        Some((sum / rows.len().max(1) as f64).sqrt())
+    };
+    let n = samples.len();
+    let judged: Vec<usize> = (1..n).step_by(2).collect();
+    let (choice_points, choice_observed) = if judged.is_empty() {
+        pseudo(&mut (0..n))?
+    } else {
+        pseudo(&mut (0..n).step_by(2))?
+    };
+    let judged = if judged.is_empty() {
+        (0..n).collect()
+    } else {
+        judged
+    };
+    let mut ranked: Vec<(f64, Family)> = distillation_families()
+        .into_iter()
+        .filter_map(|family| {
+            let fitted = fit(&family, &choice_points, &choice_observed).ok()?;
+            Some((tip_rms(&fitted.model, &judged)?, family))
+        })
+        .collect();
+    ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (points, observed) = pseudo(&mut (0..n))?;
+    let every: Vec<usize> = (0..n).collect();
+    for (_, family) in ranked {
+        let Ok(fitted) = fit(&family, &points, &observed) else {
             continue;
-        }
-        let rms = (sum / samples.len() as f64).sqrt();
-        if best.as_ref().map(|(b, _)| rms < *b).unwrap_or(true) {
-            let name = Family::name(&family);
-            let model = ModelEntry::from_basis_model(&fitted.model, Some(&name), None, Some(points.clone()));
-            // only a model the format reads back is kept (the reader's plausibility
-            // checks refuse, e.g., a near-singular precision factor)
-            let mut candidate = entry.clone();
-            candidate.model = model.clone();
-            let one = CalibrationFile::single(candidate);
-            if CalibrationFile::parse(&one.to_json(), "distilled").is_ok() {
-                best = Some((rms, model));
-            }
+        };
+        let name = Family::name(&family);
+        let model = ModelEntry::from_basis_model(&fitted.model, Some(&name), None, Some(points.clone()));
+        // only a model the format reads back is kept (the reader's plausibility checks
+        // refuse, e.g., a near-singular precision factor)
+        let mut candidate = entry.clone();
+        candidate.model = model.clone();
+        let one = CalibrationFile::single(candidate);
+        if tip_rms(&fitted.model, &every).is_some()
+            && CalibrationFile::parse(&one.to_json(), "distilled").is_ok()
+        {
+            return Ok(model);
         }
     }
-    let (_, model) =
-        best.ok_or_else(|| format!("section {}: no family fits the corrected shape", entry.name))?;
-    Ok(model)
+    Err(format!(
+        "section {}: no family fits the corrected shape",
+        entry.name
+    ))
 }
 
 /// A robot refined by [`refine`]: the distilled file (covariances not yet rescaled), the
