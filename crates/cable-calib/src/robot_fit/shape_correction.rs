@@ -533,6 +533,9 @@ pub fn distil(
     Ok(out)
 }
 
+/// Counts and the corrected observed changes (m) there, as a family is fitted to them.
+type PseudoObservations = (Vec<[f64; 3]>, Vec<[f64; 3]>);
+
 /// Section `j` of `corrected` distilled (see [`distil`]). The family is chosen by
 /// held-out tips: every family is fitted to the pseudo-observations at the training
 /// counts and the even samples' counts and judged by the odd samples' measured tips (the
@@ -550,7 +553,7 @@ fn distil_section(
     let cs = *corrected.robot.section(j).expect("section index in range");
     let training: Vec<[f64; 3]> = entry.training_counts().map(|t| t.to_vec()).unwrap_or_default();
     // the pseudo-observations at the section counts of `rows` and its training counts
-    let pseudo = |rows: &mut dyn Iterator<Item = usize>| -> Result<(Vec<[f64; 3]>, Vec<[f64; 3]>), String> {
+    let pseudo = |rows: &mut dyn Iterator<Item = usize>| -> Result<PseudoObservations, String> {
         let mut points: Vec<[f64; 3]> = rows.map(|i| counts_of(&samples.counts[i], j)).collect();
         points.extend(training.iter().copied());
         points.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
