@@ -22,8 +22,9 @@
 //! The corrected robot is then written as an ordinary calibration file: every section's
 //! corrected shape function (its count model plus delta_j) is distilled into a family
 //! the format already has, fitted by [`crate::selection`] to pseudo-observations at the
-//! section's sample counts and its training counts, and the one whose tips match the
-//! pseudo-observations best is kept. Its predictive covariance is rescaled (one factor
+//! section's sample counts and its training counts, the family chosen by held-out
+//! measured tips (fitted without half the samples' counts, judged on their tips) and
+//! refitted to every point. Its predictive covariance is rescaled (one factor
 //! on every section's noise covariance) so that the tip residuals have a mean squared
 //! Mahalanobis distance of 3 (the held-out ones when [`super::fit_robot`] runs folds).
 
