@@ -543,7 +543,8 @@ type PseudoObservations = (Vec<[f64; 3]>, Vec<[f64; 3]>);
 /// other sections corrected in memory), so that the choice rewards how a family
 /// interpolates the corrected shape between the points it was fitted to, not how closely
 /// it passes through them; the best is then refitted to every point (the next best when
-/// that fails or the format refuses it).
+/// that fails or the format refuses it), a kernel family's hyperparameter search
+/// starting from where the choice's fit ended.
 fn distil_section(
     corrected: &CorrectedRobot,
     correction: &ShapeCorrection,
@@ -574,20 +575,21 @@ fn distil_section(
         }
         Ok((points, observed))
     };
-    let fit = |family: &Family, points: &[[f64; 3]], observed: &[[f64; 3]]| match family {
-        // the approximate search: O(n m²) on the many pseudo-observations
-        Family::Kernel(w) => fit_kernel_with(
-            &Family::name(family),
-            &cs.section,
-            points,
-            observed,
-            *w,
-            None,
-            true,
-            Search::Inducing(SEARCH_CENTRES),
-        ),
-        _ => family.fit(&cs.section, points, observed, &WarmStart::new()),
-    };
+    let fit =
+        |family: &Family, points: &[[f64; 3]], observed: &[[f64; 3]], warm: Option<[f64; 4]>| match family {
+            // the approximate search: O(n m²) on the many pseudo-observations
+            Family::Kernel(w) => fit_kernel_with(
+                &Family::name(family),
+                &cs.section,
+                points,
+                observed,
+                *w,
+                warm,
+                true,
+                Search::Inducing(SEARCH_CENTRES),
+            ),
+            _ => family.fit(&cs.section, points, observed, &WarmStart::new()),
+        };
     // RMS distance (m) of the tips at `rows` to the measured ones with this section's
     // model; `None` when a tip cannot be evaluated
     let tip_rms = |model: &cable_core::BasisModel<f64>, rows: &[usize]| -> Option<f64> {
@@ -614,18 +616,20 @@ fn distil_section(
     } else {
         judged
     };
-    let mut ranked: Vec<(f64, Family)> = distillation_families()
+    // (rms, family, the kernel hyperparameters that warm-start the refit)
+    let mut ranked: Vec<(f64, Family, Option<[f64; 4]>)> = distillation_families()
         .into_iter()
         .filter_map(|family| {
-            let fitted = fit(&family, &choice_points, &choice_observed).ok()?;
-            Some((tip_rms(&fitted.model, &judged)?, family))
+            let fitted = fit(&family, &choice_points, &choice_observed, None).ok()?;
+            let warm = fitted.info.kernel.map(|k| k.theta);
+            Some((tip_rms(&fitted.model, &judged)?, family, warm))
         })
         .collect();
     ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
     let (points, observed) = pseudo(&mut (0..n))?;
     let every: Vec<usize> = (0..n).collect();
-    for (_, family) in ranked {
-        let Ok(fitted) = fit(&family, &points, &observed) else {
+    for (_, family, warm) in ranked {
+        let Ok(fitted) = fit(&family, &points, &observed, warm) else {
             continue;
         };
         let name = Family::name(&family);
