@@ -16,8 +16,8 @@
 //! relevance determination) on counts scaled per channel to \[0, 1\], and
 //! w_jm ~ N(0, s_j² I_3). The hyperparameters (ell_jk, s_j and the residual noise sd)
 //! maximise the marginal likelihood (module `marginal_likelihood`: a coordinate search
-//! on a coarse grid of the log-hyperparameters, then BFGS from its best); the posterior mean
-//! is relinearised a few times (Gauss-Newton on the regularised least squares).
+//! on a coarse grid of the log-hyperparameters, then BFGS from its best); the posterior
+//! mean is relinearised a few times (Gauss-Newton on the regularised least squares).
 //!
 //! The corrected robot is then written as an ordinary calibration file: every section's
 //! corrected shape function (its count model plus delta_j) is distilled into a family
@@ -404,7 +404,6 @@ pub fn fit_shape_correction(
 ) -> Result<ShapeCorrection, String> {
     let robot = CorrectedRobot::new(file, None).map_err(|e| e.to_string())?;
     let k = robot.robot.len();
-
     let mut sections = Vec::with_capacity(k);
     for j in 0..k {
         let q: Vec<[f64; 3]> = samples.counts.iter().map(|r| counts_of(r, j)).collect();

@@ -301,7 +301,9 @@ fn kernel_model_correction_learns_a_smooth_shape_change() {
     let g = rms(&tip_errors(&geometric.file, &test).unwrap());
     let fit = fit_robot(&model, &train, &kernel).unwrap();
     let k = rms(&tip_errors(&fit.file, &test).unwrap());
-    // measured: start 25.4 mm, geometry 19.1 mm, corrected 3.5 mm
+    // measured: start 25.4 mm, geometry 19.1 mm, corrected 4.4 mm (3.5 mm when the
+    // family was chosen by the training tips: `kernel` for the distal section, where the
+    // held-out half picks `kernel_sqrt`)
     assert!(start > 0.02 && g > 0.015, "start {start}, geometry {g}");
     assert!(k < 5e-3, "start {start}, geometry {g}, corrected {k}");
     let shape = fit.shape.as_ref().unwrap();
@@ -345,7 +347,7 @@ fn distilled_file_matches_the_in_memory_correction() {
     }
     let (m, d) = (rms(&to_plant), rms(&between));
     let f = rms(&tip_errors(&refined.file, &test).unwrap());
-    // measured: start 22.2 mm, in memory 0.55 mm, file 3.9 mm, the two 3.9 mm apart
+    // measured: start 22.2 mm, in memory 0.54 mm, file 3.5 mm, the two 3.5 mm apart
     assert!(start > 0.02, "start {start}");
     assert!(m < 1e-3 && f < 6e-3, "start {start}, in memory {m}, file {f}");
     assert!(d < 6e-3, "distilled vs in memory {d} (start {start})");
