@@ -15,14 +15,16 @@
 //! squared-exponential k_j with one length scale ell_jk per count channel k (automatic
 //! relevance determination) on counts scaled per channel to \[0, 1\], and
 //! w_jm ~ N(0, s_j² I_3). The hyperparameters (ell_jk, s_j and the residual noise sd)
-//! maximise the marginal likelihood (module `marginal_likelihood`); the posterior mean
-//! is relinearised a few times (Gauss-Newton on the regularised least squares).
+//! maximise the marginal likelihood (module `marginal_likelihood`: a coordinate search
+//! on a coarse grid of the log-hyperparameters, then BFGS from its best); the posterior
+//! mean is relinearised a few times (Gauss-Newton on the regularised least squares).
 //!
 //! The corrected robot is then written as an ordinary calibration file: every section's
 //! corrected shape function (its count model plus delta_j) is distilled into a family
 //! the format already has, fitted by [`crate::selection`] to pseudo-observations at the
-//! section's sample counts and its training counts, and the one whose tips match the
-//! pseudo-observations best is kept. Its predictive covariance is rescaled (one factor
+//! section's sample counts and its training counts, the family chosen by held-out
+//! measured tips (fitted without half the samples' counts, judged on their tips) and
+//! refitted to every point. Its predictive covariance is rescaled (one factor
 //! on every section's noise covariance) so that the tip residuals have a mean squared
 //! Mahalanobis distance of 3 (the held-out ones when [`super::fit_robot`] runs folds).
 
@@ -303,11 +305,12 @@ fn score(ev: &mut Evidence, sections: &[SectionCorrection], h: &Hyper) -> Option
     ev.score(&with_length_scales(sections, &h.theta), &sd, h.theta[4 * k].exp())
 }
 
-/// Coordinate search of the log-hyperparameters, halving the step.
+/// Coordinate search of the log-hyperparameters on a coarse grid (steps of a factor 2,
+/// then 1.41), the start of [`refine_continuously`].
 fn search(ev: &mut Evidence, sections: &[SectionCorrection], h: &mut Hyper) -> Option<f64> {
     let mut best = score(ev, sections, h)?.0;
     let ell_bounds = (0.02f64.ln(), 2.0f64.ln());
-    for step in [2.0f64.ln(), 1.41f64.ln(), 1.19f64.ln()] {
+    for step in [2.0f64.ln(), 1.41f64.ln()] {
         for _ in 0..4 {
             let mut moved = false;
             for p in 0..h.theta.len() {
@@ -334,6 +337,62 @@ fn search(ev: &mut Evidence, sections: &[SectionCorrection], h: &mut Hyper) -> O
         }
     }
     Some(best)
+}
+
+/// BFGS iterations of [`refine_continuously`] after the coordinate search (each about
+/// 4 x sections + 2 evaluations of the marginal likelihood).
+const CONTINUOUS_ITERATIONS: usize = 12;
+
+/// The log-hyperparameters of `h` refined continuously from where they are by BFGS
+/// ([`crate::selection::gp::bfgs_n`]) on the negative log marginal likelihood, its
+/// gradient by forward differences (step 1e-4 in log units); the length scales kept in
+/// 0.02..2 (z units). Returns the objective at the end, never worse than at the start.
+fn refine_continuously(
+    ev: &mut Evidence,
+    sections: &[SectionCorrection],
+    h: &mut Hyper,
+    max_iter: usize,
+) -> Option<f64> {
+    const STEP: f64 = 1e-4;
+    let ell = 3 * sections.len();
+    let (lo, hi) = (0.02f64.ln(), 2.0f64.ln());
+    let mut value = |theta: &[f64]| -> Option<f64> {
+        if theta[..ell].iter().any(|t| !(lo..=hi).contains(t)) {
+            return None;
+        }
+        score(
+            ev,
+            sections,
+            &Hyper {
+                theta: theta.to_vec(),
+            },
+        )
+        .map(|(v, _)| v)
+    };
+    let start = value(&h.theta)?;
+    let (theta, best, _) = crate::selection::gp::bfgs_n(
+        |theta: &[f64]| {
+            let f = value(theta)?;
+            let mut g = Vec::with_capacity(theta.len());
+            let mut t = theta.to_vec();
+            for p in 0..theta.len() {
+                // a step off a bound goes the other way
+                let step = if p < ell && t[p] + STEP > hi { -STEP } else { STEP };
+                t[p] += step;
+                g.push((value(&t)? - f) / step);
+                t[p] = theta[p];
+            }
+            Some((f, g))
+        },
+        &h.theta,
+        max_iter,
+    )?;
+    if best < start {
+        h.theta = theta;
+        Some(best)
+    } else {
+        Some(start)
+    }
 }
 
 /// Fits the shape corrections of `file`'s sections to `samples` (module documentation).
@@ -394,6 +453,8 @@ pub fn fit_shape_correction(
         if it < 1 {
             search(&mut ev, &sections, &mut hyper)
                 .ok_or("the shape correction's hyperparameter search failed")?;
+            refine_continuously(&mut ev, &sections, &mut hyper, CONTINUOUS_ITERATIONS)
+                .ok_or("the shape correction's hyperparameter refinement failed")?;
         }
         let (objective, w) = score(&mut ev, &sections, &hyper)
             .ok_or("the shape correction's posterior is not positive definite")?;
@@ -472,7 +533,17 @@ pub fn distil(
     Ok(out)
 }
 
-/// Section `j` of `corrected` distilled (see [`distil`]).
+/// Counts and the corrected observed changes (m) there, as a family is fitted to them.
+type PseudoObservations = (Vec<[f64; 3]>, Vec<[f64; 3]>);
+
+/// Section `j` of `corrected` distilled (see [`distil`]). The family is chosen by
+/// held-out tips: every family is fitted to the pseudo-observations at the training
+/// counts and the even samples' counts and judged by the odd samples' measured tips (the
+/// other sections corrected in memory), so that the choice rewards how a family
+/// interpolates the corrected shape between the points it was fitted to, not how closely
+/// it passes through them; the best is then refitted to every point (the next best when
+/// that fails or the format refuses it), a kernel family's hyperparameter search
+/// starting from where the choice's fit ended.
 fn distil_section(
     corrected: &CorrectedRobot,
     correction: &ShapeCorrection,
@@ -481,77 +552,102 @@ fn distil_section(
     entry: &SectionEntry,
 ) -> Result<ModelEntry, String> {
     let cs = *corrected.robot.section(j).expect("section index in range");
-    let mut points: Vec<[f64; 3]> = samples.counts.iter().map(|r| counts_of(r, j)).collect();
-    if let Some(t) = entry.training_counts() {
-        points.extend(t.iter().copied());
-    }
-    points.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
-    points.dedup();
-    let mut observed = Vec::with_capacity(points.len());
-    let mut rng = SplitMix(0x5eed + j as u64);
-    for q in &points {
-        let mut o = cs
-            .prediction(*q)
-            .map_err(|e| format!("section {}: {e}", entry.name))?
-            .observed;
-        let d = correction.sections[j].delta(*q);
-        for k in 0..3 {
-            o[k] += d[k] + PSEUDO_NOISE_M * rng.normal();
+    let training: Vec<[f64; 3]> = entry.training_counts().map(|t| t.to_vec()).unwrap_or_default();
+    // the pseudo-observations at the section counts of `rows` and its training counts
+    let pseudo = |rows: &mut dyn Iterator<Item = usize>| -> Result<PseudoObservations, String> {
+        let mut points: Vec<[f64; 3]> = rows.map(|i| counts_of(&samples.counts[i], j)).collect();
+        points.extend(training.iter().copied());
+        points.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+        points.dedup();
+        let mut observed = Vec::with_capacity(points.len());
+        let mut rng = SplitMix(0x5eed + j as u64);
+        for q in &points {
+            let mut o = cs
+                .prediction(*q)
+                .map_err(|e| format!("section {}: {e}", entry.name))?
+                .observed;
+            let d = correction.sections[j].delta(*q);
+            for k in 0..3 {
+                o[k] += d[k] + PSEUDO_NOISE_M * rng.normal();
+            }
+            observed.push(o);
         }
-        observed.push(o);
-    }
-    let mut best: Option<(f64, ModelEntry)> = None;
-    for family in distillation_families() {
-        let fitted = match family {
+        Ok((points, observed))
+    };
+    let fit =
+        |family: &Family, points: &[[f64; 3]], observed: &[[f64; 3]], warm: Option<[f64; 4]>| match family {
             // the approximate search: O(n m²) on the many pseudo-observations
             Family::Kernel(w) => fit_kernel_with(
-                &Family::name(&family),
+                &Family::name(family),
                 &cs.section,
-                &points,
-                &observed,
-                w,
-                None,
+                points,
+                observed,
+                *w,
+                warm,
                 true,
                 Search::Inducing(SEARCH_CENTRES),
             ),
-            _ => family.fit(&cs.section, &points, &observed, &WarmStart::new()),
+            _ => family.fit(&cs.section, points, observed, &WarmStart::new()),
         };
-        let Ok(fitted) = fitted else {
-            continue;
-        };
+    // RMS distance (m) of the tips at `rows` to the measured ones with this section's
+    // model; `None` when a tip cannot be evaluated
+    let tip_rms = |model: &cable_core::BasisModel<f64>, rows: &[usize]| -> Option<f64> {
         let sec = CalibratedSection {
             section: cs.section,
-            model: cable_core::CountModel::Basis(fitted.model),
+            model: cable_core::CountModel::Basis(*model),
         };
-        // judged by the measured tips, the other sections corrected in memory
         let mut sum = 0.0;
-        let mut ok = true;
-        for (row, m) in samples.counts.iter().zip(&samples.tips_m) {
-            match corrected.tip_with(row, j, &sec) {
-                Ok(t) => sum += (t - Vector3::from(*m)).norm_squared(),
-                Err(_) => ok = false,
-            }
+        for &i in rows {
+            let t = corrected.tip_with(&samples.counts[i], j, &sec).ok()?;
+            sum += (t - Vector3::from(samples.tips_m[i])).norm_squared();
         }
-        if !ok {
+        Some((sum / rows.len().max(1) as f64).sqrt())
+    };
+    let n = samples.len();
+    let judged: Vec<usize> = (1..n).step_by(2).collect();
+    let (choice_points, choice_observed) = if judged.is_empty() {
+        pseudo(&mut (0..n))?
+    } else {
+        pseudo(&mut (0..n).step_by(2))?
+    };
+    let judged = if judged.is_empty() {
+        (0..n).collect()
+    } else {
+        judged
+    };
+    // (rms, family, the kernel hyperparameters that warm-start the refit)
+    let mut ranked: Vec<(f64, Family, Option<[f64; 4]>)> = distillation_families()
+        .into_iter()
+        .filter_map(|family| {
+            let fitted = fit(&family, &choice_points, &choice_observed, None).ok()?;
+            let warm = fitted.info.kernel.map(|k| k.theta);
+            Some((tip_rms(&fitted.model, &judged)?, family, warm))
+        })
+        .collect();
+    ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (points, observed) = pseudo(&mut (0..n))?;
+    let every: Vec<usize> = (0..n).collect();
+    for (_, family, warm) in ranked {
+        let Ok(fitted) = fit(&family, &points, &observed, warm) else {
             continue;
-        }
-        let rms = (sum / samples.len() as f64).sqrt();
-        if best.as_ref().map(|(b, _)| rms < *b).unwrap_or(true) {
-            let name = Family::name(&family);
-            let model = ModelEntry::from_basis_model(&fitted.model, Some(&name), None, Some(points.clone()));
-            // only a model the format reads back is kept (the reader's plausibility
-            // checks refuse, e.g., a near-singular precision factor)
-            let mut candidate = entry.clone();
-            candidate.model = model.clone();
-            let one = CalibrationFile::single(candidate);
-            if CalibrationFile::parse(&one.to_json(), "distilled").is_ok() {
-                best = Some((rms, model));
-            }
+        };
+        let name = Family::name(&family);
+        let model = ModelEntry::from_basis_model(&fitted.model, Some(&name), None, Some(points.clone()));
+        // only a model the format reads back is kept (the reader's plausibility checks
+        // refuse, e.g., a near-singular precision factor)
+        let mut candidate = entry.clone();
+        candidate.model = model.clone();
+        let one = CalibrationFile::single(candidate);
+        if tip_rms(&fitted.model, &every).is_some()
+            && CalibrationFile::parse(&one.to_json(), "distilled").is_ok()
+        {
+            return Ok(model);
         }
     }
-    let (_, model) =
-        best.ok_or_else(|| format!("section {}: no family fits the corrected shape", entry.name))?;
-    Ok(model)
+    Err(format!(
+        "section {}: no family fits the corrected shape",
+        entry.name
+    ))
 }
 
 /// A robot refined by [`refine`]: the distilled file (covariances not yet rescaled), the
@@ -716,4 +812,118 @@ pub fn scale_noise(file: &CalibrationFile, scale: f64) -> CalibrationFile {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::marginal_likelihood::tests::problem;
+    use super::*;
+    use nalgebra::DMatrix;
+
+    /// The negative log marginal likelihood 0.5 (y^T K^-1 y + ln|K|) from the dense kernel
+    /// K = Phi D Phi^T + sd² I, Phi built entry by entry: an evaluation independent of
+    /// [`Evidence`]'s factorisations and caches.
+    fn dense_objective(lin: &Linearised, sections: &[SectionCorrection], theta: &[f64]) -> f64 {
+        let k = sections.len();
+        let sections = with_length_scales(sections, theta);
+        let n = lin.y.len() / 3;
+        let columns: usize = sections.iter().map(|s| 3 * s.centres.len()).sum();
+        let mut phi = DMatrix::zeros(3 * n, columns);
+        let mut prior = Vec::with_capacity(columns);
+        let mut off = 0;
+        for (j, s) in sections.iter().enumerate() {
+            let mut f = vec![0.0; s.centres.len()];
+            for i in 0..n {
+                s.features(lin.counts[j][i], &mut f);
+                for (c, fc) in f.iter().enumerate() {
+                    for a in 0..3 {
+                        for ch in 0..3 {
+                            phi[(3 * i + a, off + 3 * c + ch)] = lin.jac[j][i][a][ch] * fc;
+                        }
+                    }
+                }
+            }
+            prior.extend(std::iter::repeat_n(
+                (2.0 * theta[3 * k + j]).exp(),
+                3 * s.centres.len(),
+            ));
+            off += 3 * s.centres.len();
+        }
+        let d = DMatrix::from_diagonal(&DVector::from_vec(prior));
+        let kernel =
+            &phi * d * phi.transpose() + DMatrix::identity(3 * n, 3 * n) * (2.0 * theta[4 * k]).exp();
+        let ch = kernel.cholesky().unwrap();
+        let log_det: f64 = 2.0 * ch.l_dirty().diagonal().iter().map(|v| v.ln()).sum::<f64>();
+        0.5 * (lin.y.dot(&ch.solve(&lin.y)) + log_det)
+    }
+
+    /// The continuous refinement ends at a marginal likelihood at least as good as the
+    /// coordinate search's grid point (here strictly better), its value is the dense
+    /// evaluation's, and the dense objective is stationary there (central differences:
+    /// measured largest component 0.064 against 89 at the grid point).
+    #[test]
+    fn continuous_refinement_improves_on_the_grid() {
+        let mut rng = SplitMix(17);
+        let (mut lin, sections) = problem(40, 8, &mut rng);
+        // targets drawn from the model: weights of sd 2 mm and 0.3 mm, noise 0.2 mm
+        let truth = [2e-3, 0.3e-3];
+        let mut y = DVector::zeros(lin.y.len());
+        for (j, s) in sections.iter().enumerate() {
+            let w: Vec<[f64; 3]> = (0..s.centres.len())
+                .map(|_| std::array::from_fn(|_| truth[j] * rng.normal()))
+                .collect();
+            let mut f = vec![0.0; s.centres.len()];
+            for i in 0..lin.counts[j].len() {
+                s.features(lin.counts[j][i], &mut f);
+                for a in 0..3 {
+                    y[3 * i + a] += (0..3)
+                        .map(|ch| {
+                            lin.jac[j][i][a][ch] * f.iter().zip(&w).map(|(fc, wc)| fc * wc[ch]).sum::<f64>()
+                        })
+                        .sum::<f64>();
+                }
+            }
+        }
+        for v in y.iter_mut() {
+            *v += 0.2e-3 * rng.normal();
+        }
+        lin.y = y;
+        let k = sections.len();
+        let mut h = Hyper {
+            theta: [
+                vec![0.2f64.ln(); 3 * k],
+                vec![1e-3f64.ln(); k],
+                vec![1e-3f64.ln()],
+            ]
+            .concat(),
+        };
+        let mut ev = Evidence::new(&lin, &[8, 8]);
+        let grid = search(&mut ev, &sections, &mut h).unwrap();
+        let grid_theta = h.theta.clone();
+        let refined = refine_continuously(&mut ev, &sections, &mut h, 50).unwrap();
+        assert!(refined < grid - 1e-3, "grid {grid}, refined {refined}");
+        let dense = dense_objective(&lin, &sections, &h.theta);
+        assert!(
+            (dense - refined).abs() < 1e-8 * dense.abs(),
+            "{dense} vs {refined}"
+        );
+        assert!((dense_objective(&lin, &sections, &grid_theta) - grid).abs() < 1e-8 * grid.abs());
+        let gradient = |theta: &[f64]| -> f64 {
+            let mut largest = 0.0f64;
+            for p in 0..theta.len() {
+                let (mut a, mut b) = (theta.to_vec(), theta.to_vec());
+                a[p] += 1e-4;
+                b[p] -= 1e-4;
+                let g = (dense_objective(&lin, &sections, &a) - dense_objective(&lin, &sections, &b)) / 2e-4;
+                largest = largest.max(g.abs());
+            }
+            largest
+        };
+        let (at_refined, at_grid) = (gradient(&h.theta), gradient(&grid_theta));
+        // (forward differences steer the refinement: it stops within their error)
+        assert!(
+            at_refined < 0.1 && at_grid > 100.0 * at_refined,
+            "gradient {at_refined} (grid {at_grid})"
+        );
+    }
 }
