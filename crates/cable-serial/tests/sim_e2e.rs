@@ -483,6 +483,44 @@ fn session_carries_positions_across_a_reopen_that_resets_the_board() {
 }
 
 #[test]
+fn a_board_too_slow_for_the_check_at_open_is_named_with_its_lines() {
+    // 300 baud: a few lines a second, where the check at open watches counters that are
+    // not near zero (a board that has moved) for 1 s and 40 lines, the window of the
+    // reset that opening the port may cause; 3 s are not enough
+    let clock = clock::scaled(SPEED);
+    let cfg = SimConfig {
+        baud: 300,
+        auto_reset: false,
+        counter_origin: [500, 500, 500],
+        ..config(&clock)
+    };
+    let sims = sim::spawn_boards(1, None, &cfg).unwrap();
+    let opts = Options {
+        open_timeout_s: 3.0,
+        ..options(&clock)
+    };
+    let e = Robot::open(&sims.paths(), None, opts).unwrap_err();
+    match &e {
+        Error::OpenCheckUnfinished {
+            board: 0,
+            lines,
+            waited_s,
+            ..
+        } => {
+            assert!(*lines > 0 && *lines < 40, "{e}");
+            assert_eq!(*waited_s, 3.0);
+        }
+        e => panic!("expected OpenCheckUnfinished, got {e}"),
+    }
+    let m = e.to_string();
+    assert!(
+        m.contains("1.0 s and 40 lines") && m.contains("runs behind real time"),
+        "{m}"
+    );
+    assert!(!m.contains("no valid line"), "{m}");
+}
+
+#[test]
 fn busy_and_missing_ports_are_typed_errors() {
     let (sims, _robot, _) = start(1, |_| {});
     let path = sims.paths()[0].clone();

@@ -341,6 +341,21 @@ impl<L: Link> Board<L> {
         }
     }
 
+    /// What the check at open still waits for on a board that is not
+    /// [settled](Self::is_settled) yet, for an error message; `tracker` is the
+    /// configuration the board's tracker was built with.
+    pub fn open_check(&self, tracker: &TrackerConfig) -> String {
+        match (&self.wire, &self.fw) {
+            (Wire::Detecting { .. }, _) => "lines that tell which firmware it runs".into(),
+            (Wire::CableFw { .. }, _) => "its first position report".into(),
+            _ => format!(
+                "{:.1} s and {} lines of counters after the port opened (the window for the reset that \
+                 opening the port may cause)",
+                tracker.reset_window_s, tracker.reset_window_lines
+            ),
+        }
+    }
+
     /// Signed positions (counts, wind positive).
     pub fn position(&self) -> [i64; 3] {
         match &self.fw {

@@ -380,6 +380,25 @@ pub enum Error {
         /// Whether it had sent valid lines before.
         had_lines: bool,
     },
+    /// A board sent valid lines at open, but too slowly to finish the check at open
+    /// within [`Options::open_timeout_s`] (a board that sends slowly, or an emulator far
+    /// behind real time).
+    #[error(
+        "board {board} ({port}) sent {lines} valid line(s) in {waited_s:.1} s, too few to finish the check at open, \
+         which waits for {waiting_for}: the board sends slowly or runs behind real time"
+    )]
+    OpenCheckUnfinished {
+        /// Board index.
+        board: usize,
+        /// Its port.
+        port: String,
+        /// How long the open waited (s).
+        waited_s: f64,
+        /// Valid lines received.
+        lines: u64,
+        /// What the check still waited for.
+        waiting_for: String,
+    },
     /// No ports were given.
     #[error("no boards: give one port per section")]
     NoBoards,

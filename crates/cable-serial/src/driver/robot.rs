@@ -177,15 +177,25 @@ impl<L: Link> Robot<L> {
                 let b = self
                     .boards
                     .iter()
-                    .find(|b| b.counts().is_none())
+                    .find(|b| !b.is_settled())
                     .unwrap_or(&self.boards[0]);
                 let stats = b.stats();
-                return Err(Error::BoardSilent {
+                if stats.samples == 0 {
+                    return Err(Error::BoardSilent {
+                        board: b.index(),
+                        port: b.port().to_string(),
+                        silent_s: self.options.open_timeout_s,
+                        bytes_since_last_line: stats.bytes,
+                        had_lines: false,
+                    });
+                }
+                // valid lines came, too slowly for the check at open
+                return Err(Error::OpenCheckUnfinished {
                     board: b.index(),
                     port: b.port().to_string(),
-                    silent_s: self.options.open_timeout_s,
-                    bytes_since_last_line: stats.bytes,
-                    had_lines: false,
+                    waited_s: self.options.open_timeout_s,
+                    lines: stats.samples,
+                    waiting_for: b.open_check(&self.options.tracker),
                 });
             }
             self.pump_with(silence);
