@@ -309,6 +309,11 @@ impl<T: Real> TipController<T> {
         self.overall.map(|b| b.error)
     }
 
+    /// Restarts in another branch so far (module docs).
+    pub fn restarts(&self) -> usize {
+        self.restarts
+    }
+
     /// The next step from the (filtered) tip `measured` (m, base frame) at the whole
     /// counts `counts` where the robot is now. Fails on a wrong number of counts, a
     /// non-finite measurement, or counts where the model has no tip.
@@ -901,6 +906,69 @@ mod tests {
             );
             assert!(error <= 1.5e-3, "{error}");
         }
+    }
+
+    #[test]
+    fn after_a_restart_into_a_worse_branch_the_moves_go_back_to_the_better_one() {
+        let model = robot(crate::THESIS_SECTION_OFFSET_RAD);
+        let plant = robot(crate::THESIS_SECTION_OFFSET_RAD + 25f64.to_radians());
+        let solver = IkSolver::new(&model);
+        let target = plant.tip(&[20.0, 0.0, 10.0, 0.0, 15.0, 5.0]).unwrap();
+        // a tolerance no move meets and one move without improvement ends a branch: the
+        // loop restarts once
+        let options = ControlOptions {
+            tolerance_m: 1e-6,
+            stall_moves: 1,
+            restarts: 1,
+            ..ControlOptions::default()
+        };
+        let mut c = TipController::new(&solver, target, options).unwrap();
+        let mut counts = [0i64; 6];
+        // every configuration measured and its true error (no allocation in this crate)
+        let mut measured = [([0i64; 6], 0.0f64); 40];
+        let mut len = 0;
+        let mut landing = false;
+        let mut checked = false;
+        let gap = |a: &[i64], b: &[i64]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).max().unwrap();
+        for _ in 0..40 {
+            let q: [f64; 6] = counts.map(|v| v as f64);
+            let y = plant.tip(&q).unwrap();
+            measured[len] = (counts, (y - target).norm());
+            len += 1;
+            let restarts = c.restarts();
+            let step = c.step(&solver, &counts, y).unwrap();
+            if landing {
+                // `counts` is where the restart landed, worse than the best before it
+                let (best, best_error) = measured[..len - 1]
+                    .iter()
+                    .copied()
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .unwrap();
+                let landed_error = measured[len - 1].1;
+                assert!(
+                    landed_error > 2.0 * best_error,
+                    "the restart should land worse: {landed_error} vs {best_error}"
+                );
+                // the next move goes back: near the best, or to it (a stop there)
+                let next = match step {
+                    ControlStep::Move(next) => next,
+                    ControlStep::Stop { best, .. } => best,
+                    ControlStep::Reached => panic!("reached at {counts:?}"),
+                };
+                assert!(
+                    gap(next.as_slice(), &best) < gap(next.as_slice(), &counts),
+                    "after a worse restart at {counts:?} the move should go back near the best {best:?}: {next:?}"
+                );
+                checked = true;
+                break;
+            }
+            landing = c.restarts() > restarts;
+            let ControlStep::Move(next) = step else {
+                break;
+            };
+            counts.copy_from_slice(next.as_slice());
+        }
+        assert!(checked, "no restart happened");
     }
 
     #[test]
