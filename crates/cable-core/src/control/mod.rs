@@ -48,6 +48,13 @@
 //!   tendons, where the model's slopes are wrong by several times), a branch can end in a
 //!   local minimum of the measured error several millimetres from the target that no
 //!   small change of whole counts leaves; another branch usually has none.
+//! * **Probes**: when no step is proposed and no restart is left (or every restart's
+//!   solution lands back on a configuration measured already, as the learnt offset pulls
+//!   it into the explored region) while the best error of all branches is in the near
+//!   range, the robot moves to the unmeasured neighbour of that best configuration (one
+//!   resolvable move of one channel or two) that h predicts nearest the target, instead
+//!   of stopping with moves left; a probe that improves the error starts the near steps
+//!   from there. Far from the target (an unreachable one) the controller still stops.
 //!
 //! Either continuous proposal becomes whole counts by rounding and then a coordinate
 //! search over +-1 count per channel (and pairs of channels) on h itself, inside the
@@ -391,7 +398,10 @@ impl<T: Real> TipController<T> {
         let proposal = match proposal {
             // a configuration measured already would tell nothing new
             Some(next) if next.as_slice() != counts && !self.offsets.measured(next.as_slice()) => Some(next),
-            _ => self.restart(solver, &best)?,
+            _ => match self.restart(solver, &best)? {
+                Some(restart) => Some(restart),
+                None => self.probe(solver),
+            },
         };
         match proposal {
             Some(next) if next.as_slice() != counts => {
@@ -453,6 +463,52 @@ impl<T: Real> TipController<T> {
             }
         }
         Ok(None)
+    }
+
+    /// When the branches are exhausted (no step, no restart left) while the best error of
+    /// all branches is within [`ControlOptions::correction_switch_m`]: the unmeasured
+    /// whole-count neighbour of the best configuration (+-m counts of one channel or of
+    /// two, m = [`ControlOptions::min_move_counts`] rounded, so that the actuator moves),
+    /// inside the supported region, that the corrected plant h predicts nearest the
+    /// target. A move that measures something new instead of a stop with moves left;
+    /// one that improves the error starts the near steps again from there. `None` far
+    /// from the target (an unreachable target stops) or when every neighbour is measured.
+    fn probe(&self, solver: &IkSolver<T>) -> Option<CountVector> {
+        let best = self
+            .overall
+            .filter(|o| o.error <= self.options.correction_switch_m)?;
+        let n = self.len;
+        let m = self.options.min_move_counts.round().max(T::one());
+        let mut pick: Option<(T, CountVector)> = None;
+        let mut consider = |q: [T; MAX_COUNTS]| {
+            if !solver.is_supported(&q[..n]) {
+                return;
+            }
+            let next = to_counts(&q, n);
+            if self.offsets.measured(next.as_slice()) {
+                return;
+            }
+            let e = self.predicted_error(solver, &next);
+            if pick.as_ref().is_none_or(|(p, _)| e < *p) {
+                pick = Some((e, next));
+            }
+        };
+        for i in 0..n {
+            for d in [-m, m] {
+                let mut q = best.counts;
+                q[i] += d;
+                consider(q);
+            }
+            for k in i + 1..n {
+                for (di, dk) in [(-m, -m), (-m, m), (m, -m), (m, m)] {
+                    let mut q = best.counts;
+                    q[i] += di;
+                    q[k] += dk;
+                    consider(q);
+                }
+            }
+        }
+        pick.map(|(_, next)| next)
     }
 
     /// A proposal whose every count is within [`ControlOptions::min_move_counts`] of the
@@ -969,6 +1025,49 @@ mod tests {
             counts.copy_from_slice(next.as_slice());
         }
         assert!(checked, "no restart happened");
+    }
+
+    #[test]
+    fn with_the_restarts_used_up_the_moves_probe_new_neighbours_of_the_best_instead_of_stopping() {
+        let model = robot(crate::THESIS_SECTION_OFFSET_RAD);
+        let plant = robot(crate::THESIS_SECTION_OFFSET_RAD + 25f64.to_radians());
+        let solver = IkSolver::new(&model);
+        let target = plant.tip(&[20.0, 0.0, 10.0, 0.0, 15.0, 5.0]).unwrap();
+        // a tolerance no move meets, no restart and one move without improvement ends the
+        // branch: without the probes the loop stops a few moves in
+        let options = ControlOptions {
+            tolerance_m: 1e-6,
+            stall_moves: 1,
+            restarts: 0,
+            ..ControlOptions::default()
+        };
+        let mut c = TipController::new(&solver, target, options).unwrap();
+        let mut counts = [0i64; 6];
+        let mut measured = [([0i64; 6], 0.0f64); 31];
+        for len in 0..30 {
+            let q: [f64; 6] = counts.map(|v| v as f64);
+            let y = plant.tip(&q).unwrap();
+            measured[len] = (counts, (y - target).norm());
+            let best = measured[..=len]
+                .iter()
+                .copied()
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .unwrap();
+            match c.step(&solver, &counts, y).unwrap() {
+                ControlStep::Move(next) => {
+                    assert!(
+                        measured[..=len].iter().all(|m| m.0 != next.as_slice()),
+                        "move {len}: {next:?} was measured already"
+                    );
+                    counts.copy_from_slice(next.as_slice());
+                }
+                other => panic!(
+                    "move {len}: {other:?} with the best error {:.2} mm, within the near steps' 10 mm",
+                    best.1 * 1e3
+                ),
+            }
+        }
+        assert_eq!(c.restarts(), 0);
     }
 
     #[test]
