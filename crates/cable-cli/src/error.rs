@@ -21,6 +21,16 @@ pub enum CliError {
     /// device that vanished or fell silent).
     #[error(transparent)]
     Robot(#[from] cable_serial::Error),
+    /// The boards' open failed in a way a flag can help with: the driver's error and the
+    /// flag. Exit status 1.
+    #[error("{source} ({hint})")]
+    Open {
+        /// The driver's error.
+        #[source]
+        source: cable_serial::Error,
+        /// What to change, naming the flag.
+        hint: &'static str,
+    },
     /// The simulated boards could not start. Exit status 1; 2 for an unknown kind or an
     /// emulated firmware that is not built.
     #[error(transparent)]
@@ -86,7 +96,9 @@ impl CliError {
                 | cable_track::TrackError::Input(_) => EXIT_BAD_INPUT,
                 _ => EXIT_FAILURE,
             },
-            CliError::Sim(_) | CliError::Failed(_) | CliError::Output { .. } => EXIT_FAILURE,
+            CliError::Sim(_) | CliError::Open { .. } | CliError::Failed(_) | CliError::Output { .. } => {
+                EXIT_FAILURE
+            }
             CliError::Interrupted(_) => EXIT_INTERRUPTED,
         }
     }

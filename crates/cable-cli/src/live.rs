@@ -119,10 +119,11 @@ pub fn open_with_plant(
         let options = Options {
             cancel,
             session: None,
+            open_timeout_s: ports.open_timeout_s,
             settle_timeout_s: ports.settle_timeout_s,
             ..Options::default()
         };
-        let robot = Robot::open(&sims.paths(), Some(calibration), options)?;
+        let robot = Robot::open(&sims.paths(), Some(calibration), options).map_err(open_error)?;
         return Ok(Live {
             robot,
             sims: Some(Arc::new(sims)),
@@ -140,11 +141,12 @@ pub fn open_with_plant(
     let options = Options {
         cancel,
         session: Some(store),
+        open_timeout_s: ports.open_timeout_s,
         silence_timeout_s: ports.silence_timeout_s,
         settle_timeout_s: ports.settle_timeout_s,
         ..Options::default()
     };
-    let robot = Robot::open(&ports.ports, calibration, options)?;
+    let robot = Robot::open(&ports.ports, calibration, options).map_err(open_error)?;
     Ok(Live { robot, sims: None })
 }
 
@@ -174,6 +176,24 @@ fn note_saved_while_moving(store: &SessionStore, ports: &[String]) {
 pub fn warn_not_at_rest(timeout: &SettleTimeout, then: &str) {
     for b in &timeout.boards {
         eprintln!("warning: {b}: {then}");
+    }
+}
+
+/// The error of an open, with the flag that helps when a board was too slow for the check
+/// at open (its valid lines came, too few within `--open-timeout`) or sent nothing valid
+/// within it (a wrong port or baud rate, or a board that starts slowly).
+fn open_error(e: cable_serial::Error) -> CliError {
+    match e {
+        source @ cable_serial::Error::OpenCheckUnfinished { .. } => CliError::Open {
+            source,
+            hint: "raise --open-timeout",
+        },
+        source @ cable_serial::Error::BoardSilent { had_lines: false, .. } => CliError::Open {
+            source,
+            hint: "or it starts slower than --open-timeout allows: an Uno is silent for about 0.5 s after \
+                   its port opens",
+        },
+        e => CliError::Robot(e),
     }
 }
 

@@ -249,12 +249,12 @@ fn goto_options(tolerance: Option<i64>, timeout_s: f64, force: bool) -> PyResult
 
 #[pymethods]
 impl RigCore {
-    /// RigCore(ports, calib_json, calib_source, sim_boards, firmware, silence_timeout_s, settle_timeout_s)
+    /// RigCore(ports, calib_json, calib_source, sim_boards, firmware, silence_timeout_s, settle_timeout_s, open_timeout_s)
     /// --
     ///
     /// Opens the boards (see `cable.connect`).
     #[new]
-    #[pyo3(signature = (ports, calib_json, calib_source, sim_boards, firmware, silence_timeout_s=1.0, settle_timeout_s=15.0))]
+    #[pyo3(signature = (ports, calib_json, calib_source, sim_boards, firmware, silence_timeout_s=1.0, settle_timeout_s=15.0, open_timeout_s=3.0))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -265,13 +265,19 @@ impl RigCore {
         firmware: String,
         silence_timeout_s: f64,
         settle_timeout_s: f64,
+        open_timeout_s: f64,
     ) -> PyResult<Self> {
-        if !(settle_timeout_s.is_finite() && settle_timeout_s > 0.0) {
-            return Err(crate::errors::DomainError::new_err((
-                format!("settle_timeout_s must be a positive number of seconds, not {settle_timeout_s}"),
-                None::<usize>,
-                None::<usize>,
-            )));
+        for (name, v) in [
+            ("settle_timeout_s", settle_timeout_s),
+            ("open_timeout_s", open_timeout_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(crate::errors::DomainError::new_err((
+                    format!("{name} must be a positive number of seconds, not {v}"),
+                    None::<usize>,
+                    None::<usize>,
+                )));
+            }
         }
         let file = match &calib_json {
             Some(text) => Some(CalibrationFile::parse(text, &calib_source).map_err(io_error)?),
@@ -294,6 +300,7 @@ impl RigCore {
             let options = Options {
                 cancel: Arc::clone(&cancel),
                 session: Some(SessionStore::from_env()),
+                open_timeout_s,
                 silence_timeout_s,
                 settle_timeout_s,
                 ..Options::default()
@@ -352,6 +359,7 @@ impl RigCore {
         let options = Options {
             cancel: Arc::clone(&cancel),
             session: None,
+            open_timeout_s,
             silence_timeout_s,
             settle_timeout_s,
             ..Options::default()

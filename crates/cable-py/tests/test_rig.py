@@ -16,6 +16,7 @@ import pytest
 import cable
 from cable.errors import (
     BoardSilentError,
+    DomainError,
     SettleWarning,
     CommandError,
     GotoError,
@@ -186,6 +187,23 @@ def _sim(cable_cli, tmp_path, boards=1, truth=None, extra=()):
                          env={**os.environ, "CABLE_STATE_DIR": str(tmp_path / "state")})
     ports = [p.stdout.readline().split()[2] for _ in range(boards)]
     return p, ports
+
+
+def test_open_timeout_s_is_how_long_the_open_waits_for_the_first_lines(cable_cli, tmp_path, monkeypatch):
+    monkeypatch.setenv("CABLE_STATE_DIR", str(tmp_path / "state"))
+    # the board resets when its port opens and is silent for about 0.5 s, as an Uno is
+    sim, (port,) = _sim(cable_cli, tmp_path)
+    try:
+        with pytest.raises(BoardSilentError, match=r"has sent no valid line for 0\.2 s"):
+            cable.connect(port, open_timeout_s=0.2)
+        with cable.connect(port) as rig:
+            assert rig.sample()["position"][0].tolist() == [0, 0, 0]
+        for bad in (0, -1.0, float("nan")):
+            with pytest.raises(DomainError, match="open_timeout_s must be a positive number of seconds"):
+                cable.connect(port, open_timeout_s=bad)
+    finally:
+        sim.send_signal(signal.SIGINT)
+        sim.wait(10)
 
 
 def test_positions_shared_with_cable_cli_across_processes(cable_cli, tmp_path):

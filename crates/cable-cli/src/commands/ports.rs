@@ -11,9 +11,10 @@ use crate::error::{CliError, CliResult};
 use crate::live;
 
 /// Which firmware the board on `path` runs, for people (or why it is not known).
-fn probe(path: &str) -> String {
+fn probe(path: &str, open_timeout_s: f64) -> String {
     let options = Options {
         session: None,
+        open_timeout_s,
         ..Options::default()
     };
     match Robot::open(&[path], None, options) {
@@ -31,7 +32,8 @@ pub fn run(args: &PortsArgs) -> CliResult {
     if !args.ports.is_empty() {
         let mut out = io::stdout().lock();
         for p in &args.ports {
-            writeln!(out, "{p}\tgiven\t{}", probe(p)).map_err(CliError::output("stdout"))?;
+            writeln!(out, "{p}\tgiven\t{}", probe(p, args.open_timeout_s))
+                .map_err(CliError::output("stdout"))?;
         }
         out.flush().map_err(CliError::output("stdout"))?;
     }
@@ -69,7 +71,7 @@ pub fn run(args: &PortsArgs) -> CliResult {
             ""
         };
         let firmware = if probing && p.looks_like_arduino() {
-            format!("\t{}", probe(&p.path))
+            format!("\t{}", probe(&p.path, args.open_timeout_s))
         } else {
             String::new()
         };

@@ -253,6 +253,7 @@ class RigCore:
         firmware: str,
         silence_timeout_s: float = 1.0,
         settle_timeout_s: float = 15.0,
+        open_timeout_s: float = 3.0,
     ) -> RigCore: ...
     @property
     def ports(self) -> list[str]: ...

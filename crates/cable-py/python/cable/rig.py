@@ -90,7 +90,7 @@ def _state(s):
     }
 
 
-def connect(ports=None, calib=None, *, sim_boards=None, firmware="builtin", settle_timeout_s=15.0):
+def connect(ports=None, calib=None, *, sim_boards=None, firmware="builtin", settle_timeout_s=15.0, open_timeout_s=3.0):
     """Opens the boards of one robot and returns a :class:`Rig` (a context manager).
 
     Args:
@@ -110,13 +110,19 @@ def connect(ports=None, calib=None, *, sim_boards=None, firmware="builtin", sett
             --settle-timeout``); a board still moving then is a :class:`SettleWarning`
             naming it, and a ``7`` to it is refused (RigError). Raise it for an emulated
             board that runs far behind real time.
+        open_timeout_s: how long the open waits for every board's first lines (s;
+            ``cable-cli --open-timeout``): an Uno is silent for about half a second after
+            its port opens. Raise it for a board that starts slowly or an emulated board
+            behind real time.
 
     Returns immediately after every board has sent its first line (an Uno resets when
     its port opens: about half a second).
 
     Raises:
         PortError: a port is missing or busy. BoardSilentError: a board sends nothing
-        valid. CommandError: the calibration does not have one section per board.
+        valid within ``open_timeout_s``. RigError: a board's valid lines came too slowly
+        for the check at open. CommandError: the calibration does not have one section
+        per board. DomainError: a timeout that is not a positive number of seconds.
         SimulatorError / UnknownNameError: simulated boards could not start / no such
         kind. OSError: the calibration file cannot be read; CalibrationError: it is
         invalid.
@@ -127,8 +133,9 @@ def connect(ports=None, calib=None, *, sim_boards=None, firmware="builtin", sett
     if not isinstance(firmware, str):
         raise ArgumentTypeError(f"firmware: expected a name such as {SIM_KINDS[0]!r}, got {type(firmware).__name__}")
     settle_timeout_s = scalar(settle_timeout_s, "settle_timeout_s")
+    open_timeout_s = scalar(open_timeout_s, "open_timeout_s")
     text, source = _calibration(calib)
-    return Rig(_cable.RigCore(ports, text, source, sim_boards, firmware, 1.0, settle_timeout_s))
+    return Rig(_cable.RigCore(ports, text, source, sim_boards, firmware, 1.0, settle_timeout_s, open_timeout_s))
 
 
 def _warn_unsettled(core):

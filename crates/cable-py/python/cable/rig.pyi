@@ -28,6 +28,7 @@ def connect(
     sim_boards: int | None = None,
     firmware: str = "builtin",
     settle_timeout_s: float = 15.0,
+    open_timeout_s: float = 3.0,
 ) -> Rig: ...
 
 class Rig:
