@@ -103,6 +103,21 @@ pub(crate) fn rig_error(e: cable_serial::Error) -> PyErr {
     }
 }
 
+/// A tip source's or closed loop's error: bad input (a tracker line, a source spec, a
+/// registration, a value) is CommandError (a ValueError), a file io_error's class, the
+/// model's DomainError, the boards' and a silent or ended tracker RigError.
+pub(crate) fn track_error(e: cable_track::TrackError) -> PyErr {
+    use cable_track::TrackError as E;
+    match e {
+        E::File(e) => io_error(e),
+        E::Model(e) => DomainError::new_err((e.to_string(), None::<usize>, None::<usize>)),
+        e @ (E::Line { .. } | E::Source { .. } | E::Registration { .. } | E::Input(_)) => {
+            CommandError::new_err(e.to_string())
+        }
+        e => RigError::new_err(e.to_string()),
+    }
+}
+
 pub(crate) fn sim_error(e: cable_serial::sim::SimError) -> PyErr {
     match e {
         cable_serial::sim::SimError::UnknownKind { .. } => {

@@ -20,7 +20,14 @@ use cable_serial::session::SessionStore;
 use cable_serial::sim::{self, SimBoards, SimConfig};
 use pyo3::prelude::*;
 
-use crate::errors::{calib_error, io_error, rig_error, sim_error, ArgumentTypeError, CommandError, RigError};
+use cable_track::board_loop::{self, BoardActuator, FeedbackGotoSummary, OpenLoopPlan};
+use cable_track::closed_loop::StreamMeter;
+use cable_track::sim_tracker::TruthFn;
+use cable_track::{FilterOptions, Registration, SimTrackerSettings, TipStream};
+
+use crate::errors::{
+    calib_error, io_error, rig_error, sim_error, track_error, ArgumentTypeError, CommandError, RigError,
+};
 
 /// Ctrl-C while the GIL is released: checked at most every 50 ms from the observer of a
 /// blocking driver call; the first KeyboardInterrupt (or other exception a signal
@@ -249,12 +256,12 @@ fn goto_options(tolerance: Option<i64>, timeout_s: f64, force: bool) -> PyResult
 
 #[pymethods]
 impl RigCore {
-    /// RigCore(ports, calib_json, calib_source, sim_boards, firmware, silence_timeout_s, settle_timeout_s, open_timeout_s)
+    /// RigCore(ports, calib_json, calib_source, sim_boards, firmware, silence_timeout_s, settle_timeout_s, open_timeout_s, plant_json, plant_source)
     /// --
     ///
     /// Opens the boards (see `cable.connect`).
     #[new]
-    #[pyo3(signature = (ports, calib_json, calib_source, sim_boards, firmware, silence_timeout_s=1.0, settle_timeout_s=15.0, open_timeout_s=3.0))]
+    #[pyo3(signature = (ports, calib_json, calib_source, sim_boards, firmware, silence_timeout_s=1.0, settle_timeout_s=15.0, open_timeout_s=3.0, plant_json=None, plant_source=String::from("<plant>")))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -266,6 +273,8 @@ impl RigCore {
         silence_timeout_s: f64,
         settle_timeout_s: f64,
         open_timeout_s: f64,
+        plant_json: Option<String>,
+        plant_source: String,
     ) -> PyResult<Self> {
         for (name, v) in [
             ("settle_timeout_s", settle_timeout_s),
@@ -289,7 +298,23 @@ impl RigCore {
         };
         let cancel = Arc::new(AtomicBool::new(false));
         let ports = ports.unwrap_or_default();
+        let plant = match &plant_json {
+            Some(text) => Some(
+                CalibrationFile::parse(text, &plant_source)
+                    .and_then(|f| f.to_robot(&plant_source))
+                    .map_err(io_error)?,
+            ),
+            None => None,
+        };
         if !ports.is_empty() {
+            if plant.is_some() {
+                return Err(ArgumentTypeError::new_err((
+                    "plant is the truth of simulated boards: with ports the boards are real (or start them \
+                     with `cable-cli sim --plant FILE`)",
+                    None::<usize>,
+                    None::<usize>,
+                )));
+            }
             if sim_boards.is_some() {
                 return Err(ArgumentTypeError::new_err((
                     "sim_boards is for simulated boards: with ports the boards are the ports",
@@ -347,7 +372,17 @@ impl RigCore {
         };
         let calibration = file.to_robot(&source).map_err(io_error)?;
         let json = file.to_json();
-        let sims = sim::spawn_kind(&firmware, n, Some(calibration), &SimConfig::default(), None, &[])
+        let truth = match plant {
+            Some(p) if p.len() != n => {
+                return Err(CommandError::new_err(format!(
+                    "plant: {plant_source} has {} section(s) but the robot has {n} board(s): one per section",
+                    p.len()
+                )))
+            }
+            Some(p) => p,
+            None => calibration,
+        };
+        let sims = sim::spawn_kind(&firmware, n, Some(truth), &SimConfig::default(), None, &[])
             .map_err(sim_error)?;
         let paths = sims.paths();
         // An emulated firmware runs slower than real time on a loaded machine: its
@@ -605,6 +640,116 @@ impl RigCore {
                 }
             };
             Ok(r)
+        });
+        signals.finish(r)
+    }
+
+    /// goto_feedback(xyz, feedback, tolerance_mm, max_moves, tolerance, timeout_s, force,
+    /// registration) -> (summary JSON, failure message or None): the closed loop of
+    /// `cable-cli goto --xyz --feedback` (cable_track's, on these boards).
+    #[pyo3(signature = (xyz, feedback, tolerance_mm, max_moves, tolerance, timeout_s, force, registration=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn goto_feedback(
+        &self,
+        py: Python<'_>,
+        xyz: [f64; 3],
+        feedback: String,
+        tolerance_mm: f64,
+        max_moves: usize,
+        tolerance: Option<i64>,
+        timeout_s: f64,
+        force: bool,
+        registration: Option<PathBuf>,
+    ) -> PyResult<(String, Option<String>)> {
+        if !(tolerance_mm.is_finite() && tolerance_mm > 0.0) {
+            return Err(crate::errors::DomainError::new_err((
+                format!("tolerance_mm: a closed loop needs a positive tolerance, not {tolerance_mm}"),
+                None::<usize>,
+                None::<usize>,
+            )));
+        }
+        if max_moves == 0 {
+            return Err(crate::errors::DomainError::new_err((
+                "max_moves must be at least 1",
+                None::<usize>,
+                None::<usize>,
+            )));
+        }
+        let options = goto_options(tolerance, timeout_s, force)?;
+        let registration = registration
+            .as_deref()
+            .map(Registration::load)
+            .transpose()
+            .map_err(track_error)?;
+        let mut signals = Signals::new(&self.cancel);
+        let r = py.detach(|| {
+            let mut g = self.lock();
+            let inner = g.as_mut().ok_or_else(closed)?;
+            let Some((file, source)) = &inner.file else {
+                return Err(CommandError::new_err(
+                    "goto(xyz=..., feedback=...) needs the model: a calibration (calib=FILE)",
+                ));
+            };
+            if inner.solver.is_none() {
+                inner.solver = Some(cable_calib::ik::solver(file, source).map_err(calib_error)?);
+            }
+            let truth: Option<TruthFn> = inner.sims.as_ref().and_then(|s| s.builtin()).map(|sim| {
+                let sim = Arc::clone(sim);
+                Arc::new(move || {
+                    let v = sim.true_tip()?.ok()?;
+                    Some([v.x, v.y, v.z])
+                }) as TruthFn
+            });
+            let stream = TipStream::open(&feedback, truth, &SimTrackerSettings::default(), registration)
+                .map_err(track_error)?;
+            let solver = inner.solver.as_deref().ok_or_else(closed)?;
+            let current = inner.robot.model_counts();
+            let open_loop = solver
+                .solve(&cable_core::IkTarget::position(xyz.into()), &current)
+                .map_err(|e| crate::errors::DomainError::new_err((format!("xyz: {e}"), None::<usize>, None::<usize>)))?;
+            let plan = OpenLoopPlan {
+                converged: open_loop.converged,
+                residual_m: open_loop.residual,
+                tip_m: [open_loop.tip.x, open_loop.tip.y, open_loop.tip.z],
+            };
+            let tolerance_m = tolerance_mm * 1e-3;
+            let loop_options = board_loop::loop_options(&inner.robot, tolerance_m, max_moves, &options);
+            let latest = Arc::clone(&inner.latest);
+            let mut obs = |u: &Update| {
+                note(&latest, u);
+                signals.poll();
+            };
+            let mut unsettled = Vec::new();
+            let mut not_at_rest = |t: &SettleTimeout| unsettled.push(t.clone());
+            let mut actuator = BoardActuator::new(&mut inner.robot, options, &mut obs, &mut not_at_rest);
+            let mut meter = StreamMeter {
+                stream: &stream,
+                filter: FilterOptions::default(),
+            };
+            let report = cable_track::close_loop(solver, xyz, &mut actuator, &mut meter, &loop_options, &mut |_| {});
+            let (moves, elapsed_s, commanded) = (actuator.moves, actuator.elapsed_s, actuator.commanded.clone());
+            drop(actuator);
+            drop(stream);
+            for t in unsettled {
+                self.note_settle(Err(t), "the tip is measured while a tendon still moves");
+            }
+            let mut rest = |u: &Update| note(&latest, u);
+            self.note_settle(inner.robot.settle(&mut rest), SAVED_WHILE_MOVING);
+            inner.robot.save_session().map_err(rig_error)?;
+            let report = report.map_err(track_error)?;
+            let s = FeedbackGotoSummary::new(&inner.robot, xyz, plan, &report, moves, elapsed_s, commanded);
+            let failure = (!s.reached).then(|| {
+                format!(
+                    "goto(xyz={xyz:?}, feedback={feedback:?}): {} (measured {:.2} mm from the target after {} \
+                     iteration(s), tolerance {:.2} mm)",
+                    s.message,
+                    s.error_m * 1e3,
+                    s.iterations,
+                    tolerance_mm
+                )
+            });
+            let json = serde_json::to_string(&s).unwrap_or_default();
+            Ok((json, failure))
         });
         signals.finish(r)
     }

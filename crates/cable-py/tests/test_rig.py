@@ -15,6 +15,7 @@ import pytest
 
 import cable
 from cable.errors import (
+    ArgumentTypeError,
     BoardSilentError,
     DomainError,
     SettleWarning,
@@ -165,6 +166,49 @@ def test_errors_are_typed_with_the_cli_messages(cable_cli, tmp_path):
         assert isinstance(t.value, TimeoutError) and isinstance(t.value, GotoError)
         assert t.value.report["outcome"] == {"kind": "timed_out"} and not t.value.report["reached"]
         assert str(t.value).startswith("goto did not reach [100, 0, 0] on board 0: timed out after 0.5 s")
+
+
+def test_goto_xyz_with_feedback_closes_the_loop_on_the_simulated_tracker():
+    # the simulated robot's truth is the other calibration of the thesis robot, 20-40 mm
+    # from the model here: the loop reaches what the model alone misses
+    model = CALIB
+    plant = os.path.join(REPO, "data", "calibration", "thesis_robot_selected.json")
+    target = [0.0615, 0.0585, 0.7585]
+    with cable.connect(calib=model, plant=plant, firmware="cable-fw") as rig:
+        report = rig.goto(xyz=target, feedback="sim", tolerance_mm=2)
+    assert report["reached"] and report["outcome"] == "reached", report["message"]
+    assert report["error_m"] <= 2e-3
+    assert np.linalg.norm(np.subtract(report["tip_measured_m"], target)) == pytest.approx(report["error_m"])
+    assert 1 <= report["iterations"] <= 30 and report["moves"] >= report["iterations"]
+    assert report["tip_tolerance_m"] == pytest.approx(2e-3)
+    counts = np.asarray(report["position"], dtype=np.float64).reshape(1, -1)
+    # the true tip (the plant's, at the final counts) is where the tracker saw it, within
+    # its noise; the model's tip there is not
+    true_tip = cable.Robot.load(plant).tip(counts)[0]
+    assert np.linalg.norm(true_tip - target) <= 2e-3 + 1e-3
+    assert report["tip_error_m"] > 10e-3
+    assert np.linalg.norm(np.subtract(report["tip_m"], true_tip)) > 10e-3
+    assert report["firmware"] == ["cable-fw", "cable-fw"] and report["position_error_counts"] == [[0, 0, 0]] * 2
+
+
+def test_goto_feedback_refuses_what_it_cannot_do(tmp_path):
+    model = CALIB
+    with cable.connect(calib=model) as rig:
+        with pytest.raises(ArgumentTypeError, match="give xyz"):
+            rig.goto([1, 2, 3], board=0, feedback="sim")
+        with pytest.raises(DomainError, match="max_moves must be at least 1"):
+            rig.goto(xyz=[0.0, 0.0, 0.75], feedback="sim", max_moves=0)
+        with pytest.raises(CommandError, match="nope"):
+            rig.goto(xyz=[0.0, 0.0, 0.75], feedback="nope://x")
+        lines = tmp_path / "feed.jsonl"
+        lines.write_text('{"t_s": 0.0, "tip_m": [0.0, "x", 0.75]}\n')
+        with pytest.raises(CommandError, match=r"feed\.jsonl: line 1: `tip_m`"):
+            rig.goto(xyz=[0.0, 0.0, 0.75], feedback=lines)
+        assert rig.sample()["position"].tolist() == [[0, 0, 0]] * 2, "nothing moved"
+    with pytest.raises(ArgumentTypeError, match="plant is the truth of simulated boards"):
+        cable.connect("/dev/null", calib=model, plant=model)
+    with pytest.raises(CommandError, match="plant: .* has 2 section"):
+        cable.connect(sim_boards=1, plant=model)
 
 
 def test_a_silent_board_is_board_silent(tmp_path):

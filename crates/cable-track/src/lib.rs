@@ -5,10 +5,12 @@
 //! `cable-cli sim --plant` serves ([`sim_tracker`]), and the closed-loop move to a tip
 //! target ([`closed_loop`]) around the no_std controller step of `cable_core::control`,
 //! whose measurements [`sample_log`] keeps as tip samples for `fit-robot`, with the
-//! simulated rig its benchmark and goal test run on ([`bench_rig`]).
+//! simulated rig its benchmark and goal test run on ([`bench_rig`]), and the loop on the
+//! driver's boards that the front ends share ([`board_loop`]).
 //! The schema and the registration are documented in `docs/tip-tracking.md`.
 
 pub mod bench_rig;
+pub mod board_loop;
 pub mod closed_loop;
 mod error;
 pub mod registration;

@@ -6,9 +6,9 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
 use cable_core::IkSolver;
-use cable_serial::driver::{GotoOptions, Robot, Update};
-use cable_serial::protocol::Firmware;
-use cable_track::closed_loop::{Actuator, LoopOptions, StreamMeter};
+use cable_serial::driver::{GotoOptions, SettleTimeout, Update};
+use cable_track::board_loop::{self, BoardActuator, FeedbackGotoSummary, OpenLoopPlan};
+use cable_track::closed_loop::StreamMeter;
 use cable_track::sample_log::SampleLog;
 use cable_track::{FilterOptions, LoopReport, Registration, SimTrackerSettings, TipStream, TrackError};
 
@@ -17,12 +17,7 @@ use crate::error::{CliError, CliResult};
 use crate::live::{self, Live};
 use crate::view::fmt_mm;
 
-/// The default tolerance of a closed-loop move (mm): the controller's.
-pub const DEFAULT_FEEDBACK_TOLERANCE_MM: f64 = 1.5;
-
-/// The driver's goto tolerance before any move was seen (counts): half a move, rounded
-/// up (docs/simulated-boards.md).
-pub const DEFAULT_GOTO_TOLERANCE_COUNTS: i64 = 3;
+pub use cable_track::board_loop::DEFAULT_FEEDBACK_TOLERANCE_MM;
 
 /// The boards, the model's solver and the open tip source.
 #[derive(Debug)]
@@ -157,98 +152,27 @@ pub fn commit_log<T>(log: Option<SampleLog>, result: CliResult<T>) -> CliResult<
     Ok(value)
 }
 
-/// The boards as the closed loop's actuator: a move is a goto of every board.
-pub struct BoardActuator<'a> {
-    robot: &'a mut Robot,
-    options: GotoOptions,
-    /// Board moves (200 ms each) sent so far.
-    pub moves: u32,
-    /// Time spent moving (s).
-    pub elapsed_s: f64,
-    /// The counts of the last move commanded.
-    pub commanded: Option<Vec<i64>>,
-}
-
-impl std::fmt::Debug for BoardActuator<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("BoardActuator")
-            .field("moves", &self.moves)
-            .finish()
-    }
-}
-
-impl<'a> BoardActuator<'a> {
-    /// The boards of `robot`, moved with `options`.
-    pub fn new(robot: &'a mut Robot, options: GotoOptions) -> Self {
-        Self {
-            robot,
-            options,
-            moves: 0,
-            elapsed_s: 0.0,
-            commanded: None,
-        }
-    }
-}
-
-impl Actuator for BoardActuator<'_> {
-    fn counts(&mut self) -> cable_track::Result<Vec<i64>> {
-        Ok(self.robot.positions().into_iter().flatten().collect())
-    }
-
-    fn move_to(&mut self, counts: &[i64]) -> cable_track::Result<()> {
-        let targets: Vec<Option<[i64; 3]>> = counts.chunks(3).map(|c| Some([c[0], c[1], c[2]])).collect();
-        let mut report = |u: &Update| {
-            if let Some(msg) = live::describe(u) {
-                eprintln!("{msg}");
-            }
-        };
-        let r = self
-            .robot
-            .goto_all(&targets, &self.options, &mut report)
-            .map_err(|e| TrackError::Actuator(e.to_string()))?;
-        self.moves += r.moves;
-        self.elapsed_s += r.elapsed_s;
-        self.commanded = Some(counts.to_vec());
-        if r.outcome == cable_serial::driver::GotoOutcome::Cancelled {
-            return Err(TrackError::Actuator("cancelled (Ctrl-C)".into()));
-        }
-        // A D.9 board's tendon coasts on after its last move ends: wait until no counter
-        // changes, so that the counts the loop reads (and --samples-out keeps) are the
-        // ones the tip is measured at. One still moving after --settle-timeout is
-        // measured so, and said.
-        if let Err(t) = self.robot.settle(&mut report) {
-            live::warn_not_at_rest(&t, "the tip is measured while a tendon still moves");
-        }
-        Ok(())
-    }
-}
-
 /// One closed-loop move of `fb`'s robot to `target` (m); every measurement goes to `log`
-/// as it is made, so the log has it even when the loop then fails.
-pub fn close(
+/// as it is made, so the log has it even when the loop then fails. Returns the loop's
+/// report and, from `summarise`, what the actuator knows of the moves.
+pub fn close<T>(
     fb: &mut Feedback,
     target: [f64; 3],
     tolerance_m: f64,
     max_moves: usize,
     goto: GotoOptions,
     mut log: Option<&mut SampleLog>,
-) -> CliResult<(LoopReport, u32, f64, Option<Vec<i64>>)> {
-    let mut options = LoopOptions {
-        max_moves,
-        ..LoopOptions::default()
+    summarise: impl FnOnce(&LoopReport, &BoardActuator<'_>) -> T,
+) -> CliResult<(LoopReport, T)> {
+    let options = board_loop::loop_options(&fb.live.robot, tolerance_m, max_moves, &goto);
+    let mut observe = |u: &Update| {
+        if let Some(msg) = live::describe(u) {
+            eprintln!("{msg}");
+        }
     };
-    options.control.tolerance_m = tolerance_m;
-    options.control.correction_switch_m = options.control.correction_switch_m.max(2.0 * tolerance_m);
-    // a D.9 goto stops anywhere within its count tolerance: a smaller step would not move;
-    // boards running cable-fw end exactly on the commanded counts
-    let robot = &fb.live.robot;
-    let count_exact = (0..robot.len()).all(|b| robot.firmware(b) == Some(Firmware::CableFw));
-    options.control.min_move_counts = if count_exact {
-        1.0
-    } else {
-        (goto.tolerance.unwrap_or(DEFAULT_GOTO_TOLERANCE_COUNTS) + 1) as f64
-    };
-    let mut actuator = BoardActuator::new(&mut fb.live.robot, goto);
+    let mut not_at_rest =
+        |t: &SettleTimeout| live::warn_not_at_rest(t, "the tip is measured while a tendon still moves");
+    let mut actuator = BoardActuator::new(&mut fb.live.robot, goto, &mut observe, &mut not_at_rest);
     let mut meter = StreamMeter {
         stream: &fb.stream,
         filter: fb.filter,
@@ -271,7 +195,8 @@ pub fn close(
             }
         },
     )?;
-    Ok((report, actuator.moves, actuator.elapsed_s, actuator.commanded))
+    let summary = summarise(&report, &actuator);
+    Ok((report, summary))
 }
 
 /// `goto --xyz X,Y,Z --feedback SOURCE`.
@@ -305,63 +230,42 @@ pub fn goto(args: &GotoArgs, xyz: [f64; 3], spec: &str) -> CliResult {
     };
     let max_moves = args.max_moves.unwrap_or(30) as usize;
     let mut log = sample_log(&fb, &args.feedback_args, &args.calibration, spec, &[])?;
-    let closed = close(&mut fb, xyz, tolerance_m, max_moves, goto_options, log.as_mut());
-    let (r, moves, elapsed_s, commanded) = commit_log(log, closed)?;
-    let positions = fb.live.robot.positions();
-    let tip = fb.live.robot.tip().and_then(Result::ok).map(|v| [v.x, v.y, v.z]);
-    let model_error = tip.map(|t| cable_track::closed_loop::distance(t, xyz));
-    let target_counts: Vec<[i64; 3]> = commanded
-        .unwrap_or_else(|| positions.iter().flatten().copied().collect())
-        .chunks(3)
-        .map(|c| [c[0], c[1], c[2]])
-        .collect();
-    // the keys of an open-loop goto that say how far the tendons ended from their last
-    // commanded counts, and which firmware each board runs
-    let position_error_counts: Vec<[i64; 3]> = target_counts
-        .iter()
-        .zip(&positions)
-        .map(|(t, p)| [t[0] - p[0], t[1] - p[1], t[2] - p[2]])
-        .collect();
-    let firmware: Vec<_> = (0..positions.len()).map(|b| fb.live.robot.firmware(b)).collect();
+    let plan = OpenLoopPlan {
+        converged: open_loop.converged,
+        residual_m: open_loop.residual,
+        tip_m: [open_loop.tip.x, open_loop.tip.y, open_loop.tip.z],
+    };
+    let closed = close(
+        &mut fb,
+        xyz,
+        tolerance_m,
+        max_moves,
+        goto_options,
+        log.as_mut(),
+        |_, a| (a.moves, a.elapsed_s, a.commanded.clone()),
+    );
+    let (r, (moves, elapsed_s, commanded)) = commit_log(log, closed)?;
+    let s = FeedbackGotoSummary::new(&fb.live.robot, xyz, plan, &r, moves, elapsed_s, commanded);
     match args.format.format {
         ReportFormat::Json => {
-            let v = serde_json::json!({
-                "reached": r.reached,
-                "position": positions,
-                "position_error_counts": position_error_counts,
-                "firmware": firmware,
-                "target_counts": target_counts,
-                "target_m": xyz,
-                "ik_converged": open_loop.converged,
-                "ik_residual_m": open_loop.residual,
-                "planned_tip_m": [open_loop.tip.x, open_loop.tip.y, open_loop.tip.z],
-                "tip_m": tip,
-                "tip_error_m": model_error,
-                "tip_tolerance_m": tolerance_m,
-                "moves": moves,
-                "elapsed_s": elapsed_s,
-                "error_m": r.error_m,
-                "tip_measured_m": r.tip_measured_m,
-                "iterations": r.iterations,
-                "outcome": r.outcome.name(),
-                "message": r.message(),
-            });
-            println!("{v}");
+            println!(
+                "{}",
+                serde_json::to_string(&s).map_err(|e| CliError::Failed(e.to_string()))?
+            );
         }
         ReportFormat::Text => {
             println!(
-                "{}: positions {positions:?} after {} iteration(s) ({moves} board moves in {elapsed_s:.1} s)",
-                r.message(),
-                r.iterations
+                "{}: positions {:?} after {} iteration(s) ({} board moves in {:.1} s)",
+                s.message, s.position, s.iterations, s.moves, s.elapsed_s
             );
             println!("target   {}", fmt_mm(xyz));
             println!(
                 "measured {}  ({:.2} mm from the target, tolerance {:.2} mm)",
-                fmt_mm(r.tip_measured_m),
-                r.error_m * 1e3,
+                fmt_mm(s.tip_measured_m),
+                s.error_m * 1e3,
                 tolerance_m * 1e3
             );
-            if let (Some(t), Some(e)) = (tip, model_error) {
+            if let (Some(t), Some(e)) = (s.tip_m, s.tip_error_m) {
                 println!("model    {}  ({:.2} mm from the target)", fmt_mm(t), e * 1e3);
             }
         }

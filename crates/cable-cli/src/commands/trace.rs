@@ -146,8 +146,9 @@ fn follow(
             args.max_moves as usize,
             goto,
             log.as_deref_mut(),
+            |_, _| (),
         ) {
-            Ok((r, _, _, _)) => r,
+            Ok((r, ())) => r,
             // nothing measured at this waypoint, but the trace has rows: it ends as a
             // loop ends when the tracker stops
             Err(CliError::Track(e)) if k > 0 => match LoopOutcome::of_tracker_error(&e) {

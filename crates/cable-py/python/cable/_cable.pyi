@@ -254,6 +254,8 @@ class RigCore:
         silence_timeout_s: float = 1.0,
         settle_timeout_s: float = 15.0,
         open_timeout_s: float = 3.0,
+        plant_json: str | None = None,
+        plant_source: str = "<plant>",
     ) -> RigCore: ...
     @property
     def ports(self) -> list[str]: ...
@@ -280,6 +282,17 @@ class RigCore:
         timeout_s: float,
         force: bool,
     ) -> tuple[str, str | None, bool]: ...
+    def goto_feedback(
+        self,
+        xyz: tuple[float, float, float],
+        feedback: str,
+        tolerance_mm: float,
+        max_moves: int,
+        tolerance: int | None,
+        timeout_s: float,
+        force: bool,
+        registration: str | None = None,
+    ) -> tuple[str, str | None]: ...
     def send(self, commands: str, board: int | None, force: bool) -> None: ...
     def record(self, path: str, duration_s: float | None) -> int: ...
     def latest(self) -> tuple[int, float, _State]: ...

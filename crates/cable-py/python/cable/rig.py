@@ -65,7 +65,7 @@ def _ports(ports):
     return out or None
 
 
-def _calibration(calib):
+def _calibration(calib, name="calib"):
     """(JSON text, source name) of a calibration path or :class:`cable.Robot`."""
     if calib is None:
         return None, "<none>"
@@ -77,7 +77,7 @@ def _calibration(calib):
         path = os.fspath(calib)
         with open(path, encoding="utf-8") as f:
             return f.read(), path
-    raise ArgumentTypeError(f"calib: expected a file path or a cable.Robot, got {type(calib).__name__}")
+    raise ArgumentTypeError(f"{name}: expected a file path or a cable.Robot, got {type(calib).__name__}")
 
 
 def _state(s):
@@ -90,7 +90,8 @@ def _state(s):
     }
 
 
-def connect(ports=None, calib=None, *, sim_boards=None, firmware="builtin", settle_timeout_s=15.0, open_timeout_s=3.0):
+def connect(ports=None, calib=None, *, sim_boards=None, firmware="builtin", settle_timeout_s=15.0, open_timeout_s=3.0,
+            plant=None):
     """Opens the boards of one robot and returns a :class:`Rig` (a context manager).
 
     Args:
@@ -110,6 +111,11 @@ def connect(ports=None, calib=None, *, sim_boards=None, firmware="builtin", sett
             --settle-timeout``); a board still moving then is a :class:`SettleWarning`
             naming it, and a ``7`` to it is refused (RigError). Raise it for an emulated
             board that runs far behind real time.
+        plant: only for simulated boards: their true robot (a calibration path or a
+            :class:`cable.Robot`, one section per board; ``cable-cli --plant``), which
+            ``calib`` (the model the host uses) then differs from; ``goto(xyz=...,
+            feedback="sim")`` measures its tip. Default: the simulated boards follow
+            ``calib``.
         open_timeout_s: how long the open waits for every board's first lines (s;
             ``cable-cli --open-timeout``): an Uno is silent for about half a second after
             its port opens. Raise it for a board that starts slowly or an emulated board
@@ -135,7 +141,9 @@ def connect(ports=None, calib=None, *, sim_boards=None, firmware="builtin", sett
     settle_timeout_s = scalar(settle_timeout_s, "settle_timeout_s")
     open_timeout_s = scalar(open_timeout_s, "open_timeout_s")
     text, source = _calibration(calib)
-    return Rig(_cable.RigCore(ports, text, source, sim_boards, firmware, 1.0, settle_timeout_s, open_timeout_s))
+    plant_text, plant_source = _calibration(plant, "plant") if plant is not None else (None, "<plant>")
+    return Rig(_cable.RigCore(ports, text, source, sim_boards, firmware, 1.0, settle_timeout_s, open_timeout_s,
+                              plant_text, plant_source))
 
 
 def _warn_unsettled(core):
@@ -225,8 +233,10 @@ class Rig:
             if s is not None:
                 yield _state(s)
 
-    def goto(self, position=None, *, xyz=None, board=None, tolerance=None, timeout_s=30, force=False):
-        """Moves tendons to target counts, or the tip to a point, by single moves.
+    def goto(self, position=None, *, xyz=None, board=None, tolerance=None, timeout_s=30, force=False,
+             feedback=None, tolerance_mm=None, max_moves=30, registration=None):
+        """Moves tendons to target counts, or the tip to a point, by single moves; with
+        ``feedback``, the tip to a point in closed loop on a measured tip.
 
         Args:
             position: (3,) int target counts of one board (``cable-cli goto --target``).
@@ -238,6 +248,19 @@ class Rig:
                 it achieves, 3 before a move was seen).
             timeout_s: give up after this long (s).
             force: go outside the calibration's count range.
+            feedback: with ``xyz``, the tip measurements that close the loop
+                (``cable-cli goto --xyz --feedback``, docs/tip-tracking.md): ``"sim"``
+                (the simulated boards' true tip through the default simulated tracker:
+                0.5 mm per axis, 40 Hz, 25 ms), ``"tcp://127.0.0.1:PORT"``,
+                ``"udp://127.0.0.1:PORT"``, or a file of tip lines. Each measurement
+                averages 8 samples after the boards came to rest.
+            tolerance_mm: with ``xyz``: the tip tolerance (mm): open loop, how far the
+                model's tip may end from the target (None: the goto's default); closed
+                loop, how far the filtered measured tip may (None: 1.5 mm).
+            max_moves: the most closed-loop moves, the return to the best configuration
+                measured included.
+            registration: a registration file (``cable-cli register --out``) mapping
+                the tracker's frame to the base frame.
 
         Returns:
             The dict ``cable-cli goto --format json`` prints, with the same keys (built
@@ -247,11 +270,16 @@ class Rig:
             for ``xyz``: ``elapsed_s``, ``firmware``, ``ik_converged``,
             ``ik_residual_m``, ``moves``, ``planned_tip_m``, ``position``,
             ``position_error_counts``, ``reached``, ``target_counts``, ``target_m``,
-            ``tip_error_m``, ``tip_m``, ``tip_tolerance_m``.
+            ``tip_error_m``, ``tip_m``, ``tip_tolerance_m``; with ``feedback`` also
+            ``error_m`` (the final filtered measured error, m), ``tip_measured_m``,
+            ``iterations`` (closed-loop moves), ``outcome`` (``reached``,
+            ``unreachable``, ``limits``, ``stalled``, ``move_limit``, ``tracker_silent``,
+            ``tracker_lost``) and ``message``, as ``--feedback --format json`` prints.
 
         Raises:
-            GotoError: not reached (a stalled tendon, the tip outside its tolerance),
-            with the CLI's message and the dict in ``report``; RigTimeoutError (also a
+            GotoError: not reached (a stalled tendon, the tip outside its tolerance; with
+            ``feedback``, any outcome but ``reached``), with the CLI's message and the
+            dict in ``report``; RigTimeoutError (also a
             TimeoutError) when ``timeout_s`` passed first. LimitError: a target outside
             the calibrated range without ``force``. KeyboardInterrupt: Ctrl-C (the move
             in flight ended, the session is saved).
@@ -279,8 +307,32 @@ class Rig:
         timeout_s = scalar(timeout_s, "timeout_s")
         if not math.isfinite(timeout_s):
             raise NonFiniteError(f"timeout_s must be finite, not {timeout_s}")
+        if tolerance_mm is not None:
+            tolerance_mm = scalar(tolerance_mm, "tolerance_mm")
+        if feedback is not None:
+            if target is None:
+                raise ArgumentTypeError("feedback: a closed loop moves the tip: give xyz=(X, Y, Z), not position")
+            if not isinstance(feedback, (str, os.PathLike)):
+                raise ArgumentTypeError(f"feedback: expected a source such as 'sim' or 'tcp://127.0.0.1:PORT', "
+                                        f"got {type(feedback).__name__}")
+            max_moves = integer(max_moves, "max_moves")
+            if max_moves < 1:
+                raise DomainError(f"max_moves must be at least 1, not {max_moves}")
+            if registration is not None:
+                registration = os.fspath(registration)
+            try:
+                text, failure = self._core.goto_feedback(
+                    target, os.fspath(feedback), 1.5 if tolerance_mm is None else tolerance_mm, max_moves,
+                    tolerance, timeout_s, bool(force), registration)
+            finally:
+                _warn_unsettled(self._core)
+            report = json.loads(text)
+            if failure is not None:
+                raise GotoError(failure, report)
+            return report
         try:
-            text, failure, timed_out = self._core.goto(board, pos, target, tolerance, None, timeout_s, bool(force))
+            text, failure, timed_out = self._core.goto(board, pos, target, tolerance, tolerance_mm, timeout_s,
+                                                       bool(force))
         finally:
             _warn_unsettled(self._core)
         report = json.loads(text)

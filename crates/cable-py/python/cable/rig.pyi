@@ -29,6 +29,7 @@ def connect(
     firmware: str = "builtin",
     settle_timeout_s: float = 15.0,
     open_timeout_s: float = 3.0,
+    plant: _Path | Robot | None = None,
 ) -> Rig: ...
 
 class Rig:
@@ -54,6 +55,10 @@ class Rig:
         tolerance: int | None = None,
         timeout_s: float = 30,
         force: bool = False,
+        feedback: _Path | None = None,
+        tolerance_mm: float | None = None,
+        max_moves: int = 30,
+        registration: _Path | None = None,
     ) -> dict[str, Any]: ...
     def send(self, commands: str, board: int | None = None) -> None: ...
     def record(self, path: _Path, duration_s: float | None) -> int: ...
