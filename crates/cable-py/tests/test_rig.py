@@ -196,6 +196,10 @@ def test_goto_feedback_refuses_what_it_cannot_do(tmp_path):
     with cable.connect(calib=model) as rig:
         with pytest.raises(ArgumentTypeError, match="give xyz"):
             rig.goto([1, 2, 3], board=0, feedback="sim")
+        with pytest.raises(ArgumentTypeError, match="give xyz"):
+            rig.goto([1, 2, 3], xyz=[0.0, 0.0, 0.75], feedback="sim")
+        with pytest.raises(ArgumentTypeError, match="moves every board"):
+            rig.goto(xyz=[0.0, 0.0, 0.75], board=1, feedback="sim")
         with pytest.raises(DomainError, match="max_moves must be at least 1"):
             rig.goto(xyz=[0.0, 0.0, 0.75], feedback="sim", max_moves=0)
         with pytest.raises(CommandError, match="nope"):

@@ -310,8 +310,10 @@ class Rig:
         if tolerance_mm is not None:
             tolerance_mm = scalar(tolerance_mm, "tolerance_mm")
         if feedback is not None:
-            if target is None:
+            if target is None or pos is not None:
                 raise ArgumentTypeError("feedback: a closed loop moves the tip: give xyz=(X, Y, Z), not position")
+            if board is not None:
+                raise ArgumentTypeError("board: a goto to xyz moves every board")
             if not isinstance(feedback, (str, os.PathLike)):
                 raise ArgumentTypeError(f"feedback: expected a source such as 'sim' or 'tcp://127.0.0.1:PORT', "
                                         f"got {type(feedback).__name__}")
