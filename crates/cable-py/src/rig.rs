@@ -22,6 +22,7 @@ use pyo3::prelude::*;
 
 use cable_track::board_loop::{self, BoardActuator, FeedbackGotoSummary, OpenLoopPlan};
 use cable_track::closed_loop::StreamMeter;
+use cable_track::sample_log::SampleLog;
 use cable_track::sim_tracker::TruthFn;
 use cable_track::{FilterOptions, Registration, SimTrackerSettings, TipStream};
 
@@ -645,9 +646,10 @@ impl RigCore {
     }
 
     /// goto_feedback(xyz, feedback, tolerance_mm, max_moves, tolerance, timeout_s, force,
-    /// registration) -> (summary JSON, failure message or None): the closed loop of
-    /// `cable-cli goto --xyz --feedback` (cable_track's, on these boards).
-    #[pyo3(signature = (xyz, feedback, tolerance_mm, max_moves, tolerance, timeout_s, force, registration=None))]
+    /// registration, samples_out) -> (summary JSON, failure message or None, samples
+    /// appended): the closed loop of `cable-cli goto --xyz --feedback` (cable_track's, on
+    /// these boards).
+    #[pyo3(signature = (xyz, feedback, tolerance_mm, max_moves, tolerance, timeout_s, force, registration=None, samples_out=None))]
     #[allow(clippy::too_many_arguments)]
     fn goto_feedback(
         &self,
@@ -660,7 +662,8 @@ impl RigCore {
         timeout_s: f64,
         force: bool,
         registration: Option<PathBuf>,
-    ) -> PyResult<(String, Option<String>)> {
+        samples_out: Option<PathBuf>,
+    ) -> PyResult<(String, Option<String>, usize)> {
         if !(tolerance_mm.is_finite() && tolerance_mm > 0.0) {
             return Err(crate::errors::DomainError::new_err((
                 format!("tolerance_mm: a closed loop needs a positive tolerance, not {tolerance_mm}"),
@@ -676,6 +679,7 @@ impl RigCore {
             )));
         }
         let options = goto_options(tolerance, timeout_s, force)?;
+        let registration_path = registration.clone();
         let registration = registration
             .as_deref()
             .map(Registration::load)
@@ -702,6 +706,22 @@ impl RigCore {
             });
             let stream = TipStream::open(&feedback, truth, &SimTrackerSettings::default(), registration)
                 .map_err(track_error)?;
+            let mut log = match &samples_out {
+                Some(path) => {
+                    // the inputs the log must not overwrite: the calibration file, the
+                    // registration, a replayed tip stream
+                    let mut inputs: Vec<&std::path::Path> = vec![std::path::Path::new(source.as_str())];
+                    inputs.extend(registration_path.as_deref());
+                    if !feedback.contains("://") && feedback != "-" && feedback != "sim" {
+                        inputs.push(std::path::Path::new(feedback.as_str()));
+                    }
+                    cable_io::output_file::refuse_output_naming_input(path, &inputs)
+                        .map_err(|e| CommandError::new_err(format!("samples_out: {e}")))?;
+                    let channels = 3 * inner.robot.positions().len();
+                    Some(SampleLog::open_as(path, channels, "samples_out").map_err(track_error)?)
+                }
+                None => None,
+            };
             let solver = inner.solver.as_deref().ok_or_else(closed)?;
             let current = inner.robot.model_counts();
             let open_loop = solver
@@ -726,7 +746,11 @@ impl RigCore {
                 stream: &stream,
                 filter: FilterOptions::default(),
             };
-            let report = cable_track::close_loop(solver, xyz, &mut actuator, &mut meter, &loop_options, &mut |_| {});
+            let report = cable_track::close_loop(solver, xyz, &mut actuator, &mut meter, &loop_options, &mut |it| {
+                if let Some(log) = log.as_mut() {
+                    log.push(it);
+                }
+            });
             let (moves, elapsed_s, commanded) = (actuator.moves, actuator.elapsed_s, actuator.commanded.clone());
             drop(actuator);
             drop(stream);
@@ -736,7 +760,10 @@ impl RigCore {
             let mut rest = |u: &Update| note(&latest, u);
             self.note_settle(inner.robot.settle(&mut rest), SAVED_WHILE_MOVING);
             inner.robot.save_session().map_err(rig_error)?;
+            // the measurements are kept whatever ended the loop; its own error comes first
+            let written = log.as_ref().map(SampleLog::commit).transpose();
             let report = report.map_err(track_error)?;
+            let appended = written.map_err(track_error)?.unwrap_or(0);
             let s = FeedbackGotoSummary::new(&inner.robot, xyz, plan, &report, moves, elapsed_s, commanded);
             let failure = (!s.reached).then(|| {
                 format!(
@@ -749,7 +776,7 @@ impl RigCore {
                 )
             });
             let json = serde_json::to_string(&s).unwrap_or_default();
-            Ok((json, failure))
+            Ok((json, failure, appended))
         });
         signals.finish(r)
     }

@@ -168,15 +168,23 @@ def test_errors_are_typed_with_the_cli_messages(cable_cli, tmp_path):
         assert str(t.value).startswith("goto did not reach [100, 0, 0] on board 0: timed out after 0.5 s")
 
 
-def test_goto_xyz_with_feedback_closes_the_loop_on_the_simulated_tracker():
+def test_goto_xyz_with_feedback_closes_the_loop_on_the_simulated_tracker(tmp_path):
     # the simulated robot's truth is the other calibration of the thesis robot, 20-40 mm
     # from the model here: the loop reaches what the model alone misses
     model = CALIB
     plant = os.path.join(REPO, "data", "calibration", "thesis_robot_selected.json")
     target = [0.0615, 0.0585, 0.7585]
+    samples = tmp_path / "samples.csv"
     with cable.connect(calib=model, plant=plant, firmware="cable-fw") as rig:
-        report = rig.goto(xyz=target, feedback="sim", tolerance_mm=2)
+        report = rig.goto(xyz=target, feedback="sim", tolerance_mm=2, samples_out=samples)
     assert report["reached"] and report["outcome"] == "reached", report["message"]
+    # every measurement kept, in the file fit-robot reads: the first at zero, the last
+    # where the loop ended
+    rows = samples.read_text().splitlines()
+    assert rows[0].split(",")[:9] == ["sigma1", "sigma2", "sigma3", "sigma4", "sigma5", "sigma6", "x_m", "y_m", "z_m"]
+    assert len(rows) == 1 + report["iterations"] + 1
+    assert [float(v) for v in rows[1].split(",")[:6]] == [0.0] * 6
+    assert [int(float(v)) for v in rows[-1].split(",")[:6]] == sum(report["position"], [])
     assert report["error_m"] <= 2e-3
     assert np.linalg.norm(np.subtract(report["tip_measured_m"], target)) == pytest.approx(report["error_m"])
     assert 1 <= report["iterations"] <= 30 and report["moves"] >= report["iterations"]
@@ -208,6 +216,8 @@ def test_goto_feedback_refuses_what_it_cannot_do(tmp_path):
         lines.write_text('{"t_s": 0.0, "tip_m": [0.0, "x", 0.75]}\n')
         with pytest.raises(CommandError, match=r"feed\.jsonl: line 1: `tip_m`"):
             rig.goto(xyz=[0.0, 0.0, 0.75], feedback=lines)
+        with pytest.raises(CommandError, match="samples_out: .*the output is the input"):
+            rig.goto(xyz=[0.0, 0.0, 0.75], feedback="sim", samples_out=model)
         assert rig.sample()["position"].tolist() == [[0, 0, 0]] * 2, "nothing moved"
     with pytest.raises(ArgumentTypeError, match="plant is the truth of simulated boards"):
         cable.connect("/dev/null", calib=model, plant=model)

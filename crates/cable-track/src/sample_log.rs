@@ -37,6 +37,12 @@ impl SampleLog {
     /// the rows it already has; a file that could not be written (no such directory, no
     /// permission) is refused now, before the run, not after it.
     pub fn open(path: &Path, channels: usize) -> Result<Self> {
+        Self::open_as(path, channels, "--samples-out")
+    }
+
+    /// [`SampleLog::open`], its errors naming the option as `option` (the front end's
+    /// name for it: `--samples-out`, `samples_out`).
+    pub fn open_as(path: &Path, channels: usize, option: &str) -> Result<Self> {
         // a trial output: a temporary file beside the target, removed when dropped
         drop(cable_io::output_file::OutputFile::create(path)?);
         let mut log = Self {
@@ -50,14 +56,14 @@ impl SampleLog {
         if std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
             let old = TipSamples::read(path).map_err(|e| {
                 TrackError::Input(format!(
-                    "--samples-out {}: the file exists and is not a tip-samples file the new rows \
+                    "{option} {}: the file exists and is not a tip-samples file the new rows \
                      could be appended to ({e}); name another file",
                     path.display()
                 ))
             })?;
             if old.channels() != channels {
                 return Err(TrackError::Input(format!(
-                    "--samples-out {}: the file has {} count columns, this robot {channels}: it holds \
+                    "{option} {}: the file has {} count columns, this robot {channels}: it holds \
                      another robot's samples; name another file",
                     path.display(),
                     old.channels()

@@ -234,7 +234,7 @@ class Rig:
                 yield _state(s)
 
     def goto(self, position=None, *, xyz=None, board=None, tolerance=None, timeout_s=30, force=False,
-             feedback=None, tolerance_mm=None, max_moves=30, registration=None):
+             feedback=None, tolerance_mm=None, max_moves=30, registration=None, samples_out=None):
         """Moves tendons to target counts, or the tip to a point, by single moves; with
         ``feedback``, the tip to a point in closed loop on a measured tip.
 
@@ -261,6 +261,11 @@ class Rig:
                 measured included.
             registration: a registration file (``cable-cli register --out``) mapping
                 the tracker's frame to the base frame.
+            samples_out: a tip-samples CSV (what :func:`cable.fit_robot` and ``cable-cli
+                fit-robot`` read; ``--samples-out``) that every measurement of the loop is
+                appended to (``iterations + 1`` rows), written whole when the loop ends,
+                whatever ended it; refused before anything moves when it is not a
+                tip-samples file of this robot or names one of the inputs.
 
         Returns:
             The dict ``cable-cli goto --format json`` prints, with the same keys (built
@@ -322,10 +327,12 @@ class Rig:
                 raise DomainError(f"max_moves must be at least 1, not {max_moves}")
             if registration is not None:
                 registration = os.fspath(registration)
+            if samples_out is not None:
+                samples_out = os.fspath(samples_out)
             try:
-                text, failure = self._core.goto_feedback(
+                text, failure, _ = self._core.goto_feedback(
                     target, os.fspath(feedback), 1.5 if tolerance_mm is None else tolerance_mm, max_moves,
-                    tolerance, timeout_s, bool(force), registration)
+                    tolerance, timeout_s, bool(force), registration, samples_out)
             finally:
                 _warn_unsettled(self._core)
             report = json.loads(text)
