@@ -130,6 +130,16 @@ def test_goto_xyz_runs_inverse_kinematics():
     assert abs(np.linalg.norm(np.array(r["tip_m"]) - goal) - r["tip_error_m"]) < 1e-12
 
 
+def test_goto_xyz_tolerance_mm_is_the_tip_tolerance():
+    with cable.connect(calib=CALIB) as rig:
+        r = rig.goto(xyz=[0.05, 0.02, 0.75], tolerance_mm=1000)
+        assert r["reached"] and r["tip_tolerance_m"] == pytest.approx(1.0)
+        with pytest.raises(GotoError) as e:
+            rig.goto(xyz=[0.04, 0.02, 0.75], tolerance_mm=1e-6)
+        r = e.value.report
+        assert not r["reached"] and r["tip_tolerance_m"] == pytest.approx(1e-9) and r["tip_error_m"] > 1e-9
+
+
 def test_send_and_record(tmp_path):
     path = tmp_path / "rec.csv"
     with cable.connect(sim_boards=1) as rig:
@@ -178,6 +188,8 @@ def test_goto_xyz_with_feedback_closes_the_loop_on_the_simulated_tracker(tmp_pat
     with cable.connect(calib=model, plant=plant, firmware="cable-fw") as rig:
         report = rig.goto(xyz=target, feedback="sim", tolerance_mm=2, samples_out=samples)
     assert report["reached"] and report["outcome"] == "reached", report["message"]
+    # the keys of `cable-cli goto --xyz --feedback --format json`
+    assert set(report) == XYZ_KEYS | {"error_m", "tip_measured_m", "iterations", "outcome", "message"}
     # every measurement kept, in the file fit-robot reads: the first at zero, the last
     # where the loop ended
     rows = samples.read_text().splitlines()
