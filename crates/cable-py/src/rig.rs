@@ -724,14 +724,8 @@ impl RigCore {
             };
             let solver = inner.solver.as_deref().ok_or_else(closed)?;
             let current = inner.robot.model_counts();
-            let open_loop = solver
-                .solve(&cable_core::IkTarget::position(xyz.into()), &current)
+            let plan = OpenLoopPlan::solve(solver, xyz, &current)
                 .map_err(|e| crate::errors::DomainError::new_err((format!("xyz: {e}"), None::<usize>, None::<usize>)))?;
-            let plan = OpenLoopPlan {
-                converged: open_loop.converged,
-                residual_m: open_loop.residual,
-                tip_m: [open_loop.tip.x, open_loop.tip.y, open_loop.tip.z],
-            };
             let tolerance_m = tolerance_mm * 1e-3;
             let loop_options = board_loop::loop_options(&inner.robot, tolerance_m, max_moves, &options);
             let latest = Arc::clone(&inner.latest);

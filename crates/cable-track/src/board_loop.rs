@@ -4,12 +4,13 @@
 //! boards run, and the summary of a closed-loop goto with the keys both front ends print
 //! and return (docs/tip-tracking.md).
 
+use cable_core::{IkSolver, IkTarget};
 use cable_serial::driver::{GotoOptions, GotoOutcome, Observer, Robot, SettleTimeout};
 use cable_serial::protocol::Firmware;
 use serde::Serialize;
 
 use crate::closed_loop::{Actuator, LoopOptions, LoopReport};
-use crate::error::{Result, TrackError};
+use crate::error::TrackError;
 
 /// The default tolerance of a closed-loop move (mm): the controller's.
 pub const DEFAULT_FEEDBACK_TOLERANCE_MM: f64 = 1.5;
@@ -66,11 +67,11 @@ impl<'a> BoardActuator<'a> {
 }
 
 impl Actuator for BoardActuator<'_> {
-    fn counts(&mut self) -> Result<Vec<i64>> {
+    fn counts(&mut self) -> crate::Result<Vec<i64>> {
         Ok(self.robot.positions().into_iter().flatten().collect())
     }
 
-    fn move_to(&mut self, counts: &[i64]) -> Result<()> {
+    fn move_to(&mut self, counts: &[i64]) -> crate::Result<()> {
         let targets: Vec<Option<[i64; 3]>> = counts.chunks(3).map(|c| Some([c[0], c[1], c[2]])).collect();
         let r = self
             .robot
@@ -165,6 +166,24 @@ pub struct OpenLoopPlan {
     pub residual_m: f64,
     /// The model's tip there (m).
     pub tip_m: [f64; 3],
+}
+
+impl OpenLoopPlan {
+    /// The model's inverse kinematics (`solver`) for `target_m` from the counts `current`:
+    /// what `goto --xyz` alone would command. Fails on invalid input only (an unreachable
+    /// target does not converge).
+    pub fn solve(
+        solver: &IkSolver<f64>,
+        target_m: [f64; 3],
+        current: &[f64],
+    ) -> Result<Self, cable_core::Error> {
+        let s = solver.solve(&IkTarget::position(target_m.into()), current)?;
+        Ok(Self {
+            converged: s.converged,
+            residual_m: s.residual,
+            tip_m: [s.tip.x, s.tip.y, s.tip.z],
+        })
+    }
 }
 
 impl FeedbackGotoSummary {

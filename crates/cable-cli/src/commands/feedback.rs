@@ -218,10 +218,8 @@ pub fn goto(args: &GotoArgs, xyz: [f64; 3], spec: &str) -> CliResult {
         .map(|&p| p as f64)
         .collect();
     // the open-loop solution, reported beside the closed loop's result
-    let open_loop = fb
-        .solver
-        .solve(&cable_core::IkTarget::position(xyz.into()), &current)
-        .map_err(|e| CliError::Input(format!("--xyz: {e}")))?;
+    let plan =
+        OpenLoopPlan::solve(&fb.solver, xyz, &current).map_err(|e| CliError::Input(format!("--xyz: {e}")))?;
     let goto_options = GotoOptions {
         tolerance: args.tolerance,
         timeout_s: args.timeout,
@@ -230,11 +228,6 @@ pub fn goto(args: &GotoArgs, xyz: [f64; 3], spec: &str) -> CliResult {
     };
     let max_moves = args.max_moves.unwrap_or(30) as usize;
     let mut log = sample_log(&fb, &args.feedback_args, &args.calibration, spec, &[])?;
-    let plan = OpenLoopPlan {
-        converged: open_loop.converged,
-        residual_m: open_loop.residual,
-        tip_m: [open_loop.tip.x, open_loop.tip.y, open_loop.tip.z],
-    };
     let closed = close(
         &mut fb,
         xyz,
