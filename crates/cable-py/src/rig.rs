@@ -704,8 +704,6 @@ impl RigCore {
                     Some([v.x, v.y, v.z])
                 }) as TruthFn
             });
-            let stream = TipStream::open(&feedback, truth, &SimTrackerSettings::default(), registration)
-                .map_err(track_error)?;
             let mut log = match &samples_out {
                 Some(path) => {
                     // the inputs the log must not overwrite: the calibration file, the
@@ -722,6 +720,8 @@ impl RigCore {
                 }
                 None => None,
             };
+            let stream = TipStream::open(&feedback, truth, &SimTrackerSettings::default(), registration)
+                .map_err(track_error)?;
             let solver = inner.solver.as_deref().ok_or_else(closed)?;
             let current = inner.robot.model_counts();
             let plan = OpenLoopPlan::solve(solver, xyz, &current)
