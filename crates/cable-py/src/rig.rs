@@ -262,7 +262,7 @@ impl RigCore {
     ///
     /// Opens the boards (see `cable.connect`).
     #[new]
-    #[pyo3(signature = (ports, calib_json, calib_source, sim_boards, firmware, silence_timeout_s=1.0, settle_timeout_s=15.0, open_timeout_s=3.0, plant_json=None, plant_source=String::from("<plant>")))]
+    #[pyo3(signature = (ports, calib_json, calib_source, sim_boards, firmware, silence_timeout_s=1.0, settle_timeout_s=15.0, open_timeout_s=3.0, plant_json=None, plant_source=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -275,8 +275,9 @@ impl RigCore {
         settle_timeout_s: f64,
         open_timeout_s: f64,
         plant_json: Option<String>,
-        plant_source: String,
+        plant_source: Option<String>,
     ) -> PyResult<Self> {
+        let plant_source = plant_source.unwrap_or_else(|| "<plant>".into());
         for (name, v) in [
             ("settle_timeout_s", settle_timeout_s),
             ("open_timeout_s", open_timeout_s),

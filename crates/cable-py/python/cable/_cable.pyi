@@ -255,7 +255,7 @@ class RigCore:
         settle_timeout_s: float = 15.0,
         open_timeout_s: float = 3.0,
         plant_json: str | None = None,
-        plant_source: str = "<plant>",
+        plant_source: str | None = None,
     ) -> RigCore: ...
     @property
     def ports(self) -> list[str]: ...
