@@ -468,18 +468,8 @@ pub struct PortArgs {
         default_value_t = BuiltinFirmware::Builtin
     )]
     pub sim_firmware: BuiltinFirmware,
-    /// After opening the ports, wait up to this many seconds for every board's first lines
-    /// (the check at open: its counters at rest, its firmware). An Uno is silent for about
-    /// half a second after its port opens (it resets); raise it for a board that boots
-    /// slowly or an emulated board that runs behind real time.
-    #[arg(
-        long = "open-timeout",
-        value_name = "S",
-        env = "CABLE_OPEN_TIMEOUT_S",
-        default_value_t = 3.0,
-        value_parser = parse_seconds
-    )]
-    pub open_timeout_s: f64,
+    #[command(flatten)]
+    pub open: OpenTimeoutArgs,
     /// A board that sends no valid line for this many seconds has stopped talking (an
     /// error). A board is silent for about 0.22 s during a move; raise it for a slow
     /// link or an emulated board that runs slower than real time.
@@ -547,8 +537,18 @@ pub struct PortsArgs {
     /// say); repeat it. Implies --probe.
     #[arg(long = "port", value_name = "PATH")]
     pub ports: Vec<String>,
-    /// How long a probe waits for the board's first lines (s), as --open-timeout of the
-    /// live commands.
+    #[command(flatten)]
+    pub open: OpenTimeoutArgs,
+}
+
+/// `--open-timeout S` of every command that opens boards (the live commands, `ports
+/// --probe`).
+#[derive(Debug, Clone, Copy, Args)]
+pub struct OpenTimeoutArgs {
+    /// After opening the ports, wait up to this many seconds for every board's first lines
+    /// (the check at open: its counters at rest, its firmware). An Uno is silent for about
+    /// half a second after its port opens (it resets); raise it for a board that boots
+    /// slowly or an emulated board that runs behind real time.
     #[arg(
         long = "open-timeout",
         value_name = "S",

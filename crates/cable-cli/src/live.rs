@@ -119,7 +119,7 @@ pub fn open_with_plant(
         let options = Options {
             cancel,
             session: None,
-            open_timeout_s: ports.open_timeout_s,
+            open_timeout_s: ports.open.open_timeout_s,
             settle_timeout_s: ports.settle_timeout_s,
             ..Options::default()
         };
@@ -141,7 +141,7 @@ pub fn open_with_plant(
     let options = Options {
         cancel,
         session: Some(store),
-        open_timeout_s: ports.open_timeout_s,
+        open_timeout_s: ports.open.open_timeout_s,
         silence_timeout_s: ports.silence_timeout_s,
         settle_timeout_s: ports.settle_timeout_s,
         ..Options::default()

@@ -32,7 +32,7 @@ pub fn run(args: &PortsArgs) -> CliResult {
     if !args.ports.is_empty() {
         let mut out = io::stdout().lock();
         for p in &args.ports {
-            writeln!(out, "{p}\tgiven\t{}", probe(p, args.open_timeout_s))
+            writeln!(out, "{p}\tgiven\t{}", probe(p, args.open.open_timeout_s))
                 .map_err(CliError::output("stdout"))?;
         }
         out.flush().map_err(CliError::output("stdout"))?;
@@ -71,7 +71,7 @@ pub fn run(args: &PortsArgs) -> CliResult {
             ""
         };
         let firmware = if probing && p.looks_like_arduino() {
-            format!("\t{}", probe(&p.path, args.open_timeout_s))
+            format!("\t{}", probe(&p.path, args.open.open_timeout_s))
         } else {
             String::new()
         };

@@ -964,21 +964,29 @@ mod tests {
         }
     }
 
-    #[test]
-    fn after_a_restart_into_a_worse_branch_the_moves_go_back_to_the_better_one() {
+    /// A plant whose sections are turned 25 degrees further against each other than the
+    /// model's, one of its tips as the target, and a controller that never reaches it (a
+    /// tolerance of 1 um) and ends a branch after one move without improvement, with
+    /// `restarts` restarts.
+    fn never_reaching(restarts: usize) -> (Robot<f64>, IkSolver<f64>, Vector3<f64>, TipController<f64>) {
         let model = robot(crate::THESIS_SECTION_OFFSET_RAD);
         let plant = robot(crate::THESIS_SECTION_OFFSET_RAD + 25f64.to_radians());
         let solver = IkSolver::new(&model);
         let target = plant.tip(&[20.0, 0.0, 10.0, 0.0, 15.0, 5.0]).unwrap();
-        // a tolerance no move meets and one move without improvement ends a branch: the
-        // loop restarts once
         let options = ControlOptions {
             tolerance_m: 1e-6,
             stall_moves: 1,
-            restarts: 1,
+            restarts,
             ..ControlOptions::default()
         };
-        let mut c = TipController::new(&solver, target, options).unwrap();
+        let c = TipController::new(&solver, target, options).unwrap();
+        (plant, solver, target, c)
+    }
+
+    #[test]
+    fn after_a_restart_into_a_worse_branch_the_moves_go_back_to_the_better_one() {
+        // one restart
+        let (plant, solver, target, mut c) = never_reaching(1);
         let mut counts = [0i64; 6];
         // every configuration measured and its true error (no allocation in this crate)
         let mut measured = [([0i64; 6], 0.0f64); 40];
@@ -1029,19 +1037,8 @@ mod tests {
 
     #[test]
     fn with_the_restarts_used_up_the_moves_probe_new_neighbours_of_the_best_instead_of_stopping() {
-        let model = robot(crate::THESIS_SECTION_OFFSET_RAD);
-        let plant = robot(crate::THESIS_SECTION_OFFSET_RAD + 25f64.to_radians());
-        let solver = IkSolver::new(&model);
-        let target = plant.tip(&[20.0, 0.0, 10.0, 0.0, 15.0, 5.0]).unwrap();
-        // a tolerance no move meets, no restart and one move without improvement ends the
-        // branch: without the probes the loop stops a few moves in
-        let options = ControlOptions {
-            tolerance_m: 1e-6,
-            stall_moves: 1,
-            restarts: 0,
-            ..ControlOptions::default()
-        };
-        let mut c = TipController::new(&solver, target, options).unwrap();
+        // no restart: without the probes the loop stops a few moves in
+        let (plant, solver, target, mut c) = never_reaching(0);
         let mut counts = [0i64; 6];
         let mut measured = [([0i64; 6], 0.0f64); 31];
         for len in 0..30 {
