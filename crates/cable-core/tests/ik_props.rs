@@ -302,10 +302,12 @@ proptest! {
             prop_assert!((dp - j.position.column(k)).norm() < 1e-8, "position col {}: {:e}", k, (dp - j.position.column(k)).norm());
             prop_assert!((dw - j.angular_body.column(k)).norm() < 1e-8, "angular col {}", k);
         }
-        // and the pose is eq. 5.45 itself
+        // and the pose is eq. 5.45 itself, to rounding: the two forms of the rotation
+        // differ by up to 1.6e-15 (7 ulps of 1) over 2 million draws of these ranges
+        // (1.1e-15 at ux = -4.3e-8, uy = 2.50, s = 0.28, which a CI run drew)
         let t = Arc::from_bending_vector(ux, uy, s).unwrap().transform();
         prop_assert!((t.translation - j.pose.translation).norm() < 1e-15);
-        prop_assert!((t.rotation - j.pose.rotation).abs().max() < 1e-15);
+        prop_assert!((t.rotation - j.pose.rotation).abs().max() < 4e-15);
     }
 
     /// Tip Jacobian with respect to the observed tendon length changes, at and near the
